@@ -1,0 +1,240 @@
+//! Provides plugin discovery and loading.
+//!
+//! Each stage library is loaded with `lib_header_from_path` + `init_root_module`, never with
+//! `RootModule::load_from_file`: the latter caches one module per root-module type, so the second
+//! stage loaded would silently be the first. Libraries are never unloaded.
+
+use std::path::{Path, PathBuf};
+
+use abi_stable::library::{lib_header_from_path, LibraryError, RootModule};
+use tessera_sdk::abi::{Manifest, StageKind, StageModule_Ref, ABI_VERSION};
+
+/// Why a plugin could not be found or loaded. One line naming the library.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct LoadError {
+    /// The library path (or the name asked for).
+    pub path: String,
+    /// The cause.
+    pub message: String,
+}
+
+/// A loaded plugin library.
+#[derive(Clone)]
+pub struct Plugin {
+    /// Where it was loaded from.
+    pub path: PathBuf,
+    /// Its root module.
+    pub module: StageModule_Ref,
+    /// Its manifest.
+    pub manifest: Manifest,
+}
+
+fn library_error(path: &Path, e: &LibraryError) -> String {
+    match e {
+        LibraryError::OpenError { err, .. } => {
+            if !path.exists() {
+                "no such file".to_string()
+            } else {
+                format!("not a loadable library ({err})")
+            }
+        }
+        LibraryError::GetSymbolError { .. } => {
+            "not a tessera plugin (the library exports no abi_stable root module)".to_string()
+        }
+        LibraryError::IncompatibleVersionNumber {
+            expected_version,
+            actual_version,
+            ..
+        } => format!(
+            "built against tessera-sdk {actual_version}, this host needs a plugin built against \
+             tessera-sdk {expected_version} (semver-compatible)"
+        ),
+        LibraryError::AbiInstability(_) | LibraryError::InvalidAbiHeader(_) => {
+            "its ABI layout differs from this host's tessera-sdk; rebuild the plugin against \
+             the same tessera-sdk"
+                .to_string()
+        }
+        LibraryError::RootModule { err, .. } => {
+            format!(
+                "root module failed to initialise: {}",
+                first_line(&err.to_string())
+            )
+        }
+        other => first_line(&other.to_string()),
+    }
+}
+
+fn first_line(s: &str) -> String {
+    s.lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("unknown error")
+        .to_string()
+}
+
+/// Loads the plugin library at `path` and checks its ABI version and manifest.
+pub fn load(path: &Path) -> Result<Plugin, LoadError> {
+    let fail = |message: String| LoadError {
+        path: path.display().to_string(),
+        message,
+    };
+    if !path.exists() {
+        return Err(fail("no such file".into()));
+    }
+    if path.is_dir() {
+        return Err(fail("is a directory, not a plugin library".into()));
+    }
+    let header = lib_header_from_path(path).map_err(|e| fail(library_error(path, &e)))?;
+    let module = header
+        .init_root_module::<StageModule_Ref>()
+        .map_err(|e| fail(library_error(path, &e)))?;
+    let abi = module.abi_version();
+    if abi != ABI_VERSION {
+        return Err(fail(format!(
+            "plugin ABI version {abi}, this host speaks ABI version {ABI_VERSION}"
+        )));
+    }
+    let manifest = (module.manifest())();
+    if manifest.abi_version == 0 && manifest.name.is_empty() {
+        return Err(fail(format!("{}", manifest.doc)));
+    }
+    if manifest.abi_version != ABI_VERSION {
+        return Err(fail(format!(
+            "manifest ABI version {}, this host speaks ABI version {ABI_VERSION}",
+            manifest.abi_version
+        )));
+    }
+    Ok(Plugin {
+        path: path.to_path_buf(),
+        module,
+        manifest,
+    })
+}
+
+/// Directories searched for plugins, in priority order: `--plugin-dir`s, `TESSERA_PLUGIN_PATH`
+/// entries, the executable's directory and its `deps/` (where cargo puts the cdylibs of
+/// dependencies).
+pub fn search_dirs(plugin_dirs: &[PathBuf]) -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = plugin_dirs.to_vec();
+    if let Some(paths) = std::env::var_os("TESSERA_PLUGIN_PATH") {
+        dirs.extend(std::env::split_paths(&paths).filter(|p| !p.as_os_str().is_empty()));
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(dir) = exe.parent() {
+            dirs.push(dir.to_path_buf());
+            dirs.push(dir.join("deps"));
+        }
+    }
+    dirs
+}
+
+/// Candidate library files in `dir`. Hashed file names (cargo's `lib<name>-<hash>.so` of
+/// proc-macros and test harnesses) are skipped: plugin cdylibs are never hashed.
+pub fn libraries_in(dir: &Path) -> Vec<PathBuf> {
+    let (prefix, suffix) = (std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut libs: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(prefix) && n.ends_with(suffix) && !n.contains('-'))
+        })
+        .collect();
+    libs.sort();
+    libs
+}
+
+/// The plugin registry: every plugin found in the search directories.
+pub struct Registry {
+    dirs: Vec<PathBuf>,
+}
+
+impl Registry {
+    /// A registry over [`search_dirs`].
+    pub fn new(plugin_dirs: &[PathBuf]) -> Self {
+        Registry {
+            dirs: search_dirs(plugin_dirs),
+        }
+    }
+
+    /// Every discovered plugin (first occurrence of each name wins) and the libraries that
+    /// failed to load (path, error).
+    pub fn discover(&self) -> (Vec<Plugin>, Vec<LoadError>) {
+        let mut found: Vec<Plugin> = Vec::new();
+        let mut failed = Vec::new();
+        for dir in &self.dirs {
+            for lib in libraries_in(dir) {
+                match load(&lib) {
+                    Ok(p) if !found.iter().any(|f| f.manifest.name == p.manifest.name) => {
+                        found.push(p)
+                    }
+                    Ok(_) => {}
+                    Err(e) => failed.push(e),
+                }
+            }
+        }
+        (found, failed)
+    }
+
+    /// Resolves a `--raygen/--trace/--shade` argument: a path (contains a path separator or
+    /// exists as a file) or a plugin name looked up in the search directories.
+    pub fn resolve(&self, spec: &str, slot: StageKind) -> Result<Plugin, LoadError> {
+        let as_path = Path::new(spec);
+        if spec.contains(std::path::MAIN_SEPARATOR) || spec.contains('/') || as_path.is_file() {
+            return load(as_path);
+        }
+        // Fast path: the file named after the plugin (stock-shade -> libstock_shade.so).
+        let file = format!(
+            "{}{}{}",
+            std::env::consts::DLL_PREFIX,
+            spec.replace('-', "_"),
+            std::env::consts::DLL_SUFFIX
+        );
+        for dir in &self.dirs {
+            let candidate = dir.join(&file);
+            if candidate.is_file() {
+                if let Ok(p) = load(&candidate) {
+                    if p.manifest.name.as_str() == spec {
+                        return Ok(p);
+                    }
+                }
+            }
+        }
+        let (found, _) = self.discover();
+        if let Some(p) = found.into_iter().find(|p| p.manifest.name.as_str() == spec) {
+            return Ok(p);
+        }
+        let (found, _) = self.discover();
+        let names: Vec<String> = found
+            .iter()
+            .filter(|p| p.manifest.stage == slot)
+            .map(|p| p.manifest.name.to_string())
+            .collect();
+        Err(LoadError {
+            path: spec.to_string(),
+            message: format!(
+                "no {} plugin of that name found (available: {}; searched {})",
+                slot.cli_name(),
+                if names.is_empty() {
+                    "none".to_string()
+                } else {
+                    names.join(", ")
+                },
+                self.dirs
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        })
+    }
+}
+
+/// The library name of `StageModule_Ref`, for messages.
+pub fn root_module_name() -> &'static str {
+    <StageModule_Ref as RootModule>::NAME
+}

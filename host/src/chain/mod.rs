@@ -1,0 +1,463 @@
+//! Provides the execution chain: loading the three stages, checking that they fit together
+//! before the first frame, and running frames over the tile thread pool.
+//!
+//! One frame: `begin_frame` of each stage on one thread; then, in parallel over tiles,
+//! RayGeneration -> Trace -> Shade -> merge into the framebuffer; a barrier; `end_frame`.
+
+pub mod loader;
+pub mod services;
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use abi_stable::std_types::RSlice;
+use parking_lot::Mutex;
+use rayon::prelude::*;
+use tessera_sdk::abi::{
+    Capabilities, FrameContext, FrameInfo, ParamValue, StageBox, StageKind, Tile, Value,
+    PACKS_PER_TILE, TILE_SIZE,
+};
+
+use crate::engine::Engine;
+use crate::film::Framebuffer;
+pub use loader::{LoadError, Plugin, Registry};
+use services::{HostServices, SharedBuffers};
+
+/// Why a chain could not be built. One line naming the plugin, stage or key.
+#[derive(Debug, thiserror::Error)]
+pub enum ChainError {
+    /// A library could not be found or loaded.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// The stages do not fit together, or a parameter is wrong.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A loaded stage in its slot.
+pub struct StageSlot {
+    /// The library.
+    pub plugin: Plugin,
+    /// The stage object.
+    pub stage: StageBox,
+    /// The parameter values it was created with (schema order).
+    pub params: Vec<ParamValue>,
+}
+
+impl StageSlot {
+    /// The plugin's name.
+    pub fn name(&self) -> &str {
+        self.plugin.manifest.name.as_str()
+    }
+}
+
+/// The three stages of a render.
+pub struct Chain {
+    /// RayGeneration.
+    pub raygen: StageSlot,
+    /// Trace.
+    pub trace: StageSlot,
+    /// Shade.
+    pub shade: StageSlot,
+}
+
+/// Names or paths of the three stages.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChainSpec {
+    /// RayGeneration plugin name or path.
+    pub raygen: String,
+    /// Trace plugin name or path.
+    pub trace: String,
+    /// Shade plugin name or path.
+    pub shade: String,
+}
+
+impl ChainSpec {
+    /// A named preset: `stock` or `adaptive`.
+    pub fn preset(name: &str) -> Option<ChainSpec> {
+        match name {
+            "stock" | "adaptive" => Some(ChainSpec {
+                raygen: format!("{name}-raygen"),
+                trace: format!("{name}-trace"),
+                shade: format!("{name}-shade"),
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Parses `text` as a value of the type of `default`.
+fn parse_value(key: &str, text: &str, default: &Value) -> Result<Value, ChainError> {
+    let bad = |what: &str| ChainError::Invalid(format!("--set {key}={text}: expected {what}"));
+    Ok(match default {
+        Value::Float(_) => Value::Float(
+            text.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| bad("a finite number"))?,
+        ),
+        Value::Int(_) => Value::Int(text.parse().map_err(|_| bad("an integer"))?),
+        Value::Bool(_) => Value::Bool(match text {
+            "true" | "1" | "yes" | "on" => true,
+            "false" | "0" | "no" | "off" => false,
+            _ => return Err(bad("true or false")),
+        }),
+        Value::Text(_) => Value::Text(text.into()),
+    })
+}
+
+/// Every `--set` key the plugins accept, for error messages.
+fn accepted_keys(plugins: &[(&Plugin, StageKind)], extra: &[&str]) -> String {
+    let mut keys: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+    for (p, slot) in plugins {
+        for spec in p.manifest.params.iter() {
+            keys.push(format!("{}.{}", slot.cli_name(), spec.name));
+        }
+    }
+    keys.join(", ")
+}
+
+/// Loads and checks a chain, splitting `sets` (key, value) among the stages. Keys are
+/// `stage.param` (`raygen.jitter`), `plugin-name.param`, or a bare `param` that exactly one stage
+/// declares. `host_keys` are accepted keys the caller handles itself (listed in errors only).
+pub fn build_chain(
+    registry: &Registry,
+    spec: &ChainSpec,
+    sets: &[(String, String)],
+    host_keys: &[&str],
+) -> Result<Chain, ChainError> {
+    let slots = [
+        (StageKind::RayGeneration, &spec.raygen),
+        (StageKind::Trace, &spec.trace),
+        (StageKind::Shade, &spec.shade),
+    ];
+    let mut plugins = Vec::new();
+    for (slot, name) in slots {
+        let plugin = registry.resolve(name, slot)?;
+        let stage = plugin.manifest.stage;
+        if stage != slot {
+            return Err(ChainError::Invalid(format!(
+                "{}: plugin `{}` is a {:?} stage and cannot fill the {} slot",
+                plugin.path.display(),
+                plugin.manifest.name,
+                stage,
+                slot.cli_name()
+            )));
+        }
+        plugins.push((plugin, slot));
+    }
+    check_capabilities(&plugins)?;
+
+    // Split the --set values among the stages.
+    let refs: Vec<(&Plugin, StageKind)> = plugins.iter().map(|(p, s)| (p, *s)).collect();
+    let mut values: Vec<Vec<ParamValue>> = plugins
+        .iter()
+        .map(|(p, _)| {
+            p.manifest
+                .params
+                .iter()
+                .map(|s| ParamValue {
+                    name: s.name.clone(),
+                    value: s.default.clone(),
+                })
+                .collect()
+        })
+        .collect();
+    for (key, text) in sets {
+        let (prefix, param) = match key.split_once('.') {
+            Some((a, b)) => (Some(a), b),
+            None => (None, key.as_str()),
+        };
+        let targets: Vec<usize> = plugins
+            .iter()
+            .enumerate()
+            .filter(|(_, (p, slot))| {
+                prefix.is_none_or(|pre| pre == slot.cli_name() || pre == p.manifest.name.as_str())
+                    && p.manifest.params.iter().any(|s| s.name.as_str() == param)
+            })
+            .map(|(i, _)| i)
+            .collect();
+        match targets.as_slice() {
+            [i] => {
+                let v = values[*i]
+                    .iter_mut()
+                    .find(|v| v.name.as_str() == param)
+                    .expect("target declares the parameter");
+                v.value = parse_value(key, text, &v.value)?;
+            }
+            [] => {
+                return Err(ChainError::Invalid(format!(
+                    "--set {key}: unknown key (accepted: {})",
+                    accepted_keys(&refs, host_keys)
+                )))
+            }
+            _ => {
+                return Err(ChainError::Invalid(format!(
+                    "--set {key}: ambiguous, several stages declare `{param}`; prefix it with \
+                     raygen., trace. or shade."
+                )))
+            }
+        }
+    }
+
+    let mut built = Vec::new();
+    for ((plugin, slot), params) in plugins.into_iter().zip(values) {
+        let stage = (plugin.module.create())(RSlice::from_slice(&params))
+            .into_result()
+            .map_err(|e| {
+                ChainError::Invalid(format!(
+                    "{} ({}): could not be created: {e}",
+                    plugin.manifest.name,
+                    slot.cli_name()
+                ))
+            })?;
+        built.push(StageSlot {
+            plugin,
+            stage,
+            params,
+        });
+    }
+    let mut it = built.into_iter();
+    let (Some(raygen), Some(trace), Some(shade)) = (it.next(), it.next(), it.next()) else {
+        unreachable!("three slots were built");
+    };
+    Ok(Chain {
+        raygen,
+        trace,
+        shade,
+    })
+}
+
+fn check_capabilities(plugins: &[(Plugin, StageKind)]) -> Result<(), ChainError> {
+    let caps = |i: usize| plugins[i].0.manifest.capabilities;
+    if caps(0).contains(Capabilities::EMITS_NULL_RAYS) {
+        for i in [1, 2] {
+            if !caps(i).contains(Capabilities::HANDLES_NULL_RAYS) {
+                return Err(ChainError::Invalid(format!(
+                    "chain: raygen `{}` emits NULL rays, but {} `{}` cannot handle NULL rays \
+                     (it does not declare HANDLES_NULL_RAYS)",
+                    plugins[0].0.manifest.name,
+                    plugins[i].1.cli_name(),
+                    plugins[i].0.manifest.name
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// How long a render runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderLimits {
+    /// Stop after this many frames.
+    pub frames: u32,
+    /// Stop once a frame has no active pixel.
+    pub until_converged: bool,
+    /// Stop once this much wall time has passed (checked between frames).
+    pub time_limit: Option<f64>,
+}
+
+/// What a render did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RenderOutcome {
+    /// Frames completed.
+    pub frames: u32,
+    /// Wall time of the frames, seconds.
+    pub seconds: f64,
+    /// Primary rays traced (live lanes made by the RayGeneration).
+    pub rays_primary: u64,
+    /// Primary plus secondary rays.
+    pub rays_total: u64,
+    /// Whether a frame had no active pixel.
+    pub converged: bool,
+    /// Active pixels (live primary rays) per frame.
+    pub active_pixels: Vec<u64>,
+    /// Non-finite samples refused by the merge.
+    pub nan_samples: u64,
+    /// Bytes of shared buffers the stages allocated.
+    pub shared_buffer_bytes: u64,
+    /// The error that stopped the render, if any (the image so far is still valid).
+    pub error: Option<String>,
+}
+
+/// A failure inside a frame.
+struct TileFailure {
+    message: String,
+}
+
+/// Runs frames of `chain` over `engine` into `fb` on a pool of `threads` threads.
+/// `on_frame(frames_done, elapsed_seconds)` is called after every frame.
+pub fn render(
+    engine: &Engine,
+    chain: &mut Chain,
+    fb: &mut Framebuffer,
+    threads: usize,
+    limits: RenderLimits,
+    mut on_frame: impl FnMut(u32, f64),
+) -> Result<RenderOutcome, ChainError> {
+    let (width, height) = (fb.width(), fb.height());
+    let camera = engine
+        .scene
+        .camera
+        .info(width, height)
+        .map_err(|e| ChainError::Invalid(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))?;
+    let buffers = SharedBuffers::default();
+    let services = HostServices::new(engine, &buffers);
+    let tiles_x = width.div_ceil(TILE_SIZE);
+    let tiles_y = height.div_ceil(TILE_SIZE);
+    let tile_count = tiles_x * tiles_y;
+    let secondary_before = engine.secondary_rays();
+    let mut outcome = RenderOutcome::default();
+    let start = Instant::now();
+
+    for frame in 0..limits.frames {
+        if limits
+            .time_limit
+            .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
+        {
+            break;
+        }
+        let shared = fb.shared();
+        let ctx = FrameContext {
+            info: FrameInfo {
+                frame,
+                epoch: 0,
+                seed: engine.settings.seed,
+                width,
+                height,
+                tiles_x,
+                tiles_y,
+                light_count: engine.light_count(),
+                light: engine.light_for_frame(frame),
+                camera,
+            },
+            framebuffer: shared.view(),
+            engine: services.handle(),
+        };
+        for (slot, kind) in [
+            (&mut chain.raygen, StageKind::RayGeneration),
+            (&mut chain.trace, StageKind::Trace),
+            (&mut chain.shade, StageKind::Shade),
+        ] {
+            if let Err(e) = slot.stage.begin_frame(&ctx).into_result() {
+                outcome.error = Some(format!(
+                    "{} ({}) begin_frame of frame {frame}: {e}",
+                    slot.name(),
+                    kind.cli_name()
+                ));
+                break;
+            }
+        }
+        if outcome.error.is_some() {
+            break;
+        }
+
+        services
+            .in_tiles
+            .store(true, std::sync::atomic::Ordering::Release);
+        let primary = AtomicU64::new(0);
+        let nan = AtomicU64::new(0);
+        let failure: Mutex<Option<TileFailure>> = Mutex::new(None);
+        let chain_ref = &*chain;
+        let run_tile = |tile: &mut Box<Tile>, index: u32| -> Result<(), ()> {
+            let tx = index % tiles_x;
+            let ty = index / tiles_x;
+            tile.index = index;
+            tile.x0 = tx * TILE_SIZE;
+            tile.y0 = ty * TILE_SIZE;
+            tile.width = (width - tile.x0).min(TILE_SIZE);
+            tile.height = (height - tile.y0).min(TILE_SIZE);
+            for p in 0..PACKS_PER_TILE {
+                tile.rays[p] = tessera_sdk::abi::RayPack::NULL;
+                tile.hits[p].valid = 0;
+                tile.samples[p].has_sample = 0;
+            }
+            for (slot, kind) in [
+                (&chain_ref.raygen, StageKind::RayGeneration),
+                (&chain_ref.trace, StageKind::Trace),
+                (&chain_ref.shade, StageKind::Shade),
+            ] {
+                let result = slot.stage.process_tile(&ctx, tile).into_result();
+                if let Err(e) = result {
+                    let mut f = failure.lock();
+                    if f.is_none() {
+                        *f = Some(TileFailure {
+                            message: format!(
+                                "{} ({}) failed on tile {index} (pixels {},{}) in frame {frame}: {e}",
+                                slot.name(),
+                                kind.cli_name(),
+                                tile.x0,
+                                tile.y0
+                            ),
+                        });
+                    }
+                    return Err(());
+                }
+                if kind == StageKind::RayGeneration {
+                    let live: u32 = (0..PACKS_PER_TILE)
+                        .map(|p| (tile.rays[p].live_mask() & tile.inside_mask(p)).count_ones())
+                        .sum();
+                    primary.fetch_add(u64::from(live), Ordering::Relaxed);
+                }
+            }
+            // SAFETY: each tile index is processed by exactly one thread in this frame.
+            let counts = unsafe { shared.merge_tile(tile) };
+            nan.fetch_add(counts.non_finite, Ordering::Relaxed);
+            Ok(())
+        };
+        let _ = pool.install(|| {
+            (0..tile_count)
+                .into_par_iter()
+                .try_for_each_init(Tile::empty, |tile, index| run_tile(tile, index))
+        });
+        services
+            .in_tiles
+            .store(false, std::sync::atomic::Ordering::Release);
+
+        let frame_primary = primary.load(Ordering::Relaxed);
+        outcome.rays_primary += frame_primary;
+        outcome.nan_samples += nan.load(Ordering::Relaxed);
+        if let Some(f) = failure.into_inner() {
+            outcome.error = Some(f.message);
+            break;
+        }
+        if let Some(fault) = services.fault.lock().take() {
+            outcome.error = Some(format!("frame {frame}: {fault}"));
+            break;
+        }
+        for (slot, kind) in [
+            (&mut chain.raygen, StageKind::RayGeneration),
+            (&mut chain.trace, StageKind::Trace),
+            (&mut chain.shade, StageKind::Shade),
+        ] {
+            if let Err(e) = slot.stage.end_frame(&ctx).into_result() {
+                outcome.error = Some(format!(
+                    "{} ({}) end_frame of frame {frame}: {e}",
+                    slot.name(),
+                    kind.cli_name()
+                ));
+                break;
+            }
+        }
+        outcome.frames = frame + 1;
+        outcome.active_pixels.push(frame_primary);
+        on_frame(outcome.frames, start.elapsed().as_secs_f64());
+        if outcome.error.is_some() {
+            break;
+        }
+        if frame_primary == 0 {
+            outcome.converged = true;
+            if limits.until_converged {
+                break;
+            }
+        }
+    }
+    outcome.seconds = start.elapsed().as_secs_f64();
+    outcome.rays_total = outcome.rays_primary + (engine.secondary_rays() - secondary_before);
+    outcome.shared_buffer_bytes = buffers.total_bytes();
+    Ok(outcome)
+}

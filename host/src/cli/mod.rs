@@ -1,0 +1,182 @@
+//! Provides the `tessera` command line (DESIGN.md section 8): `render`, `plugins`, `bench`.
+//!
+//! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input. Every error is one line naming
+//! the file or key and the cause.
+
+pub mod bench;
+pub mod plugins;
+pub mod render;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// Largest image the host accepts (64 Mpx), checked before anything is allocated.
+pub const MAX_PIXELS: u64 = 1 << 26;
+/// Largest side of an image.
+pub const MAX_SIDE: u32 = 1 << 15;
+
+/// A CLI failure: exit code and a one-line message.
+#[derive(Debug)]
+pub struct CliError {
+    /// 1 runtime failure, 2 bad usage or input.
+    pub code: i32,
+    /// One line.
+    pub message: String,
+}
+
+impl CliError {
+    /// Bad usage or bad input (exit 2).
+    pub fn input(message: impl std::fmt::Display) -> Self {
+        CliError {
+            code: 2,
+            message: message.to_string(),
+        }
+    }
+    /// Runtime failure (exit 1).
+    pub fn runtime(message: impl std::fmt::Display) -> Self {
+        CliError {
+            code: 1,
+            message: message.to_string(),
+        }
+    }
+}
+
+/// tessera: a progressive CPU path tracer whose RayGeneration, Trace and Shade stages are
+/// plugins loaded at run time.
+#[derive(Parser, Debug)]
+#[command(name = "tessera", version, about, long_about = None)]
+pub struct Cli {
+    /// The command.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Render a scene progressively through a chain of stage plugins.
+    Render(Box<render::RenderArgs>),
+    /// List the discovered stage plugins with their parameters.
+    Plugins(plugins::PluginsArgs),
+    /// Measure primary-ray and full-path throughput, through the plugin chain and direct.
+    Bench(bench::BenchArgs),
+}
+
+/// Options shared by commands that load plugins.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PluginDirs {
+    /// Extra directory to search for plugin libraries (repeatable; searched before
+    /// TESSERA_PLUGIN_PATH and the executable's directory).
+    #[arg(long = "plugin-dir", value_name = "DIR")]
+    pub plugin_dir: Vec<PathBuf>,
+}
+
+/// Parses `WxH`.
+pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
+    let parse = |v: &str| -> Result<u32, String> {
+        let n: u64 = v
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}` is not WIDTHxHEIGHT"))?;
+        if n == 0 {
+            return Err(format!("`{s}`: width and height must be at least 1"));
+        }
+        if n > u64::from(MAX_SIDE) {
+            return Err(format!(
+                "`{s}`: a side larger than {MAX_SIDE} pixels is refused"
+            ));
+        }
+        Ok(n as u32)
+    };
+    let (w, h) = (parse(w)?, parse(h)?);
+    if u64::from(w) * u64::from(h) > MAX_PIXELS {
+        return Err(format!(
+            "`{s}`: more than {MAX_PIXELS} pixels is refused (memory)"
+        ));
+    }
+    Ok((w, h))
+}
+
+/// Parses `KEY=VALUE`.
+pub fn parse_set(s: &str) -> Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}` is not KEY=VALUE"))?;
+    if k.trim().is_empty() {
+        return Err(format!("`{s}`: empty key"));
+    }
+    Ok((k.trim().to_string(), v.trim().to_string()))
+}
+
+/// Runs the CLI on `args` (including the program name); returns the exit code.
+pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            return match e.kind() {
+                ErrorKind::DisplayHelp
+                | ErrorKind::DisplayVersion
+                | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+                    let _ = e.print();
+                    if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                        2
+                    } else {
+                        0
+                    }
+                }
+                _ => {
+                    let text = e.to_string();
+                    let line = text
+                        .lines()
+                        .find(|l| !l.trim().is_empty())
+                        .unwrap_or("invalid arguments");
+                    eprintln!("{}", line.trim());
+                    2
+                }
+            };
+        }
+    };
+    let result = match cli.command {
+        Command::Render(a) => render::run(*a),
+        Command::Plugins(a) => plugins::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {}", e.message);
+            e.code
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resolution_parsing_refuses_zero_and_absurd_sizes() {
+        assert_eq!(parse_resolution("640x480"), Ok((640, 480)));
+        assert!(parse_resolution("0x480").is_err());
+        assert!(parse_resolution("-1x480").is_err());
+        assert!(parse_resolution("1000000x1000000")
+            .unwrap_err()
+            .contains("refused"));
+        assert!(parse_resolution("20000x20000")
+            .unwrap_err()
+            .contains("refused"));
+        assert!(parse_resolution("640").is_err());
+    }
+
+    #[test]
+    fn set_parsing() {
+        assert_eq!(parse_set("a.b=1"), Ok(("a.b".into(), "1".into())));
+        assert!(parse_set("novalue").is_err());
+        assert!(parse_set("=3").is_err());
+    }
+}

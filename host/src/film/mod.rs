@@ -1,0 +1,189 @@
+//! Provides the host-owned framebuffer (DESIGN.md section 3) and the image outputs.
+//!
+//! Each pixel holds the running mean colour (RGBA f32) and its sample count S(P), the thesis's
+//! *Zählbild*. Merging a sample s does `S += 1; c += (s - c) / S`; a lane without a sample leaves
+//! its pixel untouched, bit for bit, and a non-finite sample is counted, never merged.
+
+pub mod output;
+
+use tessera_sdk::abi::{FramebufferView, Tile, LANES, PACKS_PER_TILE};
+use tessera_sdk::prelude::lane_pixel;
+
+/// Running means and sample counts of every pixel.
+pub struct Framebuffer {
+    width: u32,
+    height: u32,
+    color: Vec<[f32; 4]>,
+    samples: Vec<u32>,
+}
+
+/// Counts of one tile merge.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct MergeCounts {
+    /// Samples merged.
+    pub merged: u64,
+    /// Non-finite samples refused.
+    pub non_finite: u64,
+}
+
+impl Framebuffer {
+    /// A black framebuffer with no samples. The caller checks the size (see
+    /// `cli::MAX_PIXELS`) before allocating.
+    pub fn new(width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        Framebuffer {
+            width,
+            height,
+            color: vec![[0.0, 0.0, 0.0, 1.0]; n],
+            samples: vec![0; n],
+        }
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Running mean colours, row-major.
+    pub fn colors(&self) -> &[[f32; 4]] {
+        &self.color
+    }
+
+    /// Sample counts S(P), row-major.
+    pub fn sample_counts(&self) -> &[u32] {
+        &self.samples
+    }
+
+    /// Merges one sample into pixel `index` (see the module docs).
+    #[inline(always)]
+    fn merge_one(color: &mut [f32; 4], count: &mut u32, s: [f32; 3]) {
+        *count += 1;
+        let inv = 1.0 / *count as f32;
+        for c in 0..3 {
+            color[c] += (s[c] - color[c]) * inv;
+        }
+    }
+
+    /// A handle that lets worker threads merge distinct tiles concurrently.
+    pub fn shared(&mut self) -> SharedFramebuffer<'_> {
+        SharedFramebuffer {
+            color: self.color.as_mut_ptr(),
+            samples: self.samples.as_mut_ptr(),
+            width: self.width,
+            height: self.height,
+            _marker: std::marker::PhantomData,
+        }
+    }
+
+    /// Sets every pixel back to black with no samples.
+    pub fn clear(&mut self) {
+        self.color.fill([0.0, 0.0, 0.0, 1.0]);
+        self.samples.fill(0);
+    }
+}
+
+/// Concurrent access to a [`Framebuffer`] for the duration of a frame.
+///
+/// Soundness rests on the frame schedule: each tile is processed by exactly one thread per frame,
+/// and a tile's merge writes only that tile's pixels.
+pub struct SharedFramebuffer<'a> {
+    color: *mut [f32; 4],
+    samples: *mut u32,
+    width: u32,
+    height: u32,
+    _marker: std::marker::PhantomData<&'a mut Framebuffer>,
+}
+
+// SAFETY: see the type docs: concurrent users touch disjoint pixels.
+unsafe impl Send for SharedFramebuffer<'_> {}
+unsafe impl Sync for SharedFramebuffer<'_> {}
+
+impl SharedFramebuffer<'_> {
+    /// The read-only view passed to stages.
+    pub fn view(&self) -> FramebufferView {
+        FramebufferView {
+            color: self.color,
+            samples: self.samples,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// Merges the samples of `tile` into its pixels.
+    ///
+    /// # Safety
+    /// No other thread may access this tile's pixels during the call.
+    pub unsafe fn merge_tile(&self, tile: &Tile) -> MergeCounts {
+        let mut counts = MergeCounts::default();
+        for pack in 0..PACKS_PER_TILE {
+            let s = &tile.samples[pack];
+            let live = s.has_sample & tile.inside_mask(pack);
+            if live == 0 {
+                continue;
+            }
+            for lane in 0..LANES {
+                if live & (1 << lane) == 0 {
+                    continue;
+                }
+                let rgb = [s.color[0][lane], s.color[1][lane], s.color[2][lane]];
+                if !rgb.iter().all(|c| c.is_finite()) {
+                    counts.non_finite += 1;
+                    continue;
+                }
+                let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
+                let i = (y * self.width + x) as usize;
+                // SAFETY: (x, y) is inside the image (inside_mask) and owned by this tile.
+                unsafe {
+                    Framebuffer::merge_one(&mut *self.color.add(i), &mut *self.samples.add(i), rgb);
+                }
+                counts.merged += 1;
+            }
+        }
+        counts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_sample_mean_is_exact_after_many_merges() {
+        let (mut c, mut n) = ([0.0f32, 0.0, 0.0, 1.0], 0u32);
+        let s = [0.123_456_79f32, 7.5, 1e-3];
+        for _ in 0..100_000 {
+            Framebuffer::merge_one(&mut c, &mut n, s);
+        }
+        assert_eq!(n, 100_000);
+        assert_eq!([c[0], c[1], c[2]], s);
+    }
+
+    #[test]
+    fn tile_merge_skips_lanes_without_samples_and_non_finite_samples() {
+        let mut fb = Framebuffer::new(40, 40);
+        let mut tile = Tile::empty();
+        tile.width = 32;
+        tile.height = 32;
+        tile.samples[0].set(0, glam::Vec3::ONE);
+        tile.samples[0].set(1, glam::Vec3::new(f32::NAN, 0.0, 0.0));
+        let shared = fb.shared();
+        // SAFETY: single thread.
+        let counts = unsafe { shared.merge_tile(&tile) };
+        assert_eq!(
+            counts,
+            MergeCounts {
+                merged: 1,
+                non_finite: 1
+            }
+        );
+        assert_eq!(fb.sample_counts()[0], 1);
+        assert_eq!(fb.sample_counts()[1], 0);
+        assert_eq!(fb.colors()[1], [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(fb.colors()[0][..3], [1.0, 1.0, 1.0]);
+    }
+}

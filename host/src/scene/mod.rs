@@ -1,0 +1,283 @@
+//! Provides the scene: triangles with materials, lights, background and camera, built from the
+//! built-in `default` scene or from mesh files.
+
+pub mod builtin;
+pub mod camera;
+pub mod mesh;
+pub mod obj;
+pub mod off;
+pub mod ply;
+
+use std::path::Path;
+
+use glam::Vec3;
+
+pub use camera::CameraDesc;
+pub use mesh::{MeshData, MeshError};
+
+/// Why a scene could not be built. Every message is one line naming the file or key.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// A mesh file could not be read.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// Anything else wrong with the input (file or key named in the message).
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// How a surface scatters light.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MaterialKind {
+    /// Ideal diffuse reflector with this reflectance (linear RGB, each in [0, 1]).
+    Lambert {
+        /// Diffuse reflectance.
+        albedo: Vec3,
+    },
+}
+
+/// A material: how the surface scatters plus what it emits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Material {
+    /// Name (from the MTL or the scene).
+    pub name: String,
+    /// Scattering.
+    pub kind: MaterialKind,
+    /// Emitted radiance (linear RGB); zero for non-emitters.
+    pub emission: Vec3,
+}
+
+impl Material {
+    /// A grey Lambert material of reflectance 0.8, used where a mesh names none.
+    pub fn default_grey() -> Self {
+        Material::lambert("default", Vec3::splat(0.8))
+    }
+
+    /// A Lambert material.
+    pub fn lambert(name: &str, albedo: Vec3) -> Self {
+        Material {
+            name: name.to_string(),
+            kind: MaterialKind::Lambert {
+                albedo: albedo.clamp(Vec3::ZERO, Vec3::ONE),
+            },
+            emission: Vec3::ZERO,
+        }
+    }
+
+    /// The diffuse reflectance (for `SurfaceInfo::albedo`).
+    pub fn albedo(&self) -> Vec3 {
+        match &self.kind {
+            MaterialKind::Lambert { albedo } => *albedo,
+        }
+    }
+}
+
+/// A light source for next-event estimation. One light per frame (thesis 6.2).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Light {
+    /// Isotropic point light: radiant intensity (W/sr per channel) at a position.
+    Point {
+        /// World position.
+        position: Vec3,
+        /// Radiant intensity.
+        intensity: Vec3,
+    },
+}
+
+/// A scene ready for the engine.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Name for logs and stats.
+    pub name: String,
+    /// Triangle vertices in world space.
+    pub triangles: Vec<[Vec3; 3]>,
+    /// Per-triangle vertex normals (unit length), or empty when the meshes have none.
+    pub normals: Vec<[Vec3; 3]>,
+    /// Material index per triangle.
+    pub tri_material: Vec<u32>,
+    /// Materials.
+    pub materials: Vec<Material>,
+    /// Lights; when empty the headlight lights the scene.
+    pub lights: Vec<Light>,
+    /// Radiance seen by rays that escape.
+    pub background: Vec3,
+    /// Camera.
+    pub camera: CameraDesc,
+    /// Default image size.
+    pub resolution: (u32, u32),
+    /// Default frame count.
+    pub frames: u32,
+    /// Radiant intensity of the headlight (used when `lights` is empty).
+    pub headlight_intensity: Vec3,
+    /// Triangles dropped at load (zero area or non-finite), for the warning.
+    pub dropped_triangles: usize,
+}
+
+impl Scene {
+    /// Axis-aligned bounds of all triangles (min, max).
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        let mut lo = Vec3::splat(f32::INFINITY);
+        let mut hi = Vec3::splat(f32::NEG_INFINITY);
+        for t in &self.triangles {
+            for v in t {
+                lo = lo.min(*v);
+                hi = hi.max(*v);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// An empty scene with the given name, to be filled by a builder.
+    pub fn empty(name: &str) -> Self {
+        Scene {
+            name: name.to_string(),
+            triangles: Vec::new(),
+            normals: Vec::new(),
+            tri_material: Vec::new(),
+            materials: Vec::new(),
+            lights: Vec::new(),
+            background: Vec3::splat(0.5),
+            camera: CameraDesc::default(),
+            resolution: (320, 240),
+            frames: 32,
+            headlight_intensity: Vec3::ONE,
+            dropped_triangles: 0,
+        }
+    }
+
+    /// Appends a mesh with material `material`, dropping triangles that are degenerate (zero
+    /// area) or have non-finite vertices; vertex normals that are zero or non-finite fall back
+    /// to the face normal.
+    pub fn add_mesh(&mut self, mesh: &MeshData, material: u32) -> Result<(), SceneError> {
+        let n = mesh.positions.len() as u32;
+        let has_normals = mesh
+            .normals
+            .as_ref()
+            .is_some_and(|v| v.len() == mesh.positions.len());
+        if has_normals && self.normals.len() != self.triangles.len() {
+            // Earlier meshes had no normals: give them their face normals.
+            let missing: Vec<[Vec3; 3]> = self.triangles[self.normals.len()..]
+                .iter()
+                .map(|t| [face_normal(t); 3])
+                .collect();
+            self.normals.extend(missing);
+        }
+        for tri in &mesh.triangles {
+            if tri.iter().any(|&i| i >= n) {
+                return Err(SceneError::Invalid(format!(
+                    "triangle index {} out of range ({} vertices)",
+                    tri.iter().max().copied().unwrap_or(0),
+                    n
+                )));
+            }
+            let v = tri.map(|i| Vec3::from(mesh.positions[i as usize]));
+            let area2 = (v[1] - v[0]).cross(v[2] - v[0]).length();
+            if !v.iter().all(|p| p.is_finite())
+                || area2.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+                || !area2.is_finite()
+            {
+                self.dropped_triangles += 1;
+                continue;
+            }
+            let ng = face_normal(&v);
+            self.triangles.push(v);
+            self.tri_material.push(material);
+            if has_normals || !self.normals.is_empty() {
+                let ns = match (&mesh.normals, has_normals) {
+                    (Some(normals), true) => tri.map(|i| {
+                        let nv = Vec3::from(normals[i as usize]);
+                        match nv.try_normalize() {
+                            Some(nv) => nv,
+                            None => ng,
+                        }
+                    }),
+                    _ => [ng; 3],
+                };
+                self.normals.push(ns);
+            }
+        }
+        Ok(())
+    }
+
+    /// Adds a material and returns its index.
+    pub fn add_material(&mut self, m: Material) -> u32 {
+        self.materials.push(m);
+        (self.materials.len() - 1) as u32
+    }
+}
+
+/// Unit normal of a triangle (zero for a degenerate one).
+pub fn face_normal(v: &[Vec3; 3]) -> Vec3 {
+    (v[1] - v[0]).cross(v[2] - v[0]).normalize_or_zero()
+}
+
+/// Loads a scene from a built-in name or a mesh file (.obj, .ply, .ply.gz, .off); a mesh file
+/// is framed automatically and lit by the headlight.
+pub fn load(spec: &str) -> Result<Scene, SceneError> {
+    if let Some(scene) = builtin::by_name(spec) {
+        return Ok(scene);
+    }
+    let path = Path::new(spec);
+    let lower = spec.to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "obj" => obj::load_scene(path),
+        _ if lower.ends_with(".ply") || lower.ends_with(".ply.gz") => {
+            mesh_scene(path, ply::load_ply(path)?)
+        }
+        "off" => mesh_scene(path, off::load_off(path)?),
+        _ if !path.exists() => Err(SceneError::Invalid(format!(
+            "{spec}: no such file and no built-in scene of that name (built-ins: {})",
+            builtin::NAMES.join(", ")
+        ))),
+        _ => Err(SceneError::Invalid(format!(
+            "{spec}: unsupported scene format `.{ext}` (supported: .obj, .ply, .ply.gz, .off)"
+        ))),
+    }
+}
+
+/// A scene of one mesh in a grey Lambert material, framed automatically, headlight-lit.
+pub fn mesh_scene(path: &Path, mesh: MeshData) -> Result<Scene, SceneError> {
+    let name = path
+        .file_name()
+        .and_then(|s| s.to_str())
+        .map(|n| n.split('.').next().unwrap_or(n).to_string())
+        .unwrap_or_else(|| "mesh".into());
+    let mut scene = Scene::empty(&name);
+    let grey = scene.add_material(Material::default_grey());
+    scene
+        .add_mesh(&mesh, grey)
+        .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
+    if scene.triangles.is_empty() {
+        return Err(SceneError::Invalid(format!(
+            "{}: contains no usable triangles",
+            path.display()
+        )));
+    }
+    scene.background = Vec3::splat(0.6);
+    frame_automatically(&mut scene);
+    Ok(scene)
+}
+
+/// Frames the bounding box of the scene with the camera looking from the front-right-above,
+/// and lights it with a headlight whose irradiance at the box centre is 1.5.
+pub fn frame_automatically(scene: &mut Scene) {
+    let (lo, hi) = scene.bounds();
+    let center = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-6);
+    let fov = 40.0f32;
+    // A bounding sphere is conservative for elongated models: frame 80% of it.
+    let dist = radius / (fov.to_radians() * 0.5).sin() * 0.8;
+    let dir = Vec3::new(0.35, 0.3, 1.0).normalize();
+    scene.camera = CameraDesc {
+        position: center + dir * dist,
+        look_at: center,
+        up: Vec3::Y,
+        fov_deg: fov,
+    };
+    scene.headlight_intensity = Vec3::splat(dist * dist * 1.5);
+}

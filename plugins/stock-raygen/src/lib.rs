@@ -1,0 +1,77 @@
+//! Provides the stock RayGeneration stage: one jittered primary ray per pixel per frame, exactly
+//! as thesis 7.1/7.2 build them (camera axes, step vectors, view-plane top-left corner).
+//!
+//! | parameter | type | default | meaning |
+//! |---|---|---|---|
+//! | `jitter` | bool | `true` | Jitter each ray uniformly inside its pixel (anti-aliasing, thesis 7.2); `false` shoots through pixel centres. |
+//!
+//! ```text
+//! tessera render --raygen stock-raygen --set raygen.jitter=false
+//! ```
+//!
+//! Deviation from the thesis's printed formulas: they add `Rand() * 2 * v_X` (and
+//! `(1 + Rand()) * 2 * v_X`) to the pack position, which would scatter a pixel's ray over two
+//! pixels and into the neighbouring pack. The prose says a ray is jittered "inside the area of the
+//! pixel", so lane `l` uses `(dx + Rand()) * v_X` with `dx = l & 1` (and likewise for y).
+
+use tessera_sdk::prelude::*;
+use tessera_sdk::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
+
+/// The stock RayGeneration.
+pub struct StockRayGen {
+    jitter: bool,
+}
+
+impl TileStage for StockRayGen {
+    fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> Result<(), PluginError> {
+        let info = &ctx.info;
+        for pack in 0..PACKS_PER_TILE {
+            let inside = tile.inside_mask(pack);
+            let rays = &mut tile.rays[pack];
+            for lane in 0..LANES {
+                if inside & (1 << lane) == 0 {
+                    rays.set_null(lane);
+                    continue;
+                }
+                let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
+                let (jx, jy) = if self.jitter {
+                    let pixel = y * info.width + x;
+                    (
+                        sample_1d(info.seed, pixel, info.frame, DIM_JITTER_X),
+                        sample_1d(info.seed, pixel, info.frame, DIM_JITTER_Y),
+                    )
+                } else {
+                    (0.5, 0.5)
+                };
+                let (origin, direction) = info.camera.primary_ray(x as f32 + jx, y as f32 + jy);
+                rays.set(lane, origin, direction);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The manifest of this plugin.
+pub fn manifest() -> Manifest {
+    ManifestBuilder::new(
+        "stock-raygen",
+        env!("CARGO_PKG_VERSION"),
+        StageKind::RayGeneration,
+    )
+    .doc("One jittered primary ray per pixel and frame (thesis 7.1/7.2).")
+    .param(
+        "jitter",
+        Value::Bool(true),
+        "Jitter each ray uniformly inside its pixel; false shoots through pixel centres.",
+    )
+    .build()
+}
+
+/// Builds the stage from its parameters.
+pub fn create(params: &Params<'_>) -> Result<StockRayGen, PluginError> {
+    Ok(StockRayGen {
+        jitter: params.bool("jitter")?,
+    })
+}
+
+tessera_sdk::export_stage!(manifest: manifest, create: create);
