@@ -1,0 +1,132 @@
+//! Provides the helpers of tessera's end-to-end tests: the `tessera` binary and the plugin
+//! libraries, built with the same profile as the tests (`cargo test` alone never builds a cdylib
+//! for a test to load), plus small readers for the outputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+pub use tessera::film::output::{read_exr, ExrImage};
+
+/// Packages whose artifacts the tests load.
+const PACKAGES: &[&str] = &[
+    "tessera",
+    "stock-raygen",
+    "stock-trace",
+    "stock-shade",
+    "fixture-panic-shade",
+    "fixture-error-shade",
+    "fixture-old-abi-raygen",
+    "fixture-no-root",
+    "fixture-null-raygen",
+];
+
+/// `target/<profile>` of the running test binary.
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test binary lives in target/<profile>/deps")
+        .to_path_buf()
+}
+
+/// Builds the binary and every plugin once per test process (a no-op when up to date).
+fn ensure_built() -> &'static PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let dir = profile_dir();
+        let profile = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .expect("profile dir name")
+            .to_string();
+        let target_dir = dir.parent().expect("target dir").to_path_buf();
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.arg("build")
+            .arg("--quiet")
+            .arg("--target-dir")
+            .arg(&target_dir)
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        // `debug` is the dev profile's directory; other profiles use their own names.
+        match profile.as_str() {
+            "debug" => {}
+            "release" => {
+                cmd.arg("--release");
+            }
+            other => {
+                cmd.arg("--profile").arg(other);
+            }
+        }
+        for p in PACKAGES {
+            cmd.arg("-p").arg(p);
+        }
+        let status = cmd.status().expect("run cargo build");
+        assert!(status.success(), "cargo build of the plugins failed");
+        dir
+    })
+}
+
+/// The `tessera` binary, built.
+pub fn tessera_bin() -> PathBuf {
+    ensure_built().join(format!("tessera{}", std::env::consts::EXE_SUFFIX))
+}
+
+/// Path of the built plugin library of crate `crate_name` (e.g. `fixture-panic-shade`).
+pub fn plugin_lib(crate_name: &str) -> PathBuf {
+    ensure_built().join(format!(
+        "{}{}{}",
+        std::env::consts::DLL_PREFIX,
+        crate_name.replace('-', "_"),
+        std::env::consts::DLL_SUFFIX
+    ))
+}
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the repository")
+        .to_path_buf()
+}
+
+/// Runs `tessera` with `args` in `cwd`, without TESSERA_PLUGIN_PATH from the environment.
+pub fn run_in(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(tessera_bin())
+        .args(args)
+        .current_dir(cwd)
+        .env_remove("TESSERA_PLUGIN_PATH")
+        .output()
+        .expect("run tessera")
+}
+
+/// stderr as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts the failure contract: exit code `code`, exactly one non-empty stderr line that
+/// contains every `needle`, no panic message, no backtrace.
+pub fn assert_one_line_error(o: &Output, code: i32, needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(code), "exit code; stderr: {err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
+    assert!(
+        !err.contains("panicked at") || needles.iter().any(|n| n.contains("panicked")),
+        "panic message leaked: {err}"
+    );
+    assert!(
+        !err.contains("RUST_BACKTRACE"),
+        "backtrace hint leaked: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "`{n}` missing from: {err}");
+    }
+}
+
+/// Reads a stats JSON.
+pub fn read_stats(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("stats file")).expect("stats JSON")
+}

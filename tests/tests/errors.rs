@@ -1,0 +1,247 @@
+//! Loader, chain and input errors: each is one line naming the file or key and the cause, with
+//! exit code 2 (bad input) or 1 (runtime failure), and never a panic or an abort.
+
+use tessera_tests::*;
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn small() -> Vec<&'static str> {
+    vec![
+        "render",
+        "--resolution",
+        "64x64",
+        "--frames",
+        "2",
+        "--quiet",
+    ]
+}
+
+#[test]
+fn missing_plugin_file() {
+    let d = tmp();
+    let mut a = small();
+    a.extend(["--shade", "/nonexistent/libnothing.so"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &["/nonexistent/libnothing.so", "no such file"]);
+}
+
+#[test]
+fn file_that_is_not_a_library() {
+    let d = tmp();
+    let fake = d.path().join("libfake.so");
+    std::fs::write(&fake, "this is text, not ELF").unwrap();
+    let mut a = small();
+    a.extend(["--trace", fake.to_str().unwrap()]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &[fake.to_str().unwrap(), "not a loadable library"]);
+}
+
+#[test]
+fn library_without_root_module() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-no-root");
+    let mut a = small();
+    a.extend(["--raygen", lib.to_str().unwrap()]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &[lib.to_str().unwrap(), "not a tessera plugin"]);
+}
+
+#[test]
+fn plugin_of_the_wrong_stage() {
+    let d = tmp();
+    let mut a = small();
+    a.extend(["--shade", "stock-trace"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &["stock-trace", "Trace stage", "shade slot"]);
+}
+
+#[test]
+fn plugin_with_another_abi_version() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-old-abi-raygen");
+    let mut a = small();
+    a.extend(["--raygen", lib.to_str().unwrap()]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        2,
+        &[lib.to_str().unwrap(), "ABI version 999", "ABI version 1"],
+    );
+}
+
+#[test]
+fn unknown_plugin_name_lists_the_available_ones() {
+    let d = tmp();
+    let mut a = small();
+    a.extend(["--raygen", "no-such-raygen"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &["no-such-raygen", "stock-raygen"]);
+}
+
+#[test]
+fn null_ray_raygen_before_a_stock_trace_is_refused_before_the_first_frame() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-null-raygen");
+    let mut a = small();
+    a.extend(["--raygen", lib.to_str().unwrap(), "--out", "x.exr"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        2,
+        &[
+            "emits NULL rays",
+            "trace `stock-trace` cannot handle NULL rays",
+        ],
+    );
+    assert!(!d.path().join("x.exr").exists(), "no frame may run");
+}
+
+#[test]
+fn panicking_stage_stops_cleanly_and_keeps_the_image_so_far() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-panic-shade");
+    let mut a = small();
+    a.truncate(3); // drop "--frames 2"
+    a.extend([
+        "--quiet",
+        "--shade",
+        lib.to_str().unwrap(),
+        "--frames",
+        "3",
+        "--out",
+        "x.exr",
+        "--stats",
+        "s.json",
+    ]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        1,
+        &[
+            "fixture-panic-shade",
+            "(shade)",
+            "tile 1",
+            "panicked at",
+            "lib.rs:",
+            "fixture panic on purpose",
+        ],
+    );
+    let stats = read_stats(&d.path().join("s.json"));
+    assert_eq!(stats["complete"], false);
+    assert_eq!(stats["frames"], 1);
+    let img = read_exr(&d.path().join("x.exr")).unwrap();
+    // Frame 0 completed everywhere; frame 1 merged at most the tiles finished before the panic.
+    let s = img.samples.unwrap();
+    assert!(s.iter().all(|&n| n == 1 || n == 2));
+    assert!(
+        s.iter().filter(|&&n| n == 1).count() >= 32 * 32,
+        "tile 1 must not be merged"
+    );
+}
+
+#[test]
+fn stage_returning_an_error_stops_cleanly() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-error-shade");
+    let mut a = small();
+    a.extend(["--shade", lib.to_str().unwrap(), "--out", "x.exr"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        1,
+        &["fixture-error-shade", "tile 2", "fixture error on purpose"],
+    );
+    assert!(d.path().join("x.exr").is_file());
+}
+
+#[test]
+fn constructor_refusing_a_parameter_names_it() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-error-shade");
+    let mut a = small();
+    a.extend(["--shade", lib.to_str().unwrap(), "--set", "shade.level=-3"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        2,
+        &["fixture-error-shade", "level", "must not be negative"],
+    );
+}
+
+#[test]
+fn unknown_set_key_names_the_key_and_the_accepted_ones() {
+    let d = tmp();
+    let mut a = small();
+    a.extend(["--set", "raygen.jiter=false"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        2,
+        &[
+            "raygen.jiter",
+            "unknown key",
+            "raygen.jitter",
+            "engine.max_depth",
+        ],
+    );
+    let mut a = small();
+    a.extend(["--set", "raygen.jitter=maybe"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &["raygen.jitter=maybe", "true or false"]);
+}
+
+#[test]
+fn bad_cli_values() {
+    let d = tmp();
+    for (args, needle) in [
+        (vec!["render", "--threads", "0"], "--threads"),
+        (vec!["render", "--resolution", "0x10"], "at least 1"),
+        (vec!["render", "--resolution", "1000000x1000000"], "refused"),
+        (vec!["render", "--frames", "ten"], "--frames"),
+        (vec!["render", "--chain", "fancy"], "fancy"),
+        (vec!["render", "no_such_scene.obj"], "no_such_scene.obj"),
+        (vec!["render", "scene.xyz"], "scene.xyz"),
+        (vec!["render", "--until-converged"], "--until-converged"),
+        (vec!["frobnicate"], "frobnicate"),
+    ] {
+        let o = run_in(d.path(), &args);
+        assert_one_line_error(&o, 2, &[needle]);
+    }
+}
+
+#[test]
+fn malformed_mesh_files_are_one_line_errors() {
+    let d = tmp();
+    let cases = [
+        ("bad.obj", "v 1 2 3\nf 1 2 7\n"),
+        ("empty.ply", ""),
+        (
+            "trunc.ply",
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n",
+        ),
+        ("bad.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n"),
+    ];
+    for (name, text) in cases {
+        std::fs::write(d.path().join(name), text).unwrap();
+        let o = run_in(d.path(), &["render", name, "--quiet", "--out", "x.exr"]);
+        assert_one_line_error(&o, 2, &[name]);
+        assert!(!d.path().join("x.exr").exists());
+    }
+}
+
+#[test]
+fn help_works_everywhere() {
+    let d = tmp();
+    for args in [
+        vec!["--help"],
+        vec!["render", "--help"],
+        vec!["plugins", "--help"],
+        vec!["bench", "--help"],
+    ] {
+        let o = run_in(d.path(), &args);
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
+    }
+}

@@ -1,0 +1,175 @@
+//! End-to-end renders through the dynamically loaded stock plugins.
+
+use tessera_tests::*;
+
+/// Renders `args` into a temp dir and returns (dir, exr image, stats).
+fn render(args: &[&str]) -> (tempfile::TempDir, ExrImage, serde_json::Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut full = vec!["render"];
+    full.extend_from_slice(args);
+    full.extend_from_slice(&[
+        "--out", "r.exr", "--png", "r.png", "--stats", "s.json", "--quiet",
+    ]);
+    let o = run_in(dir.path(), &full);
+    assert!(o.status.success(), "render failed: {}", stderr(&o));
+    let img = read_exr(&dir.path().join("r.exr")).unwrap();
+    let stats = read_stats(&dir.path().join("s.json"));
+    (dir, img, stats)
+}
+
+#[test]
+fn default_scene_renders_through_the_stock_plugins() {
+    let frames = 4;
+    let (dir, img, stats) = render(&["--resolution", "72x40", "--frames", "4"]);
+    assert_eq!((img.width, img.height), (72, 40));
+    // Not black: the mean luminance is well above zero, and every pixel is finite.
+    assert!(img.rgb.iter().flatten().all(|v| v.is_finite()));
+    let mean: f32 = img.rgb.iter().map(|p| p[0] + p[1] + p[2]).sum::<f32>() / (3.0 * 72.0 * 40.0);
+    assert!(mean > 0.05, "image is (nearly) black: mean {mean}");
+    // S(P) = frames everywhere (72x40 is not a multiple of 32: edge tiles included).
+    let samples = img.samples.expect("samples channel");
+    assert!(samples.iter().all(|&s| s == frames), "S(P) != {frames}");
+    assert_eq!(stats["frames"], frames);
+    assert_eq!(stats["rays_primary"], 72 * 40 * frames);
+    assert_eq!(stats["nan_samples"], 0);
+    assert_eq!(stats["complete"], true);
+    for key in [
+        "seconds",
+        "rays_total",
+        "converged",
+        "active_pixels",
+        "chain",
+        "params",
+        "effects",
+        "threads",
+        "seed",
+        "adaptive_bytes_per_pixel",
+    ] {
+        assert!(stats.get(key).is_some(), "stats lacks `{key}`");
+    }
+    let chain: Vec<&str> = stats["chain"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(chain, ["stock-raygen", "stock-trace", "stock-shade"]);
+    // The plugins really were loaded from shared libraries.
+    for c in stats["chain"].as_array().unwrap() {
+        let path = c["path"].as_str().unwrap();
+        assert!(path.ends_with(std::env::consts::DLL_SUFFIX), "{path}");
+    }
+    assert!(dir.path().join("r.png").is_file());
+}
+
+#[test]
+fn render_is_bit_identical_for_one_and_two_threads() {
+    let args = |t| {
+        vec![
+            "--resolution",
+            "100x70",
+            "--frames",
+            "3",
+            "--seed",
+            "7",
+            "--threads",
+            t,
+        ]
+    };
+    let (_d1, a, _) = render(&args("1"));
+    let (_d2, b, _) = render(&args("2"));
+    assert_eq!(a.samples, b.samples);
+    let bits =
+        |img: &ExrImage| -> Vec<u32> { img.rgb.iter().flatten().map(|v| v.to_bits()).collect() };
+    assert_eq!(bits(&a), bits(&b), "thread count changed the image");
+    // A different seed does change it (the test can fail).
+    let (_d3, c, _) = render(&["--resolution", "100x70", "--frames", "3", "--seed", "8"]);
+    assert_ne!(bits(&a), bits(&c));
+}
+
+#[test]
+fn obj_file_renders_with_automatic_camera_and_headlight() {
+    let obj = repo_root().join("assets/cornell/cornell_box.obj");
+    let (_d, img, stats) = render(&[
+        obj.to_str().unwrap(),
+        "--resolution",
+        "48x48",
+        "--frames",
+        "2",
+    ]);
+    assert!(stats["triangles"].as_u64().unwrap() > 10);
+    let lit = img.rgb.iter().filter(|p| p[0] + p[1] + p[2] > 0.05).count();
+    assert!(lit > 48 * 48 / 4, "only {lit} lit pixels");
+}
+
+#[test]
+fn ply_and_off_meshes_render() {
+    for mesh in [
+        "assets/meshes/dragon_vrip_res4.ply.gz",
+        "assets/meshes/armadillo.off",
+    ] {
+        let path = repo_root().join(mesh);
+        let (_d, img, stats) = render(&[
+            path.to_str().unwrap(),
+            "--resolution",
+            "40x40",
+            "--frames",
+            "1",
+        ]);
+        assert_eq!(stats["nan_samples"], 0);
+        let bg = img.rgb[0];
+        let differing = img
+            .rgb
+            .iter()
+            .filter(|p| (p[0] - bg[0]).abs() > 0.02)
+            .count();
+        assert!(
+            differing > 100,
+            "{mesh}: the model covers only {differing} pixels"
+        );
+    }
+}
+
+#[test]
+fn plugins_command_lists_the_stock_stages_with_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(dir.path(), &["plugins"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    for name in ["stock-raygen", "stock-trace", "stock-shade"] {
+        assert!(out.contains(name), "{name} missing: {out}");
+    }
+    assert!(out.contains("--set raygen.jitter=true"), "{out}");
+    let md = run_in(dir.path(), &["plugins", "--markdown"]);
+    let md = String::from_utf8_lossy(&md.stdout);
+    assert!(
+        md.contains("## stock-raygen") && md.contains("| `raygen.jitter` | bool | `true` |"),
+        "{md}"
+    );
+}
+
+#[test]
+fn plugins_are_found_through_plugin_dir_and_env_path() {
+    // Copy one plugin into a private directory under another file name; --plugin-dir and
+    // TESSERA_PLUGIN_PATH must both find it by its manifest name.
+    let dir = tempfile::tempdir().unwrap();
+    let lib = plugin_lib("fixture-null-raygen");
+    let copy = dir.path().join(format!(
+        "{}my_plugin{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    ));
+    std::fs::copy(&lib, &copy).unwrap();
+    let o = run_in(
+        dir.path(),
+        &["plugins", "--plugin-dir", dir.path().to_str().unwrap()],
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains(copy.to_str().unwrap()), "{out}");
+    let o = std::process::Command::new(tessera_bin())
+        .args(["plugins"])
+        .env("TESSERA_PLUGIN_PATH", dir.path())
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains(copy.to_str().unwrap()));
+}
