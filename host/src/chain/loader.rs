@@ -50,7 +50,17 @@ fn library_error(path: &Path, e: &LibraryError) -> String {
             "built against tessera-sdk {actual_version}, this host needs a plugin built against \
              tessera-sdk {expected_version} (semver-compatible)"
         ),
-        LibraryError::AbiInstability(_) | LibraryError::InvalidAbiHeader(_) => {
+        LibraryError::AbiInstability(e) => match package_versions(&e.to_string()) {
+            // abi_stable compares the package version of every type: the sdk differs.
+            Some((expected, found)) => format!(
+                "built against tessera-sdk {found}, this host needs a plugin built against \
+                 tessera-sdk {expected} (semver-compatible)"
+            ),
+            None => "its ABI layout differs from this host's tessera-sdk; rebuild the plugin \
+                     against the same tessera-sdk"
+                .to_string(),
+        },
+        LibraryError::InvalidAbiHeader(_) => {
             "its ABI layout differs from this host's tessera-sdk; rebuild the plugin against \
              the same tessera-sdk"
                 .to_string()
@@ -63,6 +73,18 @@ fn library_error(path: &Path, e: &LibraryError) -> String {
         }
         other => first_line(&other.to_string()),
     }
+}
+
+/// (expected, found) from abi_stable's "incompatible package versions Expected: A Found: B"
+/// report, if that is the cause.
+fn package_versions(report: &str) -> Option<(String, String)> {
+    let rest = &report[report.find("incompatible package versions")?..];
+    let mut words = rest.split_whitespace();
+    words.find(|w| *w == "Expected:")?;
+    let expected = words.next()?.to_string();
+    words.find(|w| *w == "Found:")?;
+    let found = words.next()?.to_string();
+    Some((expected, found))
 }
 
 fn first_line(s: &str) -> String {
