@@ -40,14 +40,22 @@ pub trait TileStage: Send + Sync + 'static {
 
 thread_local! {
     static LAST_PANIC: RefCell<Option<(String, String)>> = const { RefCell::new(None) };
+    static IN_GUARD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// Installs (once per plugin library) a panic hook that records the message and location for
-/// [`PluginError::Panicked`] instead of printing them: the host reports the error in one line.
+/// Installs (once per plugin library) a panic hook that, inside [`guard`], records the message
+/// and location for [`PluginError::Panicked`] instead of printing them (the host reports the
+/// error in one line); outside [`guard`] it defers to the previous hook, so a plugin's own tests
+/// still print their failures.
 fn install_panic_hook() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        std::panic::set_hook(Box::new(|info| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !IN_GUARD.with(|g| g.get()) {
+                previous(info);
+                return;
+            }
             let message = if let Some(s) = info.payload().downcast_ref::<&str>() {
                 (*s).to_string()
             } else if let Some(s) = info.payload().downcast_ref::<String>() {
@@ -67,7 +75,10 @@ fn install_panic_hook() {
 /// Runs `f`, turning a panic into [`PluginError::Panicked`] with its message and location.
 pub fn guard<T>(f: impl FnOnce() -> Result<T, PluginError>) -> RResult<T, PluginError> {
     install_panic_hook();
-    match catch_unwind(AssertUnwindSafe(f)) {
+    let outer = IN_GUARD.with(|g| g.replace(true));
+    let result = catch_unwind(AssertUnwindSafe(f));
+    IN_GUARD.with(|g| g.set(outer));
+    match result {
         Ok(Ok(v)) => ROk(v),
         Ok(Err(e)) => RErr(e),
         Err(_) => {

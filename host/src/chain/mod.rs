@@ -255,6 +255,9 @@ pub struct RenderLimits {
     pub until_converged: bool,
     /// Stop once this much wall time has passed (checked between frames).
     pub time_limit: Option<f64>,
+    /// After this many frames, move the camera (orbit 10 degrees about the look-at point) and
+    /// restart the render: framebuffer, shared buffers and frame count reset (a new epoch).
+    pub camera_change_at: Option<u32>,
 }
 
 /// What a render did.
@@ -278,7 +281,32 @@ pub struct RenderOutcome {
     pub shared_buffer_bytes: u64,
     /// The error that stopped the render, if any (the image so far is still valid).
     pub error: Option<String>,
+    /// Render restarts (camera changes).
+    pub resets: u32,
+    /// Frames of the last epoch (the frame count the stages saw last, plus one).
+    pub epoch_frames: u32,
+    /// The shared buffers at the end, by name.
+    pub buffers: Vec<(String, Vec<u8>)>,
 }
+
+/// The camera orbited by `degrees` about its look-at point around its up vector.
+pub fn orbit(camera: &crate::scene::CameraDesc, degrees: f32) -> crate::scene::CameraDesc {
+    let rot = glam::Mat3::from_axis_angle(
+        camera.up.try_normalize().unwrap_or(glam::Vec3::Y),
+        degrees.to_radians(),
+    );
+    crate::scene::CameraDesc {
+        position: camera.look_at + rot * (camera.position - camera.look_at),
+        ..*camera
+    }
+}
+
+/// Names of the buffers the host reads back after a render (the adaptive AOVs).
+const SNAPSHOT_BUFFERS: &[&str] = &[
+    adaptive_common::OLD_IMAGE,
+    adaptive_common::CRITERION,
+    adaptive_common::MASK,
+];
 
 /// A failure inside a frame.
 struct TileFailure {
@@ -296,11 +324,11 @@ pub fn render(
     mut on_frame: impl FnMut(u32, f64),
 ) -> Result<RenderOutcome, ChainError> {
     let (width, height) = (fb.width(), fb.height());
-    let camera = engine
-        .scene
-        .camera
+    let mut camera_desc = engine.scene.camera;
+    let mut camera = camera_desc
         .info(width, height)
         .map_err(|e| ChainError::Invalid(e.to_string()))?;
+    engine.set_headlight_position(camera_desc.position);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -314,18 +342,34 @@ pub fn render(
     let mut outcome = RenderOutcome::default();
     let start = Instant::now();
 
-    for frame in 0..limits.frames {
+    let mut epoch = 0u32;
+    let mut frame = 0u32;
+    for total in 0..limits.frames {
         if limits
             .time_limit
             .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
         {
             break;
         }
+        if limits.camera_change_at == Some(total) && total > 0 {
+            // A new epoch: every piece of render state starts over (thesis 5).
+            camera_desc = orbit(&camera_desc, 10.0);
+            camera = camera_desc
+                .info(width, height)
+                .map_err(|e| ChainError::Invalid(e.to_string()))?;
+            engine.set_headlight_position(camera_desc.position);
+            fb.clear();
+            buffers.clear();
+            epoch += 1;
+            frame = 0;
+            outcome.resets += 1;
+            outcome.converged = false;
+        }
         let shared = fb.shared();
         let ctx = FrameContext {
             info: FrameInfo {
                 frame,
-                epoch: 0,
+                epoch,
                 seed: engine.settings.seed,
                 width,
                 height,
@@ -443,7 +487,9 @@ pub fn render(
                 break;
             }
         }
-        outcome.frames = frame + 1;
+        outcome.frames = total + 1;
+        frame += 1;
+        outcome.epoch_frames = frame;
         outcome.active_pixels.push(frame_primary);
         on_frame(outcome.frames, start.elapsed().as_secs_f64());
         if outcome.error.is_some() {
@@ -459,5 +505,9 @@ pub fn render(
     outcome.seconds = start.elapsed().as_secs_f64();
     outcome.rays_total = outcome.rays_primary + (engine.secondary_rays() - secondary_before);
     outcome.shared_buffer_bytes = buffers.total_bytes();
+    outcome.buffers = SNAPSHOT_BUFFERS
+        .iter()
+        .filter_map(|n| buffers.snapshot(n).map(|b| (n.to_string(), b)))
+        .collect();
     Ok(outcome)
 }

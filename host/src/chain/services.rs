@@ -88,6 +88,16 @@ impl SharedBuffers {
             .sum()
     }
 
+    /// A copy of the bytes of buffer `name`, if it exists.
+    pub fn snapshot(&self, name: &str) -> Option<Vec<u8>> {
+        let map = self.buffers.lock();
+        let b = map.get(name)?;
+        let len = (u64::from(b.elem_size) * b.count) as usize;
+        // SAFETY: `data` holds at least `len` initialised bytes.
+        let bytes = unsafe { std::slice::from_raw_parts(b.data.as_ptr() as *const u8, len) };
+        Some(bytes.to_vec())
+    }
+
     /// Frees every buffer (the render restarts).
     pub fn clear(&self) {
         self.buffers.lock().clear();

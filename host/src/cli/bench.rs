@@ -198,6 +198,7 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
             frames: args.frames,
             until_converged: false,
             time_limit: None,
+            camera_change_at: None,
         };
         let outcome = chain::render(&engine, &mut chain, &mut fb, threads, limits, |_, _| {})
             .map_err(CliError::runtime)?;

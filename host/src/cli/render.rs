@@ -14,7 +14,17 @@ use crate::film::{output, Framebuffer};
 use crate::scene;
 
 /// `--set` keys the host handles itself.
-pub const HOST_KEYS: &[&str] = &["engine.max_depth", "engine.rr_depth"];
+pub const HOST_KEYS: &[&str] = &[
+    "engine.max_depth",
+    "engine.rr_depth",
+    "effects.shadows",
+    "effects.glossy",
+    "effects.mirror",
+    "effects.refraction",
+    "effects.environment",
+    "effects.area_lights",
+    "effects.indirect",
+];
 
 /// Arguments of `tessera render`.
 #[derive(clap::Args, Debug, Clone)]
@@ -67,6 +77,20 @@ pub struct RenderArgs {
     /// Stats JSON output.
     #[arg(long, value_name = "FILE.json")]
     pub stats: Option<PathBuf>,
+    /// After this many frames move the camera (orbit 10 degrees) and restart the render; every
+    /// adaptive buffer resets (all pixels active, K = 0, state 0).
+    #[arg(long, value_name = "FRAME")]
+    pub camera_change_at: Option<u32>,
+    /// PNG of the adaptive active mask (white = still shot, black = converged).
+    #[arg(long, value_name = "FILE.png")]
+    pub mask: Option<PathBuf>,
+    /// PNG heatmap of the per-pixel sample count S(P) (blue = few, red = most).
+    #[arg(long, value_name = "FILE.png")]
+    pub heatmap: Option<PathBuf>,
+    /// PNG of the difference between the image and the adaptive old image, scaled by 100
+    /// (thesis Abb. 34).
+    #[arg(long, value_name = "FILE.png")]
+    pub diff: Option<PathBuf>,
     /// Where else to look for plugins.
     #[command(flatten)]
     pub dirs: PluginDirs,
@@ -75,23 +99,18 @@ pub struct RenderArgs {
     pub quiet: bool,
 }
 
-/// The effects the current kernel simulates for `scene` (the scenes issue makes this a
-/// specialisation choice).
-pub fn effects(engine: &Engine) -> Vec<&'static str> {
-    let mut e = vec!["shadows"];
-    if engine.settings.max_depth > 0 {
-        e.push("indirect");
-    }
-    e
-}
-
-/// Splits the host's own keys off `sets` and applies them to `settings`.
+/// Splits the host's own keys off `sets` and applies them to `settings` and the effect
+/// overrides.
 pub fn apply_host_keys(
     sets: &[(String, String)],
     settings: &mut EngineSettings,
+    overrides: &mut crate::scene::EffectOverrides,
 ) -> Result<Vec<(String, String)>, CliError> {
     let mut rest = Vec::new();
     for (k, v) in sets {
+        if crate::engine::effects::parse_override(k, v, overrides).map_err(CliError::input)? {
+            continue;
+        }
         let target = match k.as_str() {
             "engine.max_depth" => &mut settings.max_depth,
             "engine.rr_depth" => &mut settings.rr_depth,
@@ -131,10 +150,90 @@ pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
     Ok(spec)
 }
 
+/// A false-colour ramp (blue, cyan, green, yellow, red) for t in [0, 1].
+fn heat(t: f32) -> [f32; 3] {
+    let t = t.clamp(0.0, 1.0) * 4.0;
+    let stops = [
+        [0.0, 0.0, 1.0],
+        [0.0, 1.0, 1.0],
+        [0.0, 1.0, 0.0],
+        [1.0, 1.0, 0.0],
+        [1.0, 0.0, 0.0],
+    ];
+    let i = (t.floor() as usize).min(3);
+    let f = t - i as f32;
+    let (a, b) = (stops[i], stops[i + 1]);
+    // The PNG writer applies the sRGB curve; undo it so the ramp shows as designed.
+    [0, 1, 2].map(|c| (a[c] + (b[c] - a[c]) * f).powf(2.2))
+}
+
+/// Writes the requested adaptive AOV PNGs (mask, sample heatmap, difference x100).
+fn write_aovs(
+    args: &RenderArgs,
+    fb: &Framebuffer,
+    outcome: &chain::RenderOutcome,
+) -> Result<(), CliError> {
+    let (w, h) = (fb.width(), fb.height());
+    let buffer = |name: &str| {
+        outcome
+            .buffers
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, b)| b.as_slice())
+    };
+    if let Some(p) = &args.heatmap {
+        let max = fb.sample_counts().iter().copied().max().unwrap_or(0).max(1) as f32;
+        let px = fb.sample_counts().iter().map(|&s| heat(s as f32 / max));
+        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+    }
+    if let Some(p) = &args.mask {
+        let mask = buffer(adaptive_common::MASK).ok_or_else(|| {
+            CliError::input("--mask: the chain keeps no adaptive mask (use --chain adaptive)")
+        })?;
+        let tiles_x = w.div_ceil(tessera_sdk::abi::TILE_SIZE);
+        let tiles = (tiles_x * h.div_ceil(tessera_sdk::abi::TILE_SIZE)) as usize;
+        let words = adaptive_common::mask_words(tiles);
+        // The copy written by the last frame of the epoch.
+        let copy = adaptive_common::mask_copy_written(outcome.epoch_frames.saturating_sub(1));
+        let word = |i: usize| {
+            let o = (copy * words + i) * 4;
+            mask.get(o..o + 4)
+                .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        };
+        let px = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let (i, bit) = adaptive_common::mask_position(x, y, tiles_x);
+                if word(i) >> bit & 1 == 1 {
+                    [0.0; 3]
+                } else {
+                    [1.0; 3]
+                }
+            });
+        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+    }
+    if let Some(p) = &args.diff {
+        let old = buffer(adaptive_common::OLD_IMAGE).ok_or_else(|| {
+            CliError::input("--diff: the chain keeps no old image (use --chain adaptive)")
+        })?;
+        let px = fb.colors().iter().enumerate().map(|(i, c)| {
+            [0, 1, 2].map(|k| {
+                let o = (i * 3 + k) * 4;
+                let v = old
+                    .get(o..o + 4)
+                    .map_or(0.0, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                (c[k] - v).abs() * 100.0
+            })
+        });
+        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+    }
+    Ok(())
+}
+
 /// Runs `tessera render`.
 pub fn run(args: RenderArgs) -> Result<(), CliError> {
     let t_load = Instant::now();
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
+    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
     if scene.dropped_triangles > 0 && !args.quiet {
         eprintln!(
             "warning: {}: dropped {} degenerate or non-finite triangles",
@@ -148,9 +247,19 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
     let mut settings = EngineSettings {
         seed: args.seed,
+        max_depth: scene.max_depth,
         ..EngineSettings::default()
     };
-    let plugin_sets = apply_host_keys(&args.set, &mut settings)?;
+    // The scene's [render.set] defaults first, then the command line's.
+    let sets: Vec<(String, String)> = scene
+        .render_set
+        .iter()
+        .chain(args.set.iter())
+        .cloned()
+        .collect();
+    let mut overrides = scene.effect_overrides;
+    let plugin_sets = apply_host_keys(&sets, &mut settings, &mut overrides)?;
+    scene.effect_overrides = overrides;
     let threads = args.threads.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |t| t as usize,
@@ -189,6 +298,19 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
     let triangles = scene.triangles.len();
     let engine = Engine::new(scene, settings);
     let setup_seconds = t_load.elapsed().as_secs_f64();
+    if !args.quiet {
+        let names = engine.effects.names();
+        eprintln!(
+            "tessera: {scene_name}: {triangles} triangles, {} lights, effects: {} (max depth {})",
+            engine.light_count(),
+            if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join(", ")
+            },
+            engine.settings.max_depth
+        );
+    }
 
     let mut fb = Framebuffer::new(width, height);
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
@@ -205,6 +327,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         frames,
         until_converged: args.until_converged,
         time_limit: args.time_limit,
+        camera_change_at: args.camera_change_at,
     };
     let outcome = chain::render(
         &engine,
@@ -236,6 +359,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
     if let Some(p) = &png {
         output::write_png(p, &fb).map_err(CliError::runtime)?;
     }
+    write_aovs(&args, &fb, &outcome)?;
     let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
         .iter()
         .map(|s| {
@@ -277,7 +401,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         "nan_samples": outcome.nan_samples,
         "chain": chain_json,
         "params": params,
-        "effects": effects(&engine),
+        "effects": engine.effects.names(),
         "threads": threads,
         "seed": args.seed,
         "adaptive_bytes_per_pixel": if emits_null {
@@ -285,6 +409,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         } else {
             serde_json::Value::Null
         },
+        "resets": outcome.resets,
         "complete": outcome.error.is_none(),
         "error": outcome.error,
     });

@@ -1,21 +1,113 @@
-//! Provides the path-tracing kernel behind the `shade` service: from a primary hit, diffuse
-//! bounces up to `max_depth` with Russian roulette, next-event estimation towards the frame's one
-//! light (weighted by the light count L, thesis 6.2) with a shadow ray, emission, and the
-//! background for escaping paths.
+//! Provides the path-tracing kernel behind the `shade` service, specialised per effect set.
+//!
+//! From a primary hit: next-event estimation towards the frame's one light (weighted by the
+//! light count L, thesis 6.2), BSDF-sampled bounces up to `max_depth` with Russian roulette,
+//! emission, and the environment or background for escaping paths. Area and environment lights
+//! are combined with BSDF sampling by multiple importance sampling (power heuristic); since each
+//! frame samples light `frame % L`, the light-selection probability in the weights is 1/L.
+//!
+//! The kernel is generic over five effect flags; [`select`] picks one of the 32 monomorphised
+//! variants once per scene, so a switched-off effect costs nothing (no branch, no lookup).
 
 use glam::Vec3;
 use tessera_sdk::abi::HEADLIGHT;
 use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
 
 use super::{offset_ray_origin, Engine, Hit};
-use crate::scene::{Light, MaterialKind};
+use crate::scene::{Bsdf, Light};
 
-/// Random-number dimensions used per bounce.
-const DIMS_PER_BOUNCE: u32 = 4;
+/// Random-number dimensions used per path vertex.
+const DIMS_PER_BOUNCE: u32 = 8;
+
+/// Signature of every kernel variant: (engine, pixel, frame, light, primary direction,
+/// primary hit) -> (radiance, secondary rays traced).
+pub type KernelFn = fn(&Engine, u32, u32, u32, Vec3, Option<Hit>) -> (Vec3, u64);
+
+/// The kernel flags of an effect set (see [`select`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct KernelFlags {
+    /// Shadow rays.
+    pub shadows: bool,
+    /// Environment map present (lookups and sampling).
+    pub env: bool,
+    /// Area lights sampled (MIS on emitter hits).
+    pub area: bool,
+    /// Bounces.
+    pub indirect: bool,
+    /// Materials other than Lambert (or an ambient term) present.
+    pub general: bool,
+}
+
+impl KernelFlags {
+    /// Every flag on: the unspecialised kernel, for the benchmark.
+    pub const ALL: KernelFlags = KernelFlags {
+        shadows: true,
+        env: true,
+        area: true,
+        indirect: true,
+        general: true,
+    };
+}
+
+macro_rules! select_kernel {
+    ($f:expr; $($s:literal $e:literal $a:literal $i:literal $g:literal),* $(,)?) => {
+        match ($f.shadows, $f.env, $f.area, $f.indirect, $f.general) {
+            $(($s, $e, $a, $i, $g) => radiance::<$s, $e, $a, $i, $g> as KernelFn,)*
+        }
+    };
+}
+
+/// The kernel variant for `flags`.
+pub fn select(flags: KernelFlags) -> KernelFn {
+    select_kernel!(flags;
+        false false false false false, false false false false true,
+        false false false true false, false false false true true,
+        false false true false false, false false true false true,
+        false false true true false, false false true true true,
+        false true false false false, false true false false true,
+        false true false true false, false true false true true,
+        false true true false false, false true true false true,
+        false true true true false, false true true true true,
+        true false false false false, true false false false true,
+        true false false true false, true false false true true,
+        true false true false false, true false true false true,
+        true false true true false, true false true true true,
+        true true false false false, true true false false true,
+        true true false true false, true true false true true,
+        true true true false false, true true true false true,
+        true true true true false, true true true true true,
+    )
+}
+
+/// Counts of effect code paths, for tests that prove a switched-off effect is never entered.
+#[cfg(test)]
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Shadow rays traced.
+    pub shadow_rays: std::sync::atomic::AtomicU64,
+    /// Environment-map lookups or samples.
+    pub env: std::sync::atomic::AtomicU64,
+    /// Area-light samples or MIS evaluations.
+    pub area: std::sync::atomic::AtomicU64,
+    /// Bounces.
+    pub bounces: std::sync::atomic::AtomicU64,
+    /// General (non-Lambert) BSDF evaluations.
+    pub general: std::sync::atomic::AtomicU64,
+}
+
+macro_rules! count {
+    ($engine:expr, $field:ident) => {
+        #[cfg(test)]
+        $engine
+            .counters
+            .$field
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    };
+}
 
 /// An orthonormal basis around unit vector `n` (Duff et al. 2017, branchless).
 #[inline]
-fn basis(n: Vec3) -> (Vec3, Vec3) {
+pub fn basis(n: Vec3) -> (Vec3, Vec3) {
     let sign = 1f32.copysign(n.z);
     let a = -1.0 / (sign + n.z);
     let b = n.x * n.y * a;
@@ -35,9 +127,154 @@ pub fn cosine_hemisphere(n: Vec3, u: [f32; 2]) -> Vec3 {
     (t * (r * phi.cos()) + b * (r * phi.sin()) + n * z).normalize()
 }
 
-/// Radiance arriving against the primary ray direction `d` whose closest hit is `first`; returns it and
-/// the number of secondary rays traced. Never returns a non-finite value for finite input.
-pub fn radiance(
+#[inline]
+fn power_heuristic(a: f32, b: f32) -> f32 {
+    let (a2, b2) = (a * a, b * b);
+    if a2 + b2 > 0.0 && (a2 + b2).is_finite() {
+        a2 / (a2 + b2)
+    } else if a.is_infinite() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// A light sample for next-event estimation.
+struct LightSample {
+    /// Unit direction towards the light.
+    wi: Vec3,
+    /// Radiance (or delta-light equivalent) arriving along `wi`, before the cosine.
+    li: Vec3,
+    /// Shadow-ray length along `wi` (infinite for distant lights).
+    dist: f32,
+    /// Solid-angle pdf, already divided by L (0 for delta lights).
+    pdf: f32,
+}
+
+/// Samples light `light` (or the headlight) from point `p`.
+#[inline]
+fn sample_light<const ENV: bool, const AREA: bool>(
+    engine: &Engine,
+    light: u32,
+    p: Vec3,
+    u: [f32; 2],
+    uc: f32,
+) -> Option<LightSample> {
+    let scene = &engine.scene;
+    let l_count = engine.light_count().max(1) as f32;
+    let point = |pos: Vec3, intensity: Vec3| {
+        let d = pos - p;
+        let dist2 = d.length_squared();
+        (dist2 > 0.0).then(|| {
+            let dist = dist2.sqrt();
+            LightSample {
+                wi: d / dist,
+                li: intensity / dist2,
+                dist: dist * (1.0 - 1e-4),
+                pdf: 0.0,
+            }
+        })
+    };
+    if light == HEADLIGHT {
+        return if scene.headlight {
+            point(engine.headlight_position(), scene.headlight_intensity)
+        } else {
+            None
+        };
+    }
+    match scene.lights.get(light as usize)? {
+        Light::Point {
+            position,
+            intensity,
+        } => point(*position, *intensity),
+        Light::Directional {
+            direction,
+            irradiance,
+        } => Some(LightSample {
+            wi: -*direction,
+            li: *irradiance,
+            dist: f32::INFINITY,
+            pdf: 0.0,
+        }),
+        Light::Area {
+            triangles,
+            cdf,
+            emission,
+        } if AREA => {
+            count!(engine, area);
+            let total = *cdf.last()?;
+            let target = uc * total;
+            let i = cdf
+                .partition_point(|&c| c <= target)
+                .min(triangles.len() - 1);
+            let tri = &scene.triangles[triangles[i] as usize];
+            let (mut a, mut b) = (u[0], u[1]);
+            if a + b > 1.0 {
+                a = 1.0 - a;
+                b = 1.0 - b;
+            }
+            let q = tri[0] + (tri[1] - tri[0]) * a + (tri[2] - tri[0]) * b;
+            let n = crate::scene::face_normal(tri);
+            let d = q - p;
+            let dist2 = d.length_squared();
+            let dist = dist2.sqrt();
+            let wi = d / dist;
+            let cos_l = n.dot(wi).abs();
+            if !(dist2 > 0.0 && cos_l > 1e-7) {
+                return None;
+            }
+            let pdf = dist2 / (cos_l * total) / l_count;
+            Some(LightSample {
+                wi,
+                li: *emission,
+                dist: dist * (1.0 - 1e-4),
+                pdf,
+            })
+        }
+        Light::Environment if ENV => {
+            count!(engine, env);
+            let env = scene.environment.as_ref()?;
+            let (wi, li, pdf) = env.sample(u)?;
+            Some(LightSample {
+                wi,
+                li,
+                dist: f32::INFINITY,
+                pdf: pdf / l_count,
+            })
+        }
+        _ => None,
+    }
+}
+
+/// Solid-angle pdf (divided by L) with which NEE would have sampled the emissive triangle
+/// `prim` hit at distance `t` along unit `dir`.
+#[inline]
+fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
+    let Some(&light) = engine.tri_light.get(prim as usize) else {
+        return 0.0;
+    };
+    let Some(Light::Area { cdf, .. }) = engine.scene.lights.get(light as usize) else {
+        return 0.0;
+    };
+    let total = cdf.last().copied().unwrap_or(0.0);
+    let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
+    let cos_l = n.dot(dir).abs();
+    if total <= 0.0 || cos_l <= 1e-7 {
+        return 0.0;
+    }
+    t * t / (cos_l * total) / engine.light_count().max(1) as f32
+}
+
+/// Radiance arriving against the primary ray direction `d` whose closest hit is `first`;
+/// returns it and the number of secondary rays traced. Finite for finite input.
+#[allow(clippy::too_many_arguments)]
+pub fn radiance<
+    const SHADOWS: bool,
+    const ENV: bool,
+    const AREA: bool,
+    const INDIRECT: bool,
+    const GENERAL: bool,
+>(
     engine: &Engine,
     pixel: u32,
     frame: u32,
@@ -45,69 +282,152 @@ pub fn radiance(
     d: Vec3,
     first: Option<Hit>,
 ) -> (Vec3, u64) {
-    let settings = &engine.settings;
     let scene = &engine.scene;
-    let seed = settings.seed;
-    if d == Vec3::ZERO {
+    let seed = engine.settings.seed;
+    let max_depth = if INDIRECT {
+        engine.settings.max_depth
+    } else {
+        0
+    };
+    let rr_depth = engine.settings.rr_depth;
+    let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
-    }
+    };
+    let l_count = engine.light_count().max(1) as f32;
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
-    let mut dir = d.normalize();
     let mut hit = first;
-    let light_weight = engine.light_count().max(1) as f32;
+    // pdf of the BSDF sample that led here (0 = camera ray or delta: no MIS).
+    let mut prev_pdf = 0.0f32;
     let mut depth = 0u32;
     loop {
         let Some(h) = hit else {
-            radiance += beta * engine.background(dir);
+            // Escaped: environment (MIS with its NEE) or constant background.
+            if ENV {
+                count!(engine, env);
+                if let Some(env) = &scene.environment {
+                    if depth == 0 {
+                        radiance += beta * env.radiance(dir);
+                    } else {
+                        let w = if prev_pdf > 0.0 && engine.env_light.is_some() {
+                            power_heuristic(prev_pdf, env.pdf(dir) / l_count)
+                        } else {
+                            1.0
+                        };
+                        radiance += beta * env.radiance_nearest(dir) * w;
+                    }
+                }
+            } else {
+                radiance += beta * scene.background;
+            }
             break;
         };
         let s = engine.surface_at(dir, &h);
         let material = &scene.materials[s.material as usize];
-        // Emitters are not sampled by next-event estimation yet, so every path vertex counts
-        // the emission it sees (pure path tracing for area lights).
-        radiance += beta * material.emission;
-        let MaterialKind::Lambert { albedo } = material.kind;
-        let origin = offset_ray_origin(s.position, s.geometric_normal);
+        if material.emission != Vec3::ZERO {
+            let w = if AREA && prev_pdf > 0.0 {
+                count!(engine, area);
+                power_heuristic(prev_pdf, area_pdf(engine, h.prim, dir, h.t))
+            } else {
+                1.0
+            };
+            radiance += beta * material.emission * w;
+        }
+        if GENERAL && depth == 0 {
+            radiance += beta * material.ambient;
+        }
+
+        // The shading frame: normal facing the incoming ray, except for dielectrics, which
+        // need to know the outside (wo.z < 0 inside).
+        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+            -s.normal
+        } else {
+            s.normal
+        };
+        let (t, b) = basis(n);
+        let to_local = |w: Vec3| Vec3::new(w.dot(t), w.dot(b), w.dot(n));
+        let to_world = |w: Vec3| t * w.x + b * w.y + n * w.z;
+        let wo = to_local(-dir);
+        let dim = DIM_PATH_BASE + depth * DIMS_PER_BOUNCE;
+        let delta_only = GENERAL && material.bsdf.is_pure_delta();
 
         // Next-event estimation towards this frame's light.
-        let (light_pos, intensity) = match (light, scene.lights.get(light as usize)) {
-            (HEADLIGHT, _) => (engine.headlight_position, scene.headlight_intensity),
-            (
-                _,
-                Some(Light::Point {
-                    position,
-                    intensity,
-                }),
-            ) => (*position, *intensity),
-            _ => (Vec3::ZERO, Vec3::ZERO),
-        };
-        if intensity != Vec3::ZERO {
-            let to_light = light_pos - origin;
-            let dist2 = to_light.length_squared();
-            let cos = s.normal.dot(to_light);
-            if cos > 0.0 && dist2 > 0.0 && s.geometric_normal.dot(to_light) > 0.0 {
-                rays += 1;
-                if !engine.accel().occluded(origin, to_light, 1.0 - 1e-4) {
-                    let cos = cos / dist2.sqrt();
-                    radiance += beta
-                        * albedo
-                        * std::f32::consts::FRAC_1_PI
-                        * intensity
-                        * (cos / dist2 * light_weight);
+        if !delta_only {
+            let u = sample_2d(seed, pixel, frame, dim);
+            let uc = sample_1d(seed, pixel, frame, dim + 2);
+            let origin = offset_ray_origin(s.position, s.geometric_normal);
+            if let Some(ls) = sample_light::<ENV, AREA>(engine, light, origin, u, uc) {
+                let wi_l = to_local(ls.wi);
+                let below = ls.wi.dot(s.geometric_normal) <= 0.0;
+                let (f, pdf_b) = if GENERAL {
+                    count!(engine, general);
+                    (material.bsdf.eval(wo, wi_l), material.bsdf.pdf(wo, wi_l))
+                } else {
+                    let albedo = material.bsdf.albedo();
+                    (
+                        albedo * std::f32::consts::FRAC_1_PI,
+                        wi_l.z.max(0.0) * std::f32::consts::FRAC_1_PI,
+                    )
+                };
+                let cos = wi_l.z.abs();
+                let contrib = f * ls.li * cos;
+                if !below && contrib != Vec3::ZERO {
+                    let visible = if SHADOWS {
+                        count!(engine, shadow_rays);
+                        rays += 1;
+                        !engine.accel().occluded(origin, ls.wi, ls.dist)
+                    } else {
+                        true
+                    };
+                    if visible {
+                        let weight = if ls.pdf > 0.0 {
+                            power_heuristic(ls.pdf, pdf_b) / ls.pdf
+                        } else {
+                            // Delta light: one light per frame, weighted by L.
+                            if light == HEADLIGHT {
+                                1.0
+                            } else {
+                                l_count
+                            }
+                        };
+                        radiance += beta * contrib * weight;
+                    }
                 }
             }
         }
 
-        if depth >= settings.max_depth {
+        if depth >= max_depth {
             break;
         }
-        let dim = DIM_PATH_BASE + depth * DIMS_PER_BOUNCE;
-        beta *= albedo;
-        if depth >= settings.rr_depth {
+        // Bounce.
+        let u = sample_2d(seed, pixel, frame, dim + 3);
+        let (wi, weight, pdf, delta) = if GENERAL {
+            count!(engine, general);
+            let uc = sample_1d(seed, pixel, frame, dim + 5);
+            let Some(bs) = material.bsdf.sample(wo, u, uc) else {
+                break;
+            };
+            (to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
+        } else {
+            let wi = cosine_hemisphere(n, u);
+            (
+                wi,
+                material.bsdf.albedo(),
+                wi.dot(n).max(0.0) * std::f32::consts::FRAC_1_PI,
+                false,
+            )
+        };
+        let Some(wi) = wi.try_normalize() else {
+            break;
+        };
+        if !weight.is_finite() {
+            break;
+        }
+        beta *= weight;
+        if depth >= rr_depth {
             let q = beta.max_element().min(0.95);
-            if q <= 0.0 || sample_1d(seed, pixel, frame, dim + 2) >= q {
+            if q <= 0.0 || sample_1d(seed, pixel, frame, dim + 6) >= q {
                 break;
             }
             beta /= q;
@@ -115,17 +435,28 @@ pub fn radiance(
         if beta == Vec3::ZERO {
             break;
         }
-        let wi = cosine_hemisphere(s.normal, sample_2d(seed, pixel, frame, dim));
-        if wi.dot(s.geometric_normal) <= 0.0 {
-            // The shading normal bent the sample below the surface: the path ends.
-            break;
-        }
+        // Leave on the side the new direction points to (refraction goes through).
+        let side = if wi.dot(s.geometric_normal) >= 0.0 {
+            s.geometric_normal
+        } else {
+            if !(GENERAL && material.bsdf.transmits()) {
+                // A shading normal bent the sample below the surface: the path ends.
+                break;
+            }
+            -s.geometric_normal
+        };
+        count!(engine, bounces);
+        let origin = offset_ray_origin(s.position, side);
         rays += 1;
         hit = engine.accel().closest(origin, wi, f32::INFINITY);
+        prev_pdf = if delta { 0.0 } else { pdf };
         dir = wi;
         depth += 1;
     }
-    (radiance, rays)
+    if !radiance.is_finite() {
+        return (Vec3::ZERO, rays);
+    }
+    (radiance.max(Vec3::ZERO), rays)
 }
 
 #[cfg(test)]
@@ -155,8 +486,12 @@ mod tests {
         scene
             .add_mesh(&builtin::icosphere(Vec3::ZERO, 1.0, 3, false), mat)
             .unwrap();
-        scene.headlight_intensity = Vec3::ZERO;
+        scene.headlight = false;
+        // Pure path tracing: emitters are not sampled, so every path's value is exact.
+        scene.effect_overrides.area_lights = Some(false);
+        scene.finish_lights();
         for depth in [0u32, 1, 4] {
+            scene.max_depth = depth;
             let settings = EngineSettings {
                 seed: 1,
                 max_depth: depth,
@@ -169,7 +504,7 @@ mod tests {
                 let d = cosine_hemisphere(Vec3::Y, sample_2d(9, i, 0, 0)) - Vec3::Y * 0.5;
                 let first = engine.accel().closest(o, d, f32::INFINITY);
                 assert!(first.is_some(), "ray {i} escaped the closed sphere");
-                let (l, _) = radiance(&engine, i, 0, HEADLIGHT, d, first);
+                let (l, _) = (engine.kernel)(&engine, i, 0, HEADLIGHT, d, first);
                 assert!(
                     (l - Vec3::splat(expected)).abs().max_element() < 1e-5,
                     "depth {depth}: {l} != {expected}"

@@ -4,6 +4,7 @@
 //! ABI vtable.
 
 pub mod bvh;
+pub mod effects;
 pub mod kernel;
 
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -11,8 +12,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use glam::{Vec3, Vec3A};
 use tessera_sdk::abi::{HitPack, RayPack, SamplePack, ShadeQuery, SurfaceInfo, HEADLIGHT, LANES};
 
-use crate::scene::Scene;
+use crate::scene::{Light, Scene};
 pub use bvh::{Accel, Hit};
+pub use effects::Effects;
+use kernel::{KernelFlags, KernelFn};
 
 /// Engine settings that are not part of the scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,23 +45,103 @@ pub struct Engine {
     accel: Accel,
     /// Settings.
     pub settings: EngineSettings,
-    /// Position of the headlight (the camera).
-    pub headlight_position: Vec3,
+    /// Position of the headlight (the camera), as f32 bits: the camera may move between frames.
+    headlight: [std::sync::atomic::AtomicU32; 3],
     /// Secondary rays (shadow and bounce) traced so far.
     secondary_rays: AtomicU64,
+    /// The effects simulated.
+    pub effects: Effects,
+    /// The kernel flags chosen for them.
+    pub flags: KernelFlags,
+    /// The kernel variant specialised for `flags`.
+    pub kernel: KernelFn,
+    /// Light index of each triangle's area light (`u32::MAX` if not emissive or not sampled).
+    pub tri_light: Vec<u32>,
+    /// Index of the environment light, if it is sampled.
+    pub env_light: Option<u32>,
+    /// Effect code-path counters (tests only).
+    #[cfg(test)]
+    pub counters: kernel::Counters,
 }
 
 impl Engine {
-    /// Builds the BVH and the engine.
-    pub fn new(scene: Scene, settings: EngineSettings) -> Self {
+    /// Derives the effect set (the scene's, minus its and the settings' switches), reduces the
+    /// scene to it, picks the specialised kernel and builds the BVH.
+    pub fn new(mut scene: Scene, mut settings: EngineSettings) -> Self {
+        scene.max_depth = settings.max_depth;
+        let effects = Effects::derive(&scene).with_overrides(&scene.effect_overrides);
+        effects::reduce_scene(&mut scene, &effects);
+        settings.max_depth = effects.max_depth;
+        Self::with_effects(scene, settings, effects, None)
+    }
+
+    /// Like [`Engine::new`] with an explicit effect set (already applied to `scene`) and
+    /// optionally forced kernel flags (the benchmark's all-effects kernel).
+    pub fn with_effects(
+        scene: Scene,
+        settings: EngineSettings,
+        effects: Effects,
+        force: Option<KernelFlags>,
+    ) -> Self {
         let accel = Accel::build(&scene.triangles);
-        let headlight_position = scene.camera.position;
+        let headlight = scene
+            .camera
+            .position
+            .to_array()
+            .map(|c| std::sync::atomic::AtomicU32::new(c.to_bits()));
+        let mut tri_light = vec![u32::MAX; scene.triangles.len()];
+        let mut env_light = None;
+        for (i, l) in scene.lights.iter().enumerate() {
+            match l {
+                Light::Area { triangles, .. } => {
+                    for &t in triangles {
+                        tri_light[t as usize] = i as u32;
+                    }
+                }
+                Light::Environment => env_light = Some(i as u32),
+                _ => {}
+            }
+        }
+        let general = scene.materials.iter().any(|m| {
+            !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
+        });
+        let flags = force.unwrap_or(KernelFlags {
+            shadows: effects.shadows,
+            env: scene.environment.is_some(),
+            area: scene.lights.iter().any(|l| matches!(l, Light::Area { .. })),
+            indirect: settings.max_depth > 0,
+            general,
+        });
         Engine {
             scene,
             accel,
             settings,
-            headlight_position,
+            headlight,
             secondary_rays: AtomicU64::new(0),
+            effects,
+            flags,
+            kernel: kernel::select(flags),
+            tri_light,
+            env_light,
+            #[cfg(test)]
+            counters: kernel::Counters::default(),
+        }
+    }
+
+    /// Position of the headlight.
+    #[inline]
+    pub fn headlight_position(&self) -> Vec3 {
+        Vec3::from_array(
+            self.headlight
+                .each_ref()
+                .map(|c| f32::from_bits(c.load(Ordering::Relaxed))),
+        )
+    }
+
+    /// Moves the headlight (with the camera, between frames).
+    pub fn set_headlight_position(&self, p: Vec3) {
+        for (c, v) in self.headlight.iter().zip(p.to_array()) {
+            c.store(v.to_bits(), Ordering::Relaxed);
         }
     }
 
@@ -68,6 +151,7 @@ impl Engine {
     }
 
     /// The light used in frame `frame`: `frame % L`, or the headlight when L = 0 (thesis 6.2).
+    /// Frames lit by the headlight evaluate the adaptive criterion every frame.
     pub fn light_for_frame(&self, frame: u32) -> u32 {
         match self.light_count() {
             0 => HEADLIGHT,
@@ -111,8 +195,10 @@ impl Engine {
         }
     }
 
-    /// Lanes of `mask` whose ray is blocked before `t_max[lane]`.
+    /// Lanes of `mask` whose ray is blocked before `t_max[lane]` (counted as secondary rays:
+    /// only stages doing their own lighting call this).
     pub fn occluded_pack(&self, rays: &RayPack, t_max: &[f32; 4], mask: u32) -> u32 {
+        self.count_rays(u64::from((mask & 0b1111).count_ones()));
         let mut out = 0;
         for (lane, &t) in t_max.iter().enumerate() {
             if mask & (1 << lane) != 0
@@ -146,7 +232,7 @@ impl Engine {
                 u: hits.u[lane],
                 v: hits.v[lane],
             });
-            let (rgb, n) = kernel::radiance(
+            let (rgb, n) = (self.kernel)(
                 self,
                 query.pixel[lane],
                 query.frame,
@@ -173,7 +259,8 @@ impl Engine {
             Some(n) => (n[0] * w + n[1] * u + n[2] * v).normalize_or(ng),
             None => ng,
         };
-        if ng.dot(d) > 0.0 {
+        let front_face = ng.dot(d) <= 0.0;
+        if !front_face {
             ng = -ng;
         }
         if ns.dot(ng) < 0.0 {
@@ -184,6 +271,7 @@ impl Engine {
             normal: ns,
             geometric_normal: ng,
             material: self.scene.tri_material[prim],
+            front_face,
         }
     }
 
@@ -213,10 +301,13 @@ impl Engine {
         })
     }
 
-    /// Radiance from infinitely far along `d`.
+    /// Radiance from infinitely far along `d` (environment or background).
     #[inline]
-    pub fn background(&self, _d: Vec3) -> Vec3 {
-        self.scene.background
+    pub fn background(&self, d: Vec3) -> Vec3 {
+        match &self.scene.environment {
+            Some(env) => env.radiance(d),
+            None => self.scene.background,
+        }
     }
 }
 
@@ -231,6 +322,8 @@ pub struct Surface {
     pub geometric_normal: Vec3,
     /// Material index.
     pub material: u32,
+    /// Whether the ray hit the side the triangle's winding faces (outside of a closed mesh).
+    pub front_face: bool,
 }
 
 /// Moves a ray origin off the surface along the geometric normal `n` so the new ray cannot hit

@@ -25,7 +25,8 @@ pub fn default_scene() -> Scene {
     let blue = s.add_material(Material::lambert("blue", Vec3::new(0.15, 0.3, 0.8)));
     let gold = s.add_material(Material::lambert("ochre", Vec3::new(0.85, 0.6, 0.15)));
     let add = |s: &mut Scene, m: &MeshData, mat| {
-        s.add_mesh(m, mat).expect("built-in meshes are valid");
+        s.add_mesh_grouped(m, mat)
+            .expect("built-in meshes are valid");
     };
     add(
         &mut s,
@@ -65,7 +66,86 @@ pub fn default_scene() -> Scene {
     };
     s.resolution = (320, 240);
     s.frames = 32;
+    s.finish_lights();
     s
+}
+
+/// A Menger sponge of `level` (0 = a cube) filling [-0.5, 0.5]^3: the cells of a 3^level grid
+/// whose base-3 coordinates never have a 1 in two axes at the same digit. Only faces between a
+/// filled and an empty cell are emitted, so the surface is closed and has no coplanar
+/// duplicates.
+pub fn menger(level: u32) -> MeshData {
+    let n = 3usize.pow(level);
+    let filled = |x: i64, y: i64, z: i64| -> bool {
+        if x < 0 || y < 0 || z < 0 || x >= n as i64 || y >= n as i64 || z >= n as i64 {
+            return false;
+        }
+        let (mut x, mut y, mut z) = (x, y, z);
+        for _ in 0..level {
+            let ones = (x % 3 == 1) as u32 + (y % 3 == 1) as u32 + (z % 3 == 1) as u32;
+            if ones >= 2 {
+                return false;
+            }
+            x /= 3;
+            y /= 3;
+            z /= 3;
+        }
+        true
+    };
+    let mut mesh = MeshData::default();
+    let cell = 1.0 / n as f32;
+    // For each axis and direction, the face's four corners (unit cube) wound outwards.
+    let faces: [([i64; 3], [[f32; 3]; 4]); 6] = [
+        (
+            [-1, 0, 0],
+            [[0., 0., 0.], [0., 0., 1.], [0., 1., 1.], [0., 1., 0.]],
+        ),
+        (
+            [1, 0, 0],
+            [[1., 0., 0.], [1., 1., 0.], [1., 1., 1.], [1., 0., 1.]],
+        ),
+        (
+            [0, -1, 0],
+            [[0., 0., 0.], [1., 0., 0.], [1., 0., 1.], [0., 0., 1.]],
+        ),
+        (
+            [0, 1, 0],
+            [[0., 1., 0.], [0., 1., 1.], [1., 1., 1.], [1., 1., 0.]],
+        ),
+        (
+            [0, 0, -1],
+            [[0., 0., 0.], [0., 1., 0.], [1., 1., 0.], [1., 0., 0.]],
+        ),
+        (
+            [0, 0, 1],
+            [[0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.]],
+        ),
+    ];
+    for x in 0..n as i64 {
+        for y in 0..n as i64 {
+            for z in 0..n as i64 {
+                if !filled(x, y, z) {
+                    continue;
+                }
+                for (d, corners) in &faces {
+                    if filled(x + d[0], y + d[1], z + d[2]) {
+                        continue;
+                    }
+                    let base = mesh.positions.len() as u32;
+                    for c in corners {
+                        mesh.positions.push([
+                            (x as f32 + c[0]) * cell - 0.5,
+                            (y as f32 + c[1]) * cell - 0.5,
+                            (z as f32 + c[2]) * cell - 0.5,
+                        ]);
+                    }
+                    mesh.triangles.push([base, base + 1, base + 2]);
+                    mesh.triangles.push([base, base + 2, base + 3]);
+                }
+            }
+        }
+    }
+    mesh
 }
 
 /// A parallelogram with corner `o` and edges `a`, `b` (normal a x b).
@@ -212,6 +292,30 @@ mod tests {
             let c = (v[0] + v[1] + v[2]) / 3.0 - Vec3::splat(0.5);
             assert!(n.dot(c) > 0.0, "inward face {t:?}");
         }
+    }
+
+    #[test]
+    fn menger_sponge_has_the_expected_cells_and_outward_faces() {
+        // Level 1: 20 cubes; exposed faces: 6 outer faces of 8 squares each (48) plus the 24
+        // inner faces of the tunnels = 72 quads.
+        let m = menger(1);
+        assert_eq!(m.triangles.len(), 72 * 2);
+        for t in &m.triangles {
+            let v = t.map(|i| Vec3::from(m.positions[i as usize]));
+            let n = (v[1] - v[0]).cross(v[2] - v[0]);
+            assert!(n.length() > 0.0);
+        }
+        // Surface area of a level-1 sponge with side 1: 72 squares of (1/3)^2.
+        let area: f32 = m
+            .triangles
+            .iter()
+            .map(|t| {
+                let v = t.map(|i| Vec3::from(m.positions[i as usize]));
+                0.5 * (v[1] - v[0]).cross(v[2] - v[0]).length()
+            })
+            .sum();
+        assert!((area - 72.0 / 9.0).abs() < 1e-4, "{area}");
+        assert_eq!(menger(0).triangles.len(), 12);
     }
 
     #[test]

@@ -1,18 +1,24 @@
 //! Provides the scene: triangles with materials, lights, background and camera, built from the
 //! built-in `default` scene or from mesh files.
 
+pub mod bsdf;
 pub mod builtin;
 pub mod camera;
+pub mod envmap;
+pub mod file;
 pub mod mesh;
 pub mod obj;
 pub mod off;
 pub mod ply;
 
 use std::path::Path;
+use std::sync::Arc;
 
 use glam::Vec3;
 
+pub use bsdf::Bsdf;
 pub use camera::CameraDesc;
+pub use envmap::EnvMap;
 pub use mesh::{MeshData, MeshError};
 
 /// Why a scene could not be built. Every message is one line naming the file or key.
@@ -26,25 +32,17 @@ pub enum SceneError {
     Invalid(String),
 }
 
-/// How a surface scatters light.
-#[derive(Debug, Clone, PartialEq)]
-pub enum MaterialKind {
-    /// Ideal diffuse reflector with this reflectance (linear RGB, each in [0, 1]).
-    Lambert {
-        /// Diffuse reflectance.
-        albedo: Vec3,
-    },
-}
-
-/// A material: how the surface scatters plus what it emits.
+/// A material: how the surface scatters, what it emits, and its ambient term.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Material {
     /// Name (from the MTL or the scene).
     pub name: String,
     /// Scattering.
-    pub kind: MaterialKind,
-    /// Emitted radiance (linear RGB); zero for non-emitters.
+    pub bsdf: Bsdf,
+    /// Emitted radiance (linear RGB); zero for non-emitters. Emissive triangles are area lights.
     pub emission: Vec3,
+    /// Phong's ambient colour: constant radiance added where a camera ray hits the surface.
+    pub ambient: Vec3,
 }
 
 impl Material {
@@ -57,18 +55,17 @@ impl Material {
     pub fn lambert(name: &str, albedo: Vec3) -> Self {
         Material {
             name: name.to_string(),
-            kind: MaterialKind::Lambert {
+            bsdf: Bsdf::Lambert {
                 albedo: albedo.clamp(Vec3::ZERO, Vec3::ONE),
             },
             emission: Vec3::ZERO,
+            ambient: Vec3::ZERO,
         }
     }
 
-    /// The diffuse reflectance (for `SurfaceInfo::albedo`).
+    /// The diffuse-like colour (for `SurfaceInfo::albedo`).
     pub fn albedo(&self) -> Vec3 {
-        match &self.kind {
-            MaterialKind::Lambert { albedo } => *albedo,
-        }
+        self.bsdf.albedo()
     }
 }
 
@@ -82,6 +79,55 @@ pub enum Light {
         /// Radiant intensity.
         intensity: Vec3,
     },
+    /// Light from infinitely far in one direction (the sun): irradiance on a surface facing it.
+    Directional {
+        /// Unit direction the light travels in.
+        direction: Vec3,
+        /// Irradiance (W/m^2 per channel) on a surface perpendicular to it.
+        irradiance: Vec3,
+    },
+    /// The emissive triangles of one mesh, sampled uniformly by area.
+    Area {
+        /// Scene triangle indices.
+        triangles: Vec<u32>,
+        /// Cumulative areas (last = total area).
+        cdf: Vec<f32>,
+        /// Emitted radiance.
+        emission: Vec3,
+    },
+    /// The environment map, importance-sampled.
+    Environment,
+}
+
+impl Light {
+    /// A rough strength, for checks.
+    pub fn power_hint(&self) -> Vec3 {
+        match self {
+            Light::Point { intensity, .. } => *intensity,
+            Light::Directional { irradiance, .. } => *irradiance,
+            Light::Area { emission, .. } => *emission,
+            Light::Environment => Vec3::ONE,
+        }
+    }
+}
+
+/// `effects` overrides of a scene or the command line: `Some(false)` switches an effect off.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EffectOverrides {
+    /// Shadow rays.
+    pub shadows: Option<bool>,
+    /// Glossy lobes (Phong specular, Torrance-Sparrow).
+    pub glossy: Option<bool>,
+    /// Perfect mirrors.
+    pub mirror: Option<bool>,
+    /// Refraction (Fresnel dielectric, Phong transparency).
+    pub refraction: Option<bool>,
+    /// The environment map (off: its mean radiance as a constant background).
+    pub environment: Option<bool>,
+    /// Next-event estimation of area lights.
+    pub area_lights: Option<bool>,
+    /// Indirect bounces.
+    pub indirect: Option<bool>,
 }
 
 /// A scene ready for the engine.
@@ -99,8 +145,22 @@ pub struct Scene {
     pub materials: Vec<Material>,
     /// Lights; when empty the headlight lights the scene.
     pub lights: Vec<Light>,
-    /// Radiance seen by rays that escape.
+    /// Radiance seen by rays that escape (when there is no environment map).
     pub background: Vec3,
+    /// Environment map seen by escaping rays and sampled as a light.
+    pub environment: Option<Arc<EnvMap>>,
+    /// Whether the headlight lights the scene when it has no other light.
+    pub headlight: bool,
+    /// Maximum number of bounces after the primary hit.
+    pub max_depth: u32,
+    /// Effect overrides from the scene file.
+    pub effect_overrides: EffectOverrides,
+    /// Mesh index of each triangle (area lights group emissive triangles by mesh).
+    pub tri_mesh: Vec<u32>,
+    /// Meshes added so far.
+    pub mesh_count: u32,
+    /// `--set` defaults from the scene file's `[render.set]`, applied before the command line's.
+    pub render_set: Vec<(String, String)>,
     /// Camera.
     pub camera: CameraDesc,
     /// Default image size.
@@ -137,6 +197,13 @@ impl Scene {
             materials: Vec::new(),
             lights: Vec::new(),
             background: Vec3::splat(0.5),
+            environment: None,
+            headlight: true,
+            max_depth: 5,
+            effect_overrides: EffectOverrides::default(),
+            tri_mesh: Vec::new(),
+            mesh_count: 0,
+            render_set: Vec::new(),
             camera: CameraDesc::default(),
             resolution: (320, 240),
             frames: 32,
@@ -182,6 +249,7 @@ impl Scene {
             let ng = face_normal(&v);
             self.triangles.push(v);
             self.tri_material.push(material);
+            self.tri_mesh.push(self.mesh_count);
             if has_normals || !self.normals.is_empty() {
                 let ns = match (&mesh.normals, has_normals) {
                     (Some(normals), true) => tri.map(|i| {
@@ -197,6 +265,50 @@ impl Scene {
             }
         }
         Ok(())
+    }
+
+    /// Appends a mesh as its own group (see [`Scene::add_mesh`]); emissive groups become area
+    /// lights in [`Scene::finish_lights`].
+    pub fn add_mesh_grouped(&mut self, mesh: &MeshData, material: u32) -> Result<(), SceneError> {
+        self.add_mesh(mesh, material)?;
+        self.mesh_count += 1;
+        Ok(())
+    }
+
+    /// Builds the area lights from emissive triangles (one light per mesh and material) and
+    /// the environment light, after the scene's explicit lights. Call once, after all meshes.
+    pub fn finish_lights(&mut self) {
+        self.lights
+            .retain(|l| !matches!(l, Light::Area { .. } | Light::Environment));
+        let mut groups: Vec<((u32, u32), Vec<u32>)> = Vec::new();
+        for (i, (&mesh, &mat)) in self.tri_mesh.iter().zip(&self.tri_material).enumerate() {
+            if self.materials[mat as usize].emission.max_element() <= 0.0 {
+                continue;
+            }
+            match groups.iter_mut().find(|(k, _)| *k == (mesh, mat)) {
+                Some((_, v)) => v.push(i as u32),
+                None => groups.push(((mesh, mat), vec![i as u32])),
+            }
+        }
+        for ((_, mat), triangles) in groups {
+            let mut acc = 0.0f32;
+            let cdf = triangles
+                .iter()
+                .map(|&t| {
+                    let v = &self.triangles[t as usize];
+                    acc += 0.5 * (v[1] - v[0]).cross(v[2] - v[0]).length();
+                    acc
+                })
+                .collect();
+            self.lights.push(Light::Area {
+                triangles,
+                cdf,
+                emission: self.materials[mat as usize].emission,
+            });
+        }
+        if self.environment.is_some() {
+            self.lights.push(Light::Environment);
+        }
     }
 
     /// Adds a material and returns its index.
@@ -225,6 +337,7 @@ pub fn load(spec: &str) -> Result<Scene, SceneError> {
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
     match ext.as_str() {
+        "toml" => file::load(path),
         "obj" => obj::load_scene(path),
         _ if lower.ends_with(".ply") || lower.ends_with(".ply.gz") => {
             mesh_scene(path, ply::load_ply(path)?)
@@ -235,8 +348,33 @@ pub fn load(spec: &str) -> Result<Scene, SceneError> {
             builtin::NAMES.join(", ")
         ))),
         _ => Err(SceneError::Invalid(format!(
-            "{spec}: unsupported scene format `.{ext}` (supported: .obj, .ply, .ply.gz, .off)"
+            "{spec}: unsupported scene format `.{ext}` (supported: .toml, .obj, .ply, .ply.gz, .off)"
         ))),
+    }
+}
+
+/// Reads a mesh file (.ply, .ply.gz, .off, .obj without its materials).
+pub fn read_mesh(path: &Path) -> Result<MeshData, SceneError> {
+    let lower = path.to_string_lossy().to_ascii_lowercase();
+    if lower.ends_with(".ply") || lower.ends_with(".ply.gz") {
+        Ok(ply::load_ply(path)?)
+    } else if lower.ends_with(".off") {
+        Ok(off::load_off(path)?)
+    } else if lower.ends_with(".obj") {
+        let (meshes, _) = obj::read(path)?;
+        let mut all = MeshData::default();
+        for (m, _) in meshes {
+            let base = all.positions.len() as u32;
+            all.positions.extend(&m.positions);
+            all.triangles
+                .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+        }
+        Ok(all)
+    } else {
+        Err(SceneError::Invalid(format!(
+            "{}: unsupported mesh format (supported: .ply, .ply.gz, .off, .obj)",
+            path.display()
+        )))
     }
 }
 
@@ -260,6 +398,7 @@ pub fn mesh_scene(path: &Path, mesh: MeshData) -> Result<Scene, SceneError> {
     }
     scene.background = Vec3::splat(0.6);
     frame_automatically(&mut scene);
+    scene.finish_lights();
     Ok(scene)
 }
 

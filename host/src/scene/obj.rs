@@ -5,7 +5,7 @@ use std::path::Path;
 
 use glam::Vec3;
 
-use super::{frame_automatically, Material, MeshData, Scene, SceneError};
+use super::{frame_automatically, Bsdf, Material, MeshData, Scene, SceneError};
 
 /// Meshes (each with its material index, if any) and the materials of an OBJ file.
 pub type ObjContents = (Vec<(MeshData, Option<usize>)>, Vec<Material>);
@@ -27,17 +27,7 @@ pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
     let materials = materials.map_err(|e| {
         SceneError::Invalid(format!("{shown}: material library could not be read: {e}"))
     })?;
-    let materials = materials
-        .iter()
-        .map(|m| {
-            let kd = m.diffuse.unwrap_or([0.8; 3]);
-            let mut mat = Material::lambert(&m.name, Vec3::from(kd));
-            if let Some(ke) = m.emissive {
-                mat.emission = Vec3::from(ke).max(Vec3::ZERO);
-            }
-            mat
-        })
-        .collect();
+    let materials = materials.iter().map(material_from_mtl).collect();
     let meshes = models
         .into_iter()
         .map(|model| {
@@ -71,6 +61,39 @@ pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
     Ok((meshes, materials))
 }
 
+/// Maps an MTL material to a thesis material: `Ke` is emission; `d < 1` or a refracting
+/// `illum` (4, 6, 7, 9) with `Ni > 1` is a Fresnel dielectric; a reflecting `illum` (3, 5) with
+/// `Ks` is a mirror; `Ks` with `Ns` is modified Phong (transparency 1 - d); otherwise Lambert `Kd`.
+pub fn material_from_mtl(m: &tobj::Material) -> Material {
+    let clamp01 = |c: [f32; 3]| Vec3::from(c).clamp(Vec3::ZERO, Vec3::ONE);
+    let kd = clamp01(m.diffuse.unwrap_or([0.8; 3]));
+    let ks = clamp01(m.specular.unwrap_or([0.0; 3]));
+    let ns = m.shininess.unwrap_or(0.0).clamp(0.0, 10_000.0);
+    let ni = m.optical_density.unwrap_or(1.0);
+    let d = m.dissolve.unwrap_or(1.0).clamp(0.0, 1.0);
+    let illum = m.illumination_model.unwrap_or(2);
+    let bsdf = if (d < 1.0 || matches!(illum, 4 | 6 | 7 | 9)) && ni > 1.0 && ni < 10.0 {
+        Bsdf::Dielectric { eta: ni }
+    } else if matches!(illum, 3 | 5) && ks.max_element() > 0.0 {
+        Bsdf::Mirror { reflectance: ks }
+    } else if ks.max_element() > 0.0 && ns > 0.0 {
+        Bsdf::phong(kd, ks, ns, 1.0 - d)
+    } else {
+        Bsdf::Lambert { albedo: kd }
+    };
+    Material {
+        name: m.name.clone(),
+        bsdf,
+        emission: m
+            .emissive
+            .map(Vec3::from)
+            .filter(|e| e.is_finite())
+            .unwrap_or(Vec3::ZERO)
+            .max(Vec3::ZERO),
+        ambient: Vec3::ZERO,
+    }
+}
+
 /// A scene made of one OBJ file, framed automatically and lit by the headlight.
 pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     let (meshes, materials) = read(path)?;
@@ -86,7 +109,7 @@ pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     for (mesh, mat) in &meshes {
         let m = mat.filter(|&i| i < n).map_or(grey, |i| i as u32);
         scene
-            .add_mesh(mesh, m)
+            .add_mesh_grouped(mesh, m)
             .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
     }
     if scene.triangles.is_empty() {
@@ -97,5 +120,6 @@ pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     }
     scene.background = Vec3::splat(0.6);
     frame_automatically(&mut scene);
+    scene.finish_lights();
     Ok(scene)
 }

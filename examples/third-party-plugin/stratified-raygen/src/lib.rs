@@ -5,8 +5,8 @@
 //! pixel's ray into cell `perm(f mod s²)`, where `perm` is a permutation of the s² cells that
 //! differs per pixel and per cycle of s² frames, and jitters it uniformly inside that cell. So
 //! every s² consecutive frames (starting at a multiple of s²) visit every cell of every pixel
-//! exactly once, which converges faster than independent jitter, and neighbouring pixels do not
-//! visit their cells in the same order (no visible pattern). With `strata = 1` it is plain jitter.
+//! exactly once, which converges faster than independent jitter; each pixel has its own order,
+//! so neighbouring pixels do not form a visible pattern. With `strata = 1` it is plain jitter.
 //!
 //! With `aperture > 0` the camera is a thin lens of that radius: each ray starts at a point of
 //! the lens disk (in the plane of the step vectors) and passes through the point where the
@@ -212,7 +212,9 @@ impl TileStage for StratifiedRayGen {
 
     fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> Result<(), PluginError> {
         if self.aperture > 0.0 && self.lens.is_none() {
-            return Err(PluginError::failed("process_tile called before begin_frame"));
+            return Err(PluginError::failed(
+                "process_tile called before begin_frame",
+            ));
         }
         let info = &ctx.info;
         let s = self.strata as f32;
@@ -349,7 +351,8 @@ mod tests {
 
     #[test]
     fn neighbouring_pixels_visit_their_cells_in_different_orders() {
-        let order = |pixel| -> Vec<(u32, u32)> { (0..16).map(|f| stratum(0, pixel, f, 4)).collect() };
+        let order =
+            |pixel| -> Vec<(u32, u32)> { (0..16).map(|f| stratum(0, pixel, f, 4)).collect() };
         let first = order(0);
         let same = (1..100).filter(|&p| order(p) == first).count();
         assert_eq!(same, 0, "{same} of 99 pixels share pixel 0's cell order");
@@ -392,10 +395,19 @@ mod tests {
         let target = origin + pinhole * 3.0;
         for u in [[0.5, 0.5], [0.0, 0.0], [0.9, 0.2], [0.3, 0.99]] {
             let (o, d) = lens.ray(origin, pinhole, u);
-            assert!((o - origin).length() <= 0.1 + 1e-6, "origin {o} off the lens");
-            assert!((o - origin).dot(lens.view).abs() < 1e-6, "origin {o} off the lens plane");
+            assert!(
+                (o - origin).length() <= 0.1 + 1e-6,
+                "origin {o} off the lens"
+            );
+            assert!(
+                (o - origin).dot(lens.view).abs() < 1e-6,
+                "origin {o} off the lens plane"
+            );
             // Same depth scale as the pinhole ray: t = 3 reaches the focus plane.
-            assert!((o + d * 3.0 - target).length() < 1e-5, "{u:?}: misses {target}");
+            assert!(
+                (o + d * 3.0 - target).length() < 1e-5,
+                "{u:?}: misses {target}"
+            );
         }
         // The lens centre gives the pinhole ray itself.
         let (o, d) = lens.ray(origin, pinhole, [0.5, 0.5]);
@@ -430,8 +442,14 @@ mod tests {
     #[test]
     fn constructor_refuses_bad_parameters_with_their_key() {
         assert_eq!(invalid_key(&params(0, 0.0, 0.0)).as_deref(), Some("strata"));
-        assert_eq!(invalid_key(&params(65, 0.0, 0.0)).as_deref(), Some("strata"));
-        assert_eq!(invalid_key(&params(-3, 0.0, 0.0)).as_deref(), Some("strata"));
+        assert_eq!(
+            invalid_key(&params(65, 0.0, 0.0)).as_deref(),
+            Some("strata")
+        );
+        assert_eq!(
+            invalid_key(&params(-3, 0.0, 0.0)).as_deref(),
+            Some("strata")
+        );
         assert_eq!(
             invalid_key(&params(4, -0.01, 0.0)).as_deref(),
             Some("aperture")
@@ -447,7 +465,10 @@ mod tests {
         assert_eq!(invalid_key(&params(1, 0.0, 0.0)), None);
         assert_eq!(invalid_key(&params(64, 0.5, 2.0)), None);
         // A missing parameter is refused too, not defaulted behind the host's back.
-        assert_eq!(invalid_key(&params(4, 0.0, 0.0)[..1]).as_deref(), Some("aperture"));
+        assert_eq!(
+            invalid_key(&params(4, 0.0, 0.0)[..1]).as_deref(),
+            Some("aperture")
+        );
     }
 
     #[test]
@@ -465,7 +486,10 @@ mod tests {
             })
             .collect();
         let stage = create(&Params(&defaults)).expect("defaults are valid");
-        assert_eq!((stage.strata, stage.aperture, stage.focus_distance), (4, 0.0, 0.0));
+        assert_eq!(
+            (stage.strata, stage.aperture, stage.focus_distance),
+            (4, 0.0, 0.0)
+        );
     }
 
     // --- A fake engine: the plane z = 0, seen by a camera at z = 5 looking down -z. ---
@@ -586,7 +610,10 @@ mod tests {
             for lane in 0..LANES {
                 let rays = &tile.rays[pack];
                 if inside & (1 << lane) == 0 {
-                    assert!(rays.is_null(lane), "pack {pack} lane {lane} outside but not NULL");
+                    assert!(
+                        rays.is_null(lane),
+                        "pack {pack} lane {lane} outside but not NULL"
+                    );
                     continue;
                 }
                 live += 1;

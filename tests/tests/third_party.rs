@@ -1,0 +1,203 @@
+//! Third-party stage development: the out-of-tree example plugins build against the sdk alone
+//! and render mixed into the stock chain; plugins built against another sdk version are refused
+//! with a clear error; `docs/plugins.md` matches the manifests.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use tessera_tests::*;
+
+/// Target directory shared by every out-of-tree build (the dependencies compile once).
+fn ext_target() -> PathBuf {
+    profile_dir().parent().unwrap().join("third-party")
+}
+
+fn cargo_build(manifest_dir: &Path) {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--quiet", "--target-dir"])
+        .arg(ext_target())
+        .current_dir(manifest_dir)
+        .env_remove("CARGO_TARGET_DIR")
+        .status()
+        .expect("run cargo");
+    assert!(
+        status.success(),
+        "cargo build in {} failed",
+        manifest_dir.display()
+    );
+}
+
+fn ext_lib(name: &str) -> PathBuf {
+    ext_target().join("debug").join(format!(
+        "{}{}{}",
+        std::env::consts::DLL_PREFIX,
+        name.replace('-', "_"),
+        std::env::consts::DLL_SUFFIX
+    ))
+}
+
+#[test]
+fn example_plugins_build_out_of_tree_and_render_in_a_mixed_chain() {
+    let example = repo_root().join("examples/third-party-plugin");
+    cargo_build(&example);
+    let raygen = ext_lib("example-stratified-raygen");
+    let shade = ext_lib("example-ao-shade");
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "--resolution",
+            "64x48",
+            "--frames",
+            "4",
+            "--quiet",
+            "--raygen",
+            raygen.to_str().unwrap(),
+            "--shade",
+            shade.to_str().unwrap(),
+            "--out",
+            "ao.exr",
+            "--stats",
+            "s.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stats = read_stats(&dir.path().join("s.json"));
+    let names: Vec<&str> = stats["chain"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "example-stratified-raygen",
+            "stock-trace",
+            "example-ao-shade"
+        ]
+    );
+    let img = read_exr(&dir.path().join("ao.exr")).unwrap();
+    assert!(img
+        .rgb
+        .iter()
+        .flatten()
+        .all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
+    // Ambient occlusion: misses are white, the floor under the objects is darker.
+    let min = img.rgb.iter().map(|p| p[0]).fold(f32::INFINITY, f32::min);
+    let max = img.rgb.iter().map(|p| p[0]).fold(0.0f32, f32::max);
+    assert!(max > 0.9 && min < 0.6, "AO range {min}..{max}");
+    assert!(img.samples.unwrap().iter().all(|&s| s == 4));
+}
+
+/// Builds a tiny RayGeneration against a copy of the sdk whose version is `version`.
+fn plugin_against_sdk_version(version: &str) -> PathBuf {
+    let root = ext_target().join(format!("drift-{version}"));
+    let sdk = root.join("sdk");
+    std::fs::create_dir_all(sdk.join("src")).unwrap();
+    for f in ["lib.rs", "abi.rs", "prelude.rs", "sampler.rs"] {
+        std::fs::copy(repo_root().join("sdk/src").join(f), sdk.join("src").join(f)).unwrap();
+    }
+    std::fs::write(
+        sdk.join("Cargo.toml"),
+        format!(
+            "[package]\nname = \"tessera-sdk\"\nversion = \"{version}\"\nedition = \"2021\"\n\n\
+             [dependencies]\nabi_stable = \"=0.11.3\"\nglam = \"=0.34.3\"\n"
+        ),
+    )
+    .unwrap();
+    let plugin = root.join("plugin");
+    std::fs::create_dir_all(plugin.join("src")).unwrap();
+    std::fs::write(
+        plugin.join("Cargo.toml"),
+        "[package]\nname = \"drift-raygen\"\nversion = \"0.1.0\"\nedition = \"2021\"\n\n\
+         [workspace]\n\n[lib]\ncrate-type = [\"cdylib\"]\n\n\
+         [dependencies]\ntessera-sdk = { path = \"../sdk\" }\n",
+    )
+    .unwrap();
+    std::fs::write(
+        plugin.join("src/lib.rs"),
+        r#"use tessera_sdk::prelude::*;
+struct R;
+impl TileStage for R {
+    fn process_tile(&self, _: &FrameContext, _: &mut Tile) -> Result<(), PluginError> { Ok(()) }
+}
+fn manifest() -> Manifest {
+    ManifestBuilder::new("drift-raygen", "0.1.0", StageKind::RayGeneration).build()
+}
+fn create(_: &Params<'_>) -> Result<R, PluginError> { Ok(R) }
+tessera_sdk::export_stage!(manifest: manifest, create: create);
+"#,
+    )
+    .unwrap();
+    // Start from the workspace's lock file so the copied sdk resolves the same versions.
+    let lock = repo_root().join("Cargo.lock");
+    std::fs::copy(lock, plugin.join("Cargo.lock")).unwrap();
+    cargo_build(&plugin);
+    ext_lib("drift-raygen")
+}
+
+#[test]
+fn plugins_built_against_an_incompatible_sdk_are_refused_in_both_directions() {
+    let host_version = env!("CARGO_PKG_VERSION");
+    for version in ["0.2.0", "0.0.1"] {
+        let lib = plugin_against_sdk_version(version);
+        let dir = tempfile::tempdir().unwrap();
+        let o = run_in(
+            dir.path(),
+            &[
+                "render",
+                "--resolution",
+                "8x8",
+                "--frames",
+                "1",
+                "--raygen",
+                lib.to_str().unwrap(),
+            ],
+        );
+        assert_one_line_error(
+            &o,
+            2,
+            &[
+                lib.to_str().unwrap(),
+                &format!("built against tessera-sdk {version}"),
+                &format!("tessera-sdk {host_version}"),
+            ],
+        );
+    }
+}
+
+#[test]
+fn docs_plugins_md_is_generated_from_the_manifests() {
+    // A directory holding only the binary and the shipped plugins, so test fixtures are not
+    // discovered next to the executable.
+    let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join(tessera_bin().file_name().unwrap());
+    std::fs::copy(tessera_bin(), &bin).unwrap();
+    for p in [
+        "stock-raygen",
+        "stock-trace",
+        "stock-shade",
+        "adaptive-raygen",
+        "adaptive-trace",
+        "adaptive-shade",
+    ] {
+        let lib = plugin_lib(p);
+        std::fs::copy(&lib, dir.path().join(lib.file_name().unwrap())).unwrap();
+    }
+    let o = Command::new(&bin)
+        .args(["plugins", "--markdown"])
+        .env_remove("TESSERA_PLUGIN_PATH")
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let generated = String::from_utf8(o.stdout).unwrap();
+    let committed = std::fs::read_to_string(repo_root().join("docs/plugins.md")).unwrap();
+    assert!(
+        generated == committed,
+        "docs/plugins.md is stale; regenerate it with `tessera plugins --markdown > docs/plugins.md` \
+         (from a directory with only the shipped plugins)"
+    );
+}
