@@ -173,3 +173,91 @@ fn plugins_are_found_through_plugin_dir_and_env_path() {
         .unwrap();
     assert!(String::from_utf8_lossy(&o.stdout).contains(copy.to_str().unwrap()));
 }
+
+#[test]
+fn every_shipped_scene_renders_without_non_finite_samples() {
+    let dir = repo_root().join("assets/scenes");
+    let mut scenes: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    scenes.sort();
+    assert_eq!(scenes.len(), 10);
+    for scene in &scenes {
+        let (_d, img, stats) = render(&[
+            scene.to_str().unwrap(),
+            "--resolution",
+            "24x24",
+            "--frames",
+            "4",
+        ]);
+        let name = scene.display();
+        assert_eq!(stats["nan_samples"], 0, "{name}");
+        assert!(
+            img.rgb.iter().flatten().all(|v| v.is_finite() && *v >= 0.0),
+            "{name}"
+        );
+        assert!(!stats["effects"].as_array().unwrap().is_empty(), "{name}");
+    }
+}
+
+#[test]
+fn effects_can_be_switched_off_from_the_command_line() {
+    let scene = repo_root().join("assets/scenes/materials.toml");
+    let (_d, _img, on) = render(&[
+        scene.to_str().unwrap(),
+        "--resolution",
+        "16x8",
+        "--frames",
+        "1",
+    ]);
+    let names = |s: &serde_json::Value| -> Vec<String> {
+        s["effects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(
+        names(&on),
+        [
+            "shadows",
+            "glossy",
+            "mirror",
+            "refraction",
+            "environment",
+            "area_lights",
+            "indirect"
+        ]
+    );
+    let (_d, _img, off) = render(&[
+        scene.to_str().unwrap(),
+        "--resolution",
+        "16x8",
+        "--frames",
+        "1",
+        "--set",
+        "effects.glossy=false",
+        "--set",
+        "effects.refraction=false",
+        "--set",
+        "effects.environment=false",
+    ]);
+    assert_eq!(
+        names(&off),
+        ["shadows", "mirror", "area_lights", "indirect"]
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "--set",
+            "effects.caustics=false",
+        ],
+    );
+    assert_one_line_error(&o, 2, &["effects.caustics", "unknown effect"]);
+}

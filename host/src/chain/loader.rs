@@ -135,8 +135,9 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
 }
 
 /// Directories searched for plugins, in priority order: `--plugin-dir`s, `TESSERA_PLUGIN_PATH`
-/// entries, the executable's directory and its `deps/` (where cargo puts the cdylibs of
-/// dependencies).
+/// entries, the executable's `deps/` (where cargo rebuilds the cdylibs of the host's
+/// dependencies together with the host, so they always match it) and the executable's
+/// directory (an installed layout, or copies from an explicit `cargo build -p`).
 pub fn search_dirs(plugin_dirs: &[PathBuf]) -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = plugin_dirs.to_vec();
     if let Some(paths) = std::env::var_os("TESSERA_PLUGIN_PATH") {
@@ -144,8 +145,8 @@ pub fn search_dirs(plugin_dirs: &[PathBuf]) -> Vec<PathBuf> {
     }
     if let Ok(exe) = std::env::current_exe() {
         if let Some(dir) = exe.parent() {
-            dirs.push(dir.to_path_buf());
             dirs.push(dir.join("deps"));
+            dirs.push(dir.to_path_buf());
         }
     }
     dirs

@@ -80,6 +80,18 @@ impl Framebuffer {
         }
     }
 
+    /// Sets one pixel's mean colour and sample count (for tests and tools that build a
+    /// framebuffer state by hand).
+    ///
+    /// # Panics
+    /// If (x, y) lies outside the image.
+    pub fn set_pixel(&mut self, x: u32, y: u32, rgb: [f32; 3], samples: u32) {
+        assert!(x < self.width && y < self.height, "pixel outside the image");
+        let i = (y * self.width + x) as usize;
+        self.color[i] = [rgb[0], rgb[1], rgb[2], 1.0];
+        self.samples[i] = samples;
+    }
+
     /// Sets every pixel back to black with no samples.
     pub fn clear(&mut self) {
         self.color.fill([0.0, 0.0, 0.0, 1.0]);

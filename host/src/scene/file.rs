@@ -598,9 +598,10 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
     }
     root.finish()?;
 
-    if scene.triangles.is_empty() {
+    if scene.triangles.is_empty() && !framed {
+        // A background-only scene is fine, but there is nothing to frame automatically.
         return Err(SceneError::Invalid(format!(
-            "{shown}: the scene has no triangles"
+            "{shown}: the scene has no triangles; give a [camera] for a background-only scene"
         )));
     }
     if !framed {

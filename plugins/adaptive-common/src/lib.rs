@@ -8,10 +8,11 @@
 //! | buffer | element | per pixel | meaning |
 //! |---|---|---|---|
 //! | [`OLD_IMAGE`] | `[f32; 3]` | 12 B | the *old image* (thesis: altes Bild), colour at the last copy |
-//! | [`CRITERION`] | `i32` | 4 B | the criterion counter K(P) (thesis: Zählbild der Kriteriumserfüllungen) |
+//! | [`CRITERION`] | `i16` | 2 B | the criterion counter K(P), saturating (thesis: Zählbild der Kriteriumserfüllungen) |
 //! | [`MASK`] | `u32` words | 2 bits | the *active mask* (thesis: Bool-Bild), double-buffered; bit set = deactivated |
 //!
-//! 16.25 bytes per pixel in all (the thesis needed 24 1/8); the sample count S(P) is the host
+//! 14.25 bytes per pixel in all (the thesis needed 24 1/8; the target was 16.25) for images
+//! whose sides are multiples of 32 (edge tiles pad the mask); the sample count S(P) is the host
 //! framebuffer's, shared with the stock chain. Mask bits are stored tile-major — tile `t` owns
 //! words `t * 32 .. t * 32 + 32`, one per tile row, bit = column — so a tile writes only its own
 //! words. Bit 1 means *deactivated*, so a freshly zeroed buffer means "all pixels active".
@@ -47,6 +48,9 @@ pub fn mask_position(x: u32, y: u32, tiles_x: u32) -> (usize, u32) {
     )
 }
 
+/// Largest `n_eps`: K saturates at `i16::MAX`, and a candidate needs K > n_eps.
+pub const MAX_N_EPS: i16 = i16::MAX - 1;
+
 /// The adaptive parameters (thesis 5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params {
@@ -55,8 +59,9 @@ pub struct Params {
     pub epsilon: f32,
     /// Minimum shots: the criterion counts only when S(P) > n.
     pub n: u32,
-    /// Minimum criterion fulfilments: a pixel is a candidate once K > n_eps.
-    pub n_eps: i32,
+    /// Minimum criterion fulfilments: a pixel is a candidate once K > n_eps. At most
+    /// [`MAX_N_EPS`], since K is stored in 16 bits.
+    pub n_eps: i16,
 }
 
 impl Default for Params {
@@ -95,7 +100,7 @@ pub fn phase(frame: u32, light_count: u32) -> Phase {
 /// Step 1 of the evaluation for one active pixel: the new K and whether the pixel is a
 /// candidate for deactivation. `distance` is the Euclidean RGB distance between framebuffer
 /// and old image, `samples` is S(P). K also decrements (thesis 7.3), saturating.
-pub fn update_criterion(k: i32, distance: f32, samples: u32, p: &Params) -> (i32, bool) {
+pub fn update_criterion(k: i16, distance: f32, samples: u32, p: &Params) -> (i16, bool) {
     let k = if distance < p.epsilon && samples > p.n {
         k.saturating_add(1)
     } else {
@@ -121,7 +126,7 @@ pub fn deactivate(left: bool, right: bool, up: bool, down: bool) -> bool {
 /// by running the rule of this module; `None` if it never converges within `limit` frames.
 /// Used by tests that check the plugins against the rule.
 pub fn constant_image_convergence_frame(p: &Params, light_count: u32, limit: u32) -> Option<u32> {
-    let mut k = 0i32;
+    let mut k = 0i16;
     let mut copied = false;
     for f in 0..limit {
         match phase(f, light_count) {
@@ -186,8 +191,8 @@ mod tests {
         // Strictly greater than n_eps.
         assert_eq!(update_criterion(50, 0.0, 100, &p), (51, true));
         assert_eq!(update_criterion(49, 0.0, 100, &p), (50, false));
-        assert_eq!(update_criterion(i32::MAX, 0.0, 100, &p).0, i32::MAX);
-        assert_eq!(update_criterion(i32::MIN, 1.0, 100, &p).0, i32::MIN);
+        assert_eq!(update_criterion(i16::MAX, 0.0, 100, &p).0, i16::MAX);
+        assert_eq!(update_criterion(i16::MIN, 1.0, 100, &p).0, i16::MIN);
         // epsilon 0: d < 0 never holds.
         let zero = Params { epsilon: 0.0, ..p };
         assert_eq!(update_criterion(0, 0.0, 100, &zero), (-1, false));
@@ -207,7 +212,7 @@ mod tests {
     fn constant_image_convergence_matches_the_closed_form() {
         // Headlight (every frame gated): K after the evaluation at frame f >= max(n, 1) is
         // (f - 1) - 2 * max(0, n - 1), so the first candidate frame is n_eps + 2 + 2*max(0, n-1).
-        for (n, n_eps) in [(5u32, 50i32), (0, 0), (1, 0), (3, 1), (5, 5)] {
+        for (n, n_eps) in [(5u32, 50i16), (0, 0), (1, 0), (3, 1), (5, 5)] {
             let p = Params {
                 epsilon: 1e-4,
                 n,

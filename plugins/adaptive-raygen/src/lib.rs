@@ -25,7 +25,7 @@
 use adaptive_common::{
     deactivate, mask_copy_written, mask_position, mask_words, phase, rgb_distance,
     update_criterion, Params as AdaptiveParams, Phase, CRITERION, MASK, MASK_WORDS_PER_TILE,
-    OLD_IMAGE,
+    MAX_N_EPS, OLD_IMAGE,
 };
 use tessera_sdk::prelude::*;
 use tessera_sdk::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
@@ -71,7 +71,7 @@ impl TileStage for AdaptiveRayGen {
         let e = &ctx.engine;
         self.buffers = Some(Buffers {
             old: e.shared_buffer(OLD_IMAGE, 12, pixels)?,
-            k: e.shared_buffer(CRITERION, 4, pixels)?,
+            k: e.shared_buffer(CRITERION, 2, pixels)?,
             mask: e.shared_buffer(MASK, 4, 2 * mask_words(tiles) as u64)?,
         });
         Ok(())
@@ -89,7 +89,7 @@ impl TileStage for AdaptiveRayGen {
         let (w, h) = (tile.width, tile.height);
         let fb = &ctx.framebuffer;
         let old = b.old.ptr as *mut [f32; 3];
-        let kbuf = b.k.ptr as *mut i32;
+        let kbuf = b.k.ptr as *mut i16;
         let cur_words = (b.mask.ptr as *mut u32).wrapping_add(cur * words + base);
 
         // Last frame's state of this tile (bit set = inactive).
@@ -246,10 +246,15 @@ pub fn create(params: &Params<'_>) -> Result<AdaptiveRayGen, PluginError> {
     let n = params.int("n")?;
     let n_eps = params.int("n_eps")?;
     let n = u32::try_from(n).map_err(|_| bad("n", "must be an integer >= 0"))?;
-    let n_eps = i32::try_from(n_eps)
+    let n_eps = i16::try_from(n_eps)
         .ok()
-        .filter(|&v| v >= 0)
-        .ok_or_else(|| bad("n_eps", "must be an integer in 0..=2147483647"))?;
+        .filter(|&v| (0..=MAX_N_EPS).contains(&v))
+        .ok_or_else(|| {
+            bad(
+                "n_eps",
+                "must be an integer in 0..=32766 (K is stored in 16 bits)",
+            )
+        })?;
     Ok(AdaptiveRayGen::new(AdaptiveParams {
         epsilon: epsilon.min(f64::from(f32::MAX)) as f32,
         n,
