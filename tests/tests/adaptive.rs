@@ -29,7 +29,7 @@ fn render_stats(dir: &Path, args: &[&str]) -> serde_json::Value {
 /// The frame (frames completed) at which every pixel of a constant image is deactivated,
 /// derived independently of the plugins from the rule of DESIGN.md section 6.
 fn predicted(n: u32, n_eps: i64, lights: u32) -> u32 {
-    let gated = |f: u32| lights == 0 || f % lights == 0;
+    let gated = |f: u32| lights == 0 || f.is_multiple_of(lights);
     let (mut k, mut copied) = (0i64, false);
     for f in 0.. {
         if f == 0 || !gated(f) {
@@ -101,10 +101,9 @@ fn constant_scene_converges_exactly_at_the_predicted_frame() {
         // The pixels kept exactly `expected` samples each.
         let img = read_exr(&dir.path().join("r.exr")).unwrap();
         assert!(img.samples.unwrap().iter().all(|&s| s == expected));
-        assert_eq!(
-            stats["adaptive_bytes_per_pixel"].as_f64().unwrap() > 0.0,
-            true
-        );
+        // 14.25 B/px plus the padding of edge tiles' mask words (40x36 is not a multiple of 32).
+        let bpp = stats["adaptive_bytes_per_pixel"].as_f64().unwrap();
+        assert!((14.25..=16.25).contains(&bpp), "{bpp} B/px");
     }
 }
 
