@@ -258,6 +258,21 @@ pub struct RenderLimits {
     /// After this many frames, move the camera (orbit 10 degrees about the look-at point) and
     /// restart the render: framebuffer, shared buffers and frame count reset (a new epoch).
     pub camera_change_at: Option<u32>,
+    /// Stop once this many primary rays were traced (checked between frames).
+    pub ray_limit: Option<u64>,
+}
+
+impl RenderLimits {
+    /// Exactly `frames` frames.
+    pub fn frames(frames: u32) -> Self {
+        RenderLimits {
+            frames,
+            until_converged: false,
+            time_limit: None,
+            camera_change_at: None,
+            ray_limit: None,
+        }
+    }
 }
 
 /// What a render did.
@@ -314,14 +329,16 @@ struct TileFailure {
 }
 
 /// Runs frames of `chain` over `engine` into `fb` on a pool of `threads` threads.
-/// `on_frame(frames_done, elapsed_seconds)` is called after every frame.
+/// `on_frame(frames_done, render_seconds, framebuffer)` is called after every frame; the time
+/// spent inside it (e.g. measuring error) is excluded from the render time it and the outcome
+/// report.
 pub fn render(
     engine: &Engine,
     chain: &mut Chain,
     fb: &mut Framebuffer,
     threads: usize,
     limits: RenderLimits,
-    mut on_frame: impl FnMut(u32, f64),
+    mut on_frame: impl FnMut(u32, f64, &Framebuffer),
 ) -> Result<RenderOutcome, ChainError> {
     let (width, height) = (fb.width(), fb.height());
     let mut camera_desc = engine.scene.camera;
@@ -341,13 +358,15 @@ pub fn render(
     let secondary_before = engine.secondary_rays();
     let mut outcome = RenderOutcome::default();
     let start = Instant::now();
+    // Time spent in `on_frame`, excluded from the render time.
+    let mut paused = 0.0f64;
+    let elapsed = |paused: f64| start.elapsed().as_secs_f64() - paused;
 
     let mut epoch = 0u32;
     let mut frame = 0u32;
     for total in 0..limits.frames {
-        if limits
-            .time_limit
-            .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
+        if limits.time_limit.is_some_and(|t| elapsed(paused) >= t)
+            || limits.ray_limit.is_some_and(|r| outcome.rays_primary >= r)
         {
             break;
         }
@@ -491,7 +510,9 @@ pub fn render(
         frame += 1;
         outcome.epoch_frames = frame;
         outcome.active_pixels.push(frame_primary);
-        on_frame(outcome.frames, start.elapsed().as_secs_f64());
+        let before = Instant::now();
+        on_frame(outcome.frames, elapsed(paused), fb);
+        paused += before.elapsed().as_secs_f64();
         if outcome.error.is_some() {
             break;
         }
@@ -502,7 +523,7 @@ pub fn render(
             }
         }
     }
-    outcome.seconds = start.elapsed().as_secs_f64();
+    outcome.seconds = elapsed(paused);
     outcome.rays_total = outcome.rays_primary + (engine.secondary_rays() - secondary_before);
     outcome.shared_buffer_bytes = buffers.total_bytes();
     outcome.buffers = SNAPSHOT_BUFFERS

@@ -3,6 +3,7 @@
 //! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input. Every error is one line naming
 //! the file or key and the cause.
 
+pub mod ab;
 pub mod bench;
 pub mod plugins;
 pub mod render;
@@ -61,6 +62,9 @@ pub enum Command {
     Plugins(plugins::PluginsArgs),
     /// Measure primary-ray and full-path throughput, through the plugin chain and direct.
     Bench(bench::BenchArgs),
+    /// Compare two chains on one scene: frames vs time, error vs time, equal rays, parameter
+    /// sweep; writes a report (HTML, Markdown, CSV, plots, images).
+    Ab(Box<ab::AbArgs>),
 }
 
 /// Options shared by commands that load plugins.
@@ -145,6 +149,7 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
         Command::Render(a) => render::run(*a),
         Command::Plugins(a) => plugins::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Ab(a) => ab::run(*a),
     };
     match result {
         Ok(()) => 0,

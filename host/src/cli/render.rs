@@ -150,21 +150,12 @@ pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
     Ok(spec)
 }
 
-/// A false-colour ramp (blue, cyan, green, yellow, red) for t in [0, 1].
-fn heat(t: f32) -> [f32; 3] {
-    let t = t.clamp(0.0, 1.0) * 4.0;
-    let stops = [
-        [0.0, 0.0, 1.0],
-        [0.0, 1.0, 1.0],
-        [0.0, 1.0, 0.0],
-        [1.0, 1.0, 0.0],
-        [1.0, 0.0, 0.0],
-    ];
-    let i = (t.floor() as usize).min(3);
-    let f = t - i as f32;
-    let (a, b) = (stops[i], stops[i + 1]);
-    // The PNG writer applies the sRGB curve; undo it so the ramp shows as designed.
-    [0, 1, 2].map(|c| (a[c] + (b[c] - a[c]) * f).powf(2.2))
+/// The AOV view of a render's buffers.
+pub fn snapshot(outcome: &chain::RenderOutcome) -> crate::film::aov::Snapshot<'_> {
+    crate::film::aov::Snapshot {
+        buffers: &outcome.buffers,
+        epoch_frames: outcome.epoch_frames,
+    }
 }
 
 /// Writes the requested adaptive AOV PNGs (mask, sample heatmap, difference x100).
@@ -173,59 +164,23 @@ fn write_aovs(
     fb: &Framebuffer,
     outcome: &chain::RenderOutcome,
 ) -> Result<(), CliError> {
-    let (w, h) = (fb.width(), fb.height());
-    let buffer = |name: &str| {
-        outcome
-            .buffers
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, b)| b.as_slice())
-    };
+    use crate::film::aov;
     if let Some(p) = &args.heatmap {
-        let max = fb.sample_counts().iter().copied().max().unwrap_or(0).max(1) as f32;
-        let px = fb.sample_counts().iter().map(|&s| heat(s as f32 / max));
-        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+        aov::write_heatmap(p, fb).map_err(CliError::runtime)?;
     }
     if let Some(p) = &args.mask {
-        let mask = buffer(adaptive_common::MASK).ok_or_else(|| {
-            CliError::input("--mask: the chain keeps no adaptive mask (use --chain adaptive)")
-        })?;
-        let tiles_x = w.div_ceil(tessera_sdk::abi::TILE_SIZE);
-        let tiles = (tiles_x * h.div_ceil(tessera_sdk::abi::TILE_SIZE)) as usize;
-        let words = adaptive_common::mask_words(tiles);
-        // The copy written by the last frame of the epoch.
-        let copy = adaptive_common::mask_copy_written(outcome.epoch_frames.saturating_sub(1));
-        let word = |i: usize| {
-            let o = (copy * words + i) * 4;
-            mask.get(o..o + 4)
-                .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        };
-        let px = (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .map(|(x, y)| {
-                let (i, bit) = adaptive_common::mask_position(x, y, tiles_x);
-                if word(i) >> bit & 1 == 1 {
-                    [0.0; 3]
-                } else {
-                    [1.0; 3]
-                }
-            });
-        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+        if !aov::write_mask(p, fb, snapshot(outcome)).map_err(CliError::runtime)? {
+            return Err(CliError::input(
+                "--mask: the chain keeps no adaptive mask (use --chain adaptive)",
+            ));
+        }
     }
     if let Some(p) = &args.diff {
-        let old = buffer(adaptive_common::OLD_IMAGE).ok_or_else(|| {
-            CliError::input("--diff: the chain keeps no old image (use --chain adaptive)")
-        })?;
-        let px = fb.colors().iter().enumerate().map(|(i, c)| {
-            [0, 1, 2].map(|k| {
-                let o = (i * 3 + k) * 4;
-                let v = old
-                    .get(o..o + 4)
-                    .map_or(0.0, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                (c[k] - v).abs() * 100.0
-            })
-        });
-        output::write_png_rgb(p, w, h, px).map_err(CliError::runtime)?;
+        if !aov::write_diff(p, fb, snapshot(outcome)).map_err(CliError::runtime)? {
+            return Err(CliError::input(
+                "--diff: the chain keeps no old image (use --chain adaptive)",
+            ));
+        }
     }
     Ok(())
 }
@@ -328,6 +283,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         until_converged: args.until_converged,
         time_limit: args.time_limit,
         camera_change_at: args.camera_change_at,
+        ray_limit: None,
     };
     let outcome = chain::render(
         &engine,
@@ -335,7 +291,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         &mut fb,
         threads,
         limits,
-        |done, secs| {
+        |done, secs, _fb| {
             if show_progress && secs > 1.0 && bar.is_hidden() {
                 bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
             }

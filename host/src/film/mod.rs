@@ -4,6 +4,8 @@
 //! *Zählbild*. Merging a sample s does `S += 1; c += (s - c) / S`; a lane without a sample leaves
 //! its pixel untouched, bit for bit, and a non-finite sample is counted, never merged.
 
+pub mod aov;
+pub mod metrics;
 pub mod output;
 
 use tessera_sdk::abi::{FramebufferView, Tile, LANES, PACKS_PER_TILE};
