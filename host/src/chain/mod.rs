@@ -247,7 +247,7 @@ fn check_capabilities(plugins: &[(Plugin, StageKind)]) -> Result<(), ChainError>
 }
 
 /// How long a render runs.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 pub struct RenderLimits {
     /// Stop after this many frames.
     pub frames: u32,
@@ -260,6 +260,8 @@ pub struct RenderLimits {
     pub camera_change_at: Option<u32>,
     /// Stop once this many primary rays were traced (checked between frames).
     pub ray_limit: Option<u64>,
+    /// Stop when this flag is set (Ctrl-C), after the current frame.
+    pub stop: Option<&'static std::sync::atomic::AtomicBool>,
 }
 
 impl RenderLimits {
@@ -271,6 +273,7 @@ impl RenderLimits {
             time_limit: None,
             camera_change_at: None,
             ray_limit: None,
+            stop: None,
         }
     }
 }
@@ -298,6 +301,8 @@ pub struct RenderOutcome {
     pub error: Option<String>,
     /// Render restarts (camera changes).
     pub resets: u32,
+    /// Whether the stop flag ended the render.
+    pub interrupted: bool,
     /// Frames of the last epoch (the frame count the stages saw last, plus one).
     pub epoch_frames: u32,
     /// The shared buffers at the end, by name.
@@ -365,6 +370,10 @@ pub fn render(
     let mut epoch = 0u32;
     let mut frame = 0u32;
     for total in 0..limits.frames {
+        if limits.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            outcome.interrupted = true;
+            break;
+        }
         if limits.time_limit.is_some_and(|t| elapsed(paused) >= t)
             || limits.ray_limit.is_some_and(|r| outcome.rays_primary >= r)
         {

@@ -13,6 +13,9 @@ use crate::engine::{Engine, EngineSettings};
 use crate::film::{output, Framebuffer};
 use crate::scene;
 
+/// Set by the Ctrl-C handler.
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// `--set` keys the host handles itself.
 pub const HOST_KEYS: &[&str] = &[
     "engine.max_depth",
@@ -284,7 +287,11 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         time_limit: args.time_limit,
         camera_change_at: args.camera_change_at,
         ray_limit: None,
+        stop: Some(&INTERRUPTED),
     };
+    // Ctrl-C finishes the current frame, writes the image so far and exits with 130. A second
+    // Ctrl-C is not caught differently: the frame in progress is short.
+    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::Relaxed));
     let outcome = chain::render(
         &engine,
         &mut chain,
@@ -366,7 +373,8 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
             serde_json::Value::Null
         },
         "resets": outcome.resets,
-        "complete": outcome.error.is_none(),
+        "interrupted": outcome.interrupted,
+        "complete": outcome.error.is_none() && !outcome.interrupted,
         "error": outcome.error,
     });
     if let Some(p) = &args.stats {
@@ -397,6 +405,15 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
             },
             written.join(", ")
         );
+    }
+    if outcome.interrupted {
+        return Err(CliError {
+            code: 130,
+            message: format!(
+                "interrupted: image of the {} completed frames written, stats marked incomplete",
+                outcome.frames
+            ),
+        });
     }
     if let Some(e) = outcome.error {
         return Err(CliError::runtime(format!(

@@ -11,12 +11,48 @@ use obvhs::{
     BvhBuildParams,
 };
 
-/// A triangle prepared for intersection: vertex 0 and the two edges.
+/// A triangle prepared for intersection: its three vertices.
 #[derive(Clone, Copy, Debug)]
 struct TriAccel {
-    v0: Vec3A,
-    e1: Vec3A,
-    e2: Vec3A,
+    v: [Vec3A; 3],
+}
+
+/// Per-ray set-up of the watertight test (Woop, Benthin, Wald, "Watertight Ray/Triangle
+/// Intersection", JCGT 2013): the axes permuted so the ray runs along z, and the shear.
+#[derive(Clone, Copy, Debug)]
+struct RaySetup {
+    org: Vec3A,
+    k: [usize; 3],
+    shear: [f32; 3],
+}
+
+impl RaySetup {
+    #[inline(always)]
+    fn new(org: Vec3A, d: Vec3A) -> Self {
+        let a = d.abs();
+        let kz = if a.x > a.y {
+            if a.x > a.z {
+                0
+            } else {
+                2
+            }
+        } else if a.y > a.z {
+            1
+        } else {
+            2
+        };
+        let mut kx = (kz + 1) % 3;
+        let mut ky = (kx + 1) % 3;
+        // Keep the winding: swap x and y when the ray runs along -z.
+        if d[kz] < 0.0 {
+            std::mem::swap(&mut kx, &mut ky);
+        }
+        RaySetup {
+            org,
+            k: [kx, ky, kz],
+            shear: [d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]],
+        }
+    }
 }
 
 /// Result of a closest-hit query.
@@ -59,47 +95,75 @@ impl Accel {
             };
         }
         let mut build_time = std::time::Duration::ZERO;
-        let bvh =
+        let mut bvh =
             build_bvh2_from_tris(&obvhs_tris, BvhBuildParams::medium_build(), &mut build_time);
+        // obvhs's slab test is exact, so a ray through a vertex or an edge lying on a node's
+        // boundary can be rejected by rounding. Padding every box by a little more than the
+        // rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray Traversal").
+        for node in &mut bvh.nodes {
+            let (lo, hi) = (node.aabb.min, node.aabb.max);
+            let pad = (hi - lo).max_element() * 1e-5 + lo.abs().max(hi.abs()).max_element() * 1e-6;
+            node.aabb.min -= Vec3A::splat(pad);
+            node.aabb.max += Vec3A::splat(pad);
+        }
         let prim_of = bvh.primitive_indices.clone();
         let tris = prim_of
             .iter()
             .map(|&i| {
                 let t = &triangles[i as usize];
                 TriAccel {
-                    v0: t[0].into(),
-                    e1: (t[1] - t[0]).into(),
-                    e2: (t[2] - t[0]).into(),
+                    v: t.map(Vec3A::from),
                 }
             })
             .collect();
         Accel { bvh, tris, prim_of }
     }
 
-    /// Möller-Trumbore: (t, u, v) of the hit, t = inf for a miss.
+    /// The watertight test: (t, u, v) of the hit, t = inf for a miss. Rays through an edge or
+    /// a vertex hit at least one of the triangles sharing it (no cracks), because the edge
+    /// functions are evaluated exactly the same way for both neighbours, with a double-precision
+    /// fallback when one of them is exactly zero.
     #[inline(always)]
-    fn intersect(tri: &TriAccel, o: Vec3A, d: Vec3A, tmax: f32) -> (f32, f32, f32) {
-        let p = d.cross(tri.e2);
-        let det = tri.e1.dot(p);
+    fn intersect(tri: &TriAccel, r: &RaySetup, tmax: f32) -> (f32, f32, f32) {
+        const MISS: (f32, f32, f32) = (f32::INFINITY, 0.0, 0.0);
+        let [kx, ky, kz] = r.k;
+        let [sx, sy, sz] = r.shear;
+        let a = tri.v[0] - r.org;
+        let b = tri.v[1] - r.org;
+        let c = tri.v[2] - r.org;
+        let (ax, ay) = (a[kx] - sx * a[kz], a[ky] - sy * a[kz]);
+        let (bx, by) = (b[kx] - sx * b[kz], b[ky] - sy * b[kz]);
+        let (cx, cy) = (c[kx] - sx * c[kz], c[ky] - sy * c[kz]);
+        let mut u = cx * by - cy * bx;
+        let mut v = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        if u == 0.0 || v == 0.0 || w == 0.0 {
+            let (ax, ay, bx, by, cx, cy) = (
+                f64::from(ax),
+                f64::from(ay),
+                f64::from(bx),
+                f64::from(by),
+                f64::from(cx),
+                f64::from(cy),
+            );
+            u = (cx * by - cy * bx) as f32;
+            v = (ax * cy - ay * cx) as f32;
+            w = (bx * ay - by * ax) as f32;
+        }
+        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+            return MISS;
+        }
+        let det = u + v + w;
         if det == 0.0 || !det.is_finite() {
-            return (f32::INFINITY, 0.0, 0.0);
+            return MISS;
         }
-        let inv = 1.0 / det;
-        let s = o - tri.v0;
-        let u = s.dot(p) * inv;
-        if !(0.0..=1.0).contains(&u) {
-            return (f32::INFINITY, 0.0, 0.0);
-        }
-        let q = s.cross(tri.e1);
-        let v = d.dot(q) * inv;
-        if v < 0.0 || u + v > 1.0 {
-            return (f32::INFINITY, 0.0, 0.0);
-        }
-        let t = tri.e2.dot(q) * inv;
-        if t > 0.0 && t < tmax {
-            (t, u, v)
+        let (az, bz, cz) = (sz * a[kz], sz * b[kz], sz * c[kz]);
+        let t_scaled = u * az + v * bz + w * cz;
+        let t = t_scaled / det;
+        if t > 0.0 && t < tmax && t.is_finite() {
+            (t, v / det, w / det)
         } else {
-            (f32::INFINITY, 0.0, 0.0)
+            MISS
         }
     }
 
@@ -112,11 +176,12 @@ impl Accel {
         }
         let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
         let ray = Ray::new(o, d, 0.0, t_max);
+        let setup = RaySetup::new(o, d);
         let mut hit = RayHit::none();
         let (mut best_u, mut best_v) = (0.0, 0.0);
         let mut best_t = t_max;
         let found = self.bvh.ray_traverse(ray, &mut hit, |_ray, id| {
-            let (t, u, v) = Self::intersect(&self.tris[id], o, d, best_t);
+            let (t, u, v) = Self::intersect(&self.tris[id], &setup, best_t);
             if t < best_t {
                 best_t = t;
                 best_u = u;
@@ -140,8 +205,9 @@ impl Accel {
         }
         let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
         let ray = Ray::new(o, d, 0.0, t_max);
+        let setup = RaySetup::new(o, d);
         !self.bvh.ray_traverse_miss(ray, |_ray, id| {
-            Self::intersect(&self.tris[id], o, d, t_max).0
+            Self::intersect(&self.tris[id], &setup, t_max).0
         })
     }
 
@@ -164,11 +230,10 @@ mod tests {
         let mut best: Option<(f32, u32)> = None;
         for (i, t) in tris.iter().enumerate() {
             let ta = TriAccel {
-                v0: t[0].into(),
-                e1: (t[1] - t[0]).into(),
-                e2: (t[2] - t[0]).into(),
+                v: t.map(Vec3A::from),
             };
-            let (h, _, _) = Accel::intersect(&ta, o.into(), d.into(), f32::INFINITY);
+            let setup = RaySetup::new(o.into(), d.into());
+            let (h, _, _) = Accel::intersect(&ta, &setup, f32::INFINITY);
             if h.is_finite() && best.is_none_or(|b| h < b.0) {
                 best = Some((h, i as u32));
             }
@@ -204,6 +269,74 @@ mod tests {
             assert_eq!(accel.occluded(o, d, f32::INFINITY), b.is_some());
         }
         assert_eq!(agree, 2000);
+    }
+
+    /// Watertightness: rays from inside closed meshes aimed exactly at vertices and edge
+    /// points never escape. Counts over more than a million rays; the escape rate must be 0.
+    #[test]
+    fn rays_from_inside_closed_meshes_aimed_at_edges_and_vertices_never_escape() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/meshes");
+        let meshes = [
+            crate::scene::builtin::icosphere(Vec3::ZERO, 1.0, 5, false),
+            crate::scene::off::load_off(&dir.join("bunny00.off")).unwrap(),
+            crate::scene::off::load_off(&dir.join("armadillo.off")).unwrap(),
+        ];
+        let (mut rays, mut escaped) = (0u64, 0u64);
+        for mesh in &meshes {
+            let tris: Vec<[Vec3; 3]> = mesh
+                .triangles
+                .iter()
+                .map(|t| t.map(|i| Vec3::from(mesh.positions[i as usize])))
+                .collect();
+            let accel = Accel::build(&tris);
+            // Interior points: random points from which all six axis rays first hit a back face.
+            let (lo, hi) = tris.iter().flatten().fold(
+                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                |(lo, hi), v| (lo.min(*v), hi.max(*v)),
+            );
+            let mut origins = Vec::new();
+            let mut k = 0u32;
+            while origins.len() < 4 && k < 10_000 {
+                let r = |d| tessera_sdk::sampler::sample_1d(11, k, 0, d);
+                let p = lo + (hi - lo) * Vec3::new(r(0), r(1), r(2));
+                k += 1;
+                let inside = [Vec3::X, -Vec3::X, Vec3::Y, -Vec3::Y, Vec3::Z, -Vec3::Z]
+                    .iter()
+                    .all(|d| {
+                        accel.closest(p, *d, f32::INFINITY).is_some_and(|h| {
+                            let n = crate::scene::face_normal(&tris[h.prim as usize]);
+                            n.dot(*d) > 0.0
+                        })
+                    });
+                if inside {
+                    origins.push(p);
+                }
+            }
+            assert!(!origins.is_empty(), "no interior point found");
+            for o in &origins {
+                for t in &tris {
+                    // Each vertex, and the midpoint and a third of each edge.
+                    let targets = [
+                        t[0],
+                        t[1],
+                        t[2],
+                        (t[0] + t[1]) * 0.5,
+                        (t[1] + t[2]) * 0.5,
+                        (t[2] + t[0]) * 0.5,
+                        t[0] + (t[1] - t[0]) / 3.0,
+                    ];
+                    for target in targets {
+                        rays += 1;
+                        if accel.closest(*o, target - *o, f32::INFINITY).is_none() {
+                            escaped += 1;
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!("watertightness: {escaped} of {rays} rays escaped");
+        assert!(rays > 1_000_000, "only {rays} rays");
+        assert_eq!(escaped, 0, "{escaped} of {rays} rays escaped");
     }
 
     #[test]

@@ -512,4 +512,67 @@ mod tests {
             }
         }
     }
+
+    /// Self-intersection: a plane lit by a directional light renders uniform (direct light
+    /// only, so every pixel is exactly albedo/pi * E * cos) at scene scales 1e-4, 1 and 1e5 and
+    /// for grazing light; shadow acne would make pixels darker.
+    #[test]
+    fn lit_plane_is_uniform_at_every_scale_and_for_grazing_light() {
+        for scale in [1e-4f32, 1.0, 1e5] {
+            for theta in [60f32, 85.0, 89.0] {
+                let mut scene = Scene::empty("plane");
+                let m = scene.add_material(Material::lambert("half", Vec3::splat(0.5)));
+                scene
+                    .add_mesh_grouped(
+                        &builtin::quad(
+                            [-scale, 0.0, -scale],
+                            [0.0, 0.0, 2.0 * scale],
+                            [2.0 * scale, 0.0, 0.0],
+                        ),
+                        m,
+                    )
+                    .unwrap();
+                let t = theta.to_radians();
+                scene.lights.push(crate::scene::Light::Directional {
+                    direction: Vec3::new(t.sin(), -t.cos(), 0.0),
+                    irradiance: Vec3::ONE,
+                });
+                scene.background = Vec3::ZERO;
+                scene.camera = crate::scene::CameraDesc {
+                    position: Vec3::new(0.0, 2.0 * scale, 0.0),
+                    look_at: Vec3::ZERO,
+                    up: Vec3::Z,
+                    fov_deg: 40.0,
+                };
+                scene.finish_lights();
+                let engine = Engine::new(
+                    scene,
+                    EngineSettings {
+                        seed: 1,
+                        max_depth: 0,
+                        rr_depth: 3,
+                    },
+                );
+                let expected = 0.5 * std::f32::consts::FRAC_1_PI * t.cos();
+                let cam = engine.scene.camera.info(32, 32).unwrap();
+                let mut worst = 0.0f32;
+                for y in 0..32 {
+                    for x in 0..32 {
+                        let (o, d) = cam.primary_ray(x as f32 + 0.5, y as f32 + 0.5);
+                        let hit = engine.accel().closest(o, d, f32::INFINITY);
+                        assert!(
+                            hit.is_some(),
+                            "scale {scale}: pixel ({x}, {y}) missed the plane"
+                        );
+                        let (l, _) = (engine.kernel)(&engine, y * 32 + x, 0, 0, d, hit);
+                        worst = worst.max((l.x - expected).abs() / expected);
+                    }
+                }
+                assert!(
+                    worst < 1e-3,
+                    "scale {scale}, light at {theta} degrees: worst {worst:e}"
+                );
+            }
+        }
+    }
 }

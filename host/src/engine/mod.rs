@@ -327,10 +327,18 @@ pub struct Surface {
 }
 
 /// Moves a ray origin off the surface along the geometric normal `n` so the new ray cannot hit
-/// the surface it starts on, by an amount that scales with the magnitude of `p` (Wächter and
-/// Binder, "A Fast and Robust Method for Avoiding Self-Intersection", Ray Tracing Gems ch. 6).
+/// the surface it starts on, by an amount that scales with the magnitude of `p`: Wächter and
+/// Binder's integer offset ("A Fast and Robust Method for Avoiding Self-Intersection", Ray
+/// Tracing Gems ch. 6) covers the error of the hit point per component, and an extra offset of
+/// 2e-6 |p|_max along `n` covers the error of the next intersection test, whose coordinates are
+/// relative to the origin (at scale 1e5 a plane through y = 0 otherwise shows acne).
 #[inline]
 pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
+    wachter_binder(p, n) + n * (p.abs().max_element() * 2e-6)
+}
+
+#[inline]
+fn wachter_binder(p: Vec3, n: Vec3) -> Vec3 {
     const ORIGIN: f32 = 1.0 / 32.0;
     const FLOAT_SCALE: f32 = 1.0 / 65536.0;
     const INT_SCALE: f32 = 256.0;

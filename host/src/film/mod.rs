@@ -1,8 +1,11 @@
 //! Provides the host-owned framebuffer (DESIGN.md section 3) and the image outputs.
 //!
 //! Each pixel holds the running mean colour (RGBA f32) and its sample count S(P), the thesis's
-//! *Zählbild*. Merging a sample s does `S += 1; c += (s - c) / S`; a lane without a sample leaves
-//! its pixel untouched, bit for bit, and a non-finite sample is counted, never merged.
+//! *Zählbild*. Merging a sample s does `S += 1` and updates the mean to the sum of the samples
+//! divided by S: the sum is kept in f64 beside the f32 mean, so the mean is the correctly rounded
+//! value of the exact average (no drift over 10^5 or more samples, where an f32 update
+//! `c += (s - c) / S` drifts by about 1e-5 relative). A lane without a sample leaves its pixel
+//! untouched, bit for bit, and a non-finite sample is counted, never merged.
 
 pub mod aov;
 pub mod metrics;
@@ -17,6 +20,7 @@ pub struct Framebuffer {
     height: u32,
     color: Vec<[f32; 4]>,
     samples: Vec<u32>,
+    sums: Vec<[f64; 3]>,
 }
 
 /// Counts of one tile merge.
@@ -38,6 +42,7 @@ impl Framebuffer {
             height,
             color: vec![[0.0, 0.0, 0.0, 1.0]; n],
             samples: vec![0; n],
+            sums: vec![[0.0; 3]; n],
         }
     }
 
@@ -61,13 +66,14 @@ impl Framebuffer {
         &self.samples
     }
 
-    /// Merges one sample into pixel `index` (see the module docs).
+    /// Merges one sample into a pixel (see the module docs).
     #[inline(always)]
-    fn merge_one(color: &mut [f32; 4], count: &mut u32, s: [f32; 3]) {
+    fn merge_one(color: &mut [f32; 4], count: &mut u32, sum: &mut [f64; 3], s: [f32; 3]) {
         *count += 1;
-        let inv = 1.0 / *count as f32;
+        let n = f64::from(*count);
         for c in 0..3 {
-            color[c] += (s[c] - color[c]) * inv;
+            sum[c] += f64::from(s[c]);
+            color[c] = (sum[c] / n) as f32;
         }
     }
 
@@ -76,6 +82,7 @@ impl Framebuffer {
         SharedFramebuffer {
             color: self.color.as_mut_ptr(),
             samples: self.samples.as_mut_ptr(),
+            sums: self.sums.as_mut_ptr(),
             width: self.width,
             height: self.height,
             _marker: std::marker::PhantomData,
@@ -92,12 +99,14 @@ impl Framebuffer {
         let i = (y * self.width + x) as usize;
         self.color[i] = [rgb[0], rgb[1], rgb[2], 1.0];
         self.samples[i] = samples;
+        self.sums[i] = rgb.map(|c| f64::from(c) * f64::from(samples));
     }
 
     /// Sets every pixel back to black with no samples.
     pub fn clear(&mut self) {
         self.color.fill([0.0, 0.0, 0.0, 1.0]);
         self.samples.fill(0);
+        self.sums.fill([0.0; 3]);
     }
 }
 
@@ -108,6 +117,7 @@ impl Framebuffer {
 pub struct SharedFramebuffer<'a> {
     color: *mut [f32; 4],
     samples: *mut u32,
+    sums: *mut [f64; 3],
     width: u32,
     height: u32,
     _marker: std::marker::PhantomData<&'a mut Framebuffer>,
@@ -153,7 +163,12 @@ impl SharedFramebuffer<'_> {
                 let i = (y * self.width + x) as usize;
                 // SAFETY: (x, y) is inside the image (inside_mask) and owned by this tile.
                 unsafe {
-                    Framebuffer::merge_one(&mut *self.color.add(i), &mut *self.samples.add(i), rgb);
+                    Framebuffer::merge_one(
+                        &mut *self.color.add(i),
+                        &mut *self.samples.add(i),
+                        &mut *self.sums.add(i),
+                        rgb,
+                    );
                 }
                 counts.merged += 1;
             }
@@ -168,13 +183,38 @@ mod tests {
 
     #[test]
     fn constant_sample_mean_is_exact_after_many_merges() {
-        let (mut c, mut n) = ([0.0f32, 0.0, 0.0, 1.0], 0u32);
+        let (mut c, mut n, mut sum) = ([0.0f32, 0.0, 0.0, 1.0], 0u32, [0.0f64; 3]);
         let s = [0.123_456_79f32, 7.5, 1e-3];
         for _ in 0..100_000 {
-            Framebuffer::merge_one(&mut c, &mut n, s);
+            Framebuffer::merge_one(&mut c, &mut n, &mut sum, s);
         }
         assert_eq!(n, 100_000);
         assert_eq!([c[0], c[1], c[2]], s);
+    }
+
+    #[test]
+    fn running_mean_of_a_long_noisy_run_stays_within_1e6_of_an_f64_reference() {
+        let (mut c, mut n, mut sum) = ([0.0f32, 0.0, 0.0, 1.0], 0u32, [0.0f64; 3]);
+        let mut reference = [0.0f64; 3];
+        let runs = 1_000_000u32;
+        for i in 0..runs {
+            // Noisy samples over four orders of magnitude, like a path tracer's.
+            let u = tessera_sdk::sampler::sample_1d(5, i, 0, 0);
+            let s = [u * 10.0, u * u, (1.0 - u) * 0.01];
+            Framebuffer::merge_one(&mut c, &mut n, &mut sum, s);
+            for k in 0..3 {
+                reference[k] += f64::from(s[k]);
+            }
+        }
+        for k in 0..3 {
+            let r = reference[k] / f64::from(runs);
+            let rel = (f64::from(c[k]) - r).abs() / r;
+            assert!(
+                rel < 1e-6,
+                "channel {k}: {} vs {r} ({rel:e} relative)",
+                c[k]
+            );
+        }
     }
 
     #[test]

@@ -328,14 +328,23 @@ fn resolve(base: &Path, file: &str) -> PathBuf {
 
 /// Loads a TOML scene file.
 pub fn load(path: &Path) -> Result<Scene, SceneError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
+    parse(&text, path)
+}
+
+/// Parses the text of a TOML scene file; `path` names it in errors and anchors relative paths.
+pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
     let shown = path.display().to_string();
-    let text =
-        std::fs::read_to_string(path).map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
     let value: toml::Table = text.parse().map_err(|e: toml::de::Error| {
         let msg = e.message().to_string();
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let line = e.span().map(|s| {
+            let end = (0..=s.start.min(text.len()))
+                .rev()
+                .find(|&i| text.is_char_boundary(i))
+                .unwrap_or(0);
+            text[..end].lines().count().max(1)
+        });
         match line {
             Some(l) => SceneError::Invalid(format!("{shown}: line {l}: {msg}")),
             None => SceneError::Invalid(format!("{shown}: {msg}")),
@@ -784,6 +793,31 @@ refraction = false
             .materials
             .iter()
             .any(|m| m.name == "gold" && m.bsdf.is_glossy()));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Random byte mutations and truncations of real scene files: an error or a valid
+        /// scene, never a panic.
+        #[test]
+        fn mutated_scene_files_never_panic(
+            which in 0usize..3,
+            edits in proptest::collection::vec((0usize..4096, proptest::prelude::any::<u8>()), 0..8),
+            cut in 0usize..4096,
+        ) {
+            let names = ["bunny-shadow.toml", "cornell.toml", "menger.toml"];
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes").join(names[which]);
+            let mut bytes = std::fs::read(&path).unwrap();
+            for (at, b) in edits {
+                if !bytes.is_empty() {
+                    let i = at % bytes.len();
+                    bytes[i] = b;
+                }
+            }
+            bytes.truncate(cut.max(1));
+            let text = String::from_utf8_lossy(&bytes);
+            let _ = parse(&text, &path);
+        }
     }
 
     #[test]

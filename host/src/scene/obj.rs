@@ -123,3 +123,75 @@ pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     scene.finish_lights();
     Ok(scene)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Random mutations of the Cornell box OBJ: an error or a valid mesh, never a panic.
+        #[test]
+        fn mutated_obj_files_never_panic(
+            edits in proptest::collection::vec((0usize..8192, proptest::prelude::any::<u8>()), 0..16),
+            cut in 0usize..8192,
+        ) {
+            let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/cornell");
+            let dir = tempfile::tempdir().unwrap();
+            std::fs::copy(src.join("cornell_box.mtl"), dir.path().join("cornell_box.mtl")).unwrap();
+            let mut bytes = std::fs::read(src.join("cornell_box.obj")).unwrap();
+            for (at, b) in edits {
+                let i = at % bytes.len();
+                bytes[i] = b;
+            }
+            bytes.truncate(cut.max(1));
+            let p = dir.path().join("m.obj");
+            std::fs::write(&p, &bytes).unwrap();
+            if let Ok((meshes, _)) = read(&p) {
+                for (m, _) in meshes {
+                    let n = m.positions.len() as u32;
+                    proptest::prop_assert!(m.triangles.iter().flatten().all(|&i| i < n) || n == 0);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mtl_parameters_map_to_the_thesis_materials() {
+        let m = |f: &dyn Fn(&mut tobj::Material)| {
+            let mut t = tobj::Material::default();
+            f(&mut t);
+            material_from_mtl(&t).bsdf
+        };
+        assert!(matches!(
+            m(&|t| t.diffuse = Some([0.2, 0.3, 0.4])),
+            Bsdf::Lambert { .. }
+        ));
+        assert!(matches!(
+            m(&|t| {
+                t.specular = Some([0.5; 3]);
+                t.shininess = Some(40.0);
+            }),
+            Bsdf::Phong { .. }
+        ));
+        assert!(matches!(
+            m(&|t| {
+                t.specular = Some([0.9; 3]);
+                t.illumination_model = Some(3);
+            }),
+            Bsdf::Mirror { .. }
+        ));
+        assert!(matches!(
+            m(&|t| {
+                t.dissolve = Some(0.0);
+                t.optical_density = Some(1.5);
+            }),
+            Bsdf::Dielectric { eta } if (eta - 1.5).abs() < 1e-6
+        ));
+        let t = tobj::Material {
+            emissive: Some([3.0, 2.0, 1.0]),
+            ..Default::default()
+        };
+        assert_eq!(material_from_mtl(&t).emission, Vec3::new(3.0, 2.0, 1.0));
+    }
+}
