@@ -328,6 +328,16 @@ const SNAPSHOT_BUFFERS: &[&str] = &[
     adaptive_common::MASK,
 ];
 
+thread_local! {
+    /// Each worker thread's reusable tile (55 KB): allocated once per thread, not per tile.
+    static SCRATCH: std::cell::RefCell<Box<Tile>> = std::cell::RefCell::new(Tile::empty());
+}
+
+/// Runs `f` with this thread's scratch tile.
+pub fn with_scratch_tile<R>(f: impl FnOnce(&mut Tile) -> R) -> R {
+    SCRATCH.with(|t| f(&mut t.borrow_mut()))
+}
+
 /// A failure inside a frame.
 struct TileFailure {
     message: String,
@@ -435,7 +445,7 @@ pub fn render(
         let nan = AtomicU64::new(0);
         let failure: Mutex<Option<TileFailure>> = Mutex::new(None);
         let chain_ref = &*chain;
-        let run_tile = |tile: &mut Box<Tile>, index: u32| -> Result<(), ()> {
+        let run_tile = |tile: &mut Tile, index: u32| -> Result<(), ()> {
             let tx = index % tiles_x;
             let ty = index / tiles_x;
             tile.index = index;
@@ -484,7 +494,11 @@ pub fn render(
         let _ = pool.install(|| {
             (0..tile_count)
                 .into_par_iter()
-                .try_for_each_init(Tile::empty, |tile, index| run_tile(tile, index))
+                // One job per tile: rayon's default splitting makes about two chunks per
+                // thread, and a chunk holding the expensive middle of the image leaves the
+                // other thread idle at the frame's barrier.
+                .with_max_len(1)
+                .try_for_each(|index| with_scratch_tile(|tile| run_tile(tile, index)))
         });
         services
             .in_tiles

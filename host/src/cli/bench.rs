@@ -73,9 +73,8 @@ fn time_tiles(
     let start = Instant::now();
     for frame in 0..frames {
         pool.install(|| {
-            (0..count)
-                .into_par_iter()
-                .for_each_init(Tile::empty, |tile, i| {
+            (0..count).into_par_iter().with_max_len(1).for_each(|i| {
+                crate::chain::with_scratch_tile(|tile| {
                     tile.index = i;
                     tile.x0 = (i % tiles_x) * TILE_SIZE;
                     tile.y0 = (i / tiles_x) * TILE_SIZE;
@@ -83,6 +82,7 @@ fn time_tiles(
                     tile.height = (height - tile.y0).min(TILE_SIZE);
                     f(tile, frame);
                 })
+            })
         });
     }
     Ok(start.elapsed().as_secs_f64())

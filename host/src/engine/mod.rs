@@ -46,9 +46,9 @@ pub struct Engine {
     /// Settings.
     pub settings: EngineSettings,
     /// Position of the headlight (the camera), as f32 bits: the camera may move between frames.
-    headlight: [std::sync::atomic::AtomicU32; 3],
+    headlight: Headlight,
     /// Secondary rays (shadow and bounce) traced so far.
-    secondary_rays: AtomicU64,
+    secondary_rays: ShardedCounter,
     /// The effects simulated.
     pub effects: Effects,
     /// The kernel flags chosen for them.
@@ -84,11 +84,13 @@ impl Engine {
         force: Option<KernelFlags>,
     ) -> Self {
         let accel = Accel::build(&scene.triangles);
-        let headlight = scene
-            .camera
-            .position
-            .to_array()
-            .map(|c| std::sync::atomic::AtomicU32::new(c.to_bits()));
+        let headlight = Headlight(
+            scene
+                .camera
+                .position
+                .to_array()
+                .map(|c| std::sync::atomic::AtomicU32::new(c.to_bits())),
+        );
         let mut tri_light = vec![u32::MAX; scene.triangles.len()];
         let mut env_light = None;
         for (i, l) in scene.lights.iter().enumerate() {
@@ -117,7 +119,7 @@ impl Engine {
             accel,
             settings,
             headlight,
-            secondary_rays: AtomicU64::new(0),
+            secondary_rays: ShardedCounter::default(),
             effects,
             flags,
             kernel: kernel::select(flags),
@@ -133,6 +135,7 @@ impl Engine {
     pub fn headlight_position(&self) -> Vec3 {
         Vec3::from_array(
             self.headlight
+                .0
                 .each_ref()
                 .map(|c| f32::from_bits(c.load(Ordering::Relaxed))),
         )
@@ -140,7 +143,7 @@ impl Engine {
 
     /// Moves the headlight (with the camera, between frames).
     pub fn set_headlight_position(&self, p: Vec3) {
-        for (c, v) in self.headlight.iter().zip(p.to_array()) {
+        for (c, v) in self.headlight.0.iter().zip(p.to_array()) {
             c.store(v.to_bits(), Ordering::Relaxed);
         }
     }
@@ -161,12 +164,12 @@ impl Engine {
 
     /// Secondary rays traced so far.
     pub fn secondary_rays(&self) -> u64 {
-        self.secondary_rays.load(Ordering::Relaxed)
+        self.secondary_rays.sum()
     }
 
     pub(crate) fn count_rays(&self, n: u64) {
         if n > 0 {
-            self.secondary_rays.fetch_add(n, Ordering::Relaxed);
+            self.secondary_rays.add(n);
         }
     }
 
@@ -308,6 +311,44 @@ impl Engine {
             Some(env) => env.radiance(d),
             None => self.scene.background,
         }
+    }
+}
+
+/// The headlight position on a cache line of its own: it is read on every shadow ray towards
+/// the headlight and must not share a line with anything written during a frame.
+#[repr(align(128))]
+struct Headlight([std::sync::atomic::AtomicU32; 3]);
+
+/// A counter split over cache-line-sized shards, one per worker thread (round-robin), so
+/// threads counting rays do not fight over one cache line.
+#[derive(Default)]
+struct ShardedCounter {
+    shards: [PaddedU64; 16],
+}
+
+#[repr(align(128))]
+#[derive(Default)]
+struct PaddedU64(AtomicU64);
+
+thread_local! {
+    static SHARD: usize = {
+        static NEXT: AtomicU64 = AtomicU64::new(0);
+        (NEXT.fetch_add(1, Ordering::Relaxed) % 16) as usize
+    };
+}
+
+impl ShardedCounter {
+    #[inline]
+    fn add(&self, n: u64) {
+        let i = SHARD.with(|s| *s);
+        self.shards[i].0.fetch_add(n, Ordering::Relaxed);
+    }
+
+    fn sum(&self) -> u64 {
+        self.shards
+            .iter()
+            .map(|s| s.0.load(Ordering::Relaxed))
+            .sum()
     }
 }
 
