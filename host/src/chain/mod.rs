@@ -328,6 +328,30 @@ const SNAPSHOT_BUFFERS: &[&str] = &[
     adaptive_common::MASK,
 ];
 
+/// The [`FrameInfo`] of frame `frame` (frames completed in epoch `epoch`) of an image of
+/// `width` x `height` seen by `camera`.
+pub fn frame_info(
+    engine: &Engine,
+    frame: u32,
+    epoch: u32,
+    width: u32,
+    height: u32,
+    camera: tessera_sdk::abi::CameraInfo,
+) -> FrameInfo {
+    FrameInfo {
+        frame,
+        epoch,
+        seed: engine.settings.seed,
+        width,
+        height,
+        tiles_x: width.div_ceil(TILE_SIZE),
+        tiles_y: height.div_ceil(TILE_SIZE),
+        light_count: engine.light_count(),
+        light: engine.light_for_frame(frame),
+        camera,
+    }
+}
+
 thread_local! {
     /// Each worker thread's reusable tile (55 KB): allocated once per thread, not per tile.
     static SCRATCH: std::cell::RefCell<Box<Tile>> = std::cell::RefCell::new(Tile::empty());
@@ -405,18 +429,7 @@ pub fn render(
         }
         let shared = fb.shared();
         let ctx = FrameContext {
-            info: FrameInfo {
-                frame,
-                epoch,
-                seed: engine.settings.seed,
-                width,
-                height,
-                tiles_x,
-                tiles_y,
-                light_count: engine.light_count(),
-                light: engine.light_for_frame(frame),
-                camera,
-            },
+            info: frame_info(engine, frame, epoch, width, height, camera),
             framebuffer: shared.view(),
             engine: services.handle(),
         };

@@ -118,18 +118,7 @@ fn direct_paths(
     camera: tessera_sdk::abi::CameraInfo,
 ) -> Result<f64, CliError> {
     time_tiles(threads, width, height, frames, |tile, frame| {
-        let fi = FrameInfo {
-            frame,
-            epoch: 0,
-            seed: 0,
-            width,
-            height,
-            tiles_x: width.div_ceil(TILE_SIZE),
-            tiles_y: height.div_ceil(TILE_SIZE),
-            light_count: engine.light_count(),
-            light: engine.light_for_frame(frame),
-            camera,
-        };
+        let fi = chain::frame_info(engine, frame, 0, width, height, camera);
         direct_rays(&fi, tile, frame);
         for p in 0..PACKS_PER_TILE {
             let mask = tile.inside_mask(p);
@@ -307,18 +296,7 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
             // Frames 2, 4, ...: evaluating frames for any light count up to 2.
             let frame = 2 + 2 * r;
             let ctx = FrameContext {
-                info: FrameInfo {
-                    frame,
-                    epoch: 0,
-                    seed: 0,
-                    width,
-                    height,
-                    tiles_x: width.div_ceil(TILE_SIZE),
-                    tiles_y: height.div_ceil(TILE_SIZE),
-                    light_count: engine.light_count(),
-                    light: engine.light_for_frame(frame),
-                    camera,
-                },
+                info: chain::frame_info(&engine, frame, 0, width, height, camera),
                 framebuffer: view,
                 engine: host.handle(),
             };
@@ -381,18 +359,7 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     let buffers = services::SharedBuffers::default();
     let host = services::HostServices::new(&engine, &buffers);
     let mut fb = Framebuffer::new(width, height);
-    let info = |frame: u32| FrameInfo {
-        frame,
-        epoch: 0,
-        seed: 0,
-        width,
-        height,
-        tiles_x: width.div_ceil(TILE_SIZE),
-        tiles_y: height.div_ceil(TILE_SIZE),
-        light_count: engine.light_count(),
-        light: engine.light_for_frame(frame),
-        camera,
-    };
+    let info = |frame: u32| chain::frame_info(&engine, frame, 0, width, height, camera);
     let rays = f64::from(width) * f64::from(height) * f64::from(args.frames);
     println!(
         "{:>7} | {:>14} {:>14} {:>8} | {:>16} {:>16} {:>8}",

@@ -347,7 +347,8 @@ mod tests {
         }
         scene
             .add_mesh_grouped(
-                &builtin::quad([-0.3, 1.9, -0.3], [0.0, 0.0, 0.6], [0.6, 0.0, 0.0]),
+                // Facing down, into the box (emitters are one-sided).
+                &builtin::quad([-0.3, 1.9, -0.3], [0.6, 0.0, 0.0], [0.0, 0.0, 0.6]),
                 lamp,
             )
             .unwrap();

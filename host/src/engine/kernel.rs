@@ -2,7 +2,7 @@
 //!
 //! From a primary hit: next-event estimation towards the frame's one light (weighted by the
 //! light count L, thesis 6.2), BSDF-sampled bounces up to `max_depth` with Russian roulette,
-//! emission, and the environment or background for escaping paths. Area and environment lights
+//! one-sided emission, and the environment or background for escaping paths. Area and environment lights
 //! are combined with BSDF sampling by multiple importance sampling (power heuristic); since each
 //! frame samples light `frame % L`, the light-selection probability in the weights is 1/L.
 //!
@@ -219,7 +219,8 @@ fn sample_light<const ENV: bool, const AREA: bool>(
             let dist2 = d.length_squared();
             let dist = dist2.sqrt();
             let wi = d / dist;
-            let cos_l = n.dot(wi).abs();
+            // Emitters are one-sided: they emit on the side their winding faces.
+            let cos_l = -n.dot(wi);
             if !(dist2 > 0.0 && cos_l > 1e-7) {
                 return None;
             }
@@ -258,7 +259,7 @@ fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
     };
     let total = cdf.last().copied().unwrap_or(0.0);
     let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
-    let cos_l = n.dot(dir).abs();
+    let cos_l = -n.dot(dir);
     if total <= 0.0 || cos_l <= 1e-7 {
         return 0.0;
     }
@@ -325,7 +326,9 @@ pub fn radiance<
         };
         let s = engine.surface_at(dir, &h);
         let material = &scene.materials[s.material as usize];
-        if material.emission != Vec3::ZERO {
+        // One-sided emitters: light leaves only the front face (as in pbrt), so a light quad
+        // just below a ceiling does not flood the thin gap above it (fireflies).
+        if material.emission != Vec3::ZERO && s.front_face {
             let w = if AREA && prev_pdf > 0.0 {
                 count!(engine, area);
                 power_heuristic(prev_pdf, area_pdf(engine, h.prim, dir, h.t))
@@ -483,9 +486,12 @@ mod tests {
         let mut m = Material::lambert("grey", Vec3::splat(0.5));
         m.emission = Vec3::ONE;
         let mat = scene.add_material(m);
-        scene
-            .add_mesh(&builtin::icosphere(Vec3::ZERO, 1.0, 3, false), mat)
-            .unwrap();
+        // Emitters are one-sided: turn the sphere's faces inwards.
+        let mut sphere = builtin::icosphere(Vec3::ZERO, 1.0, 3, false);
+        for t in &mut sphere.triangles {
+            t.swap(1, 2);
+        }
+        scene.add_mesh(&sphere, mat).unwrap();
         scene.headlight = false;
         // Pure path tracing: emitters are not sampled, so every path's value is exact.
         scene.effect_overrides.area_lights = Some(false);

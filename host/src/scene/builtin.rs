@@ -154,7 +154,7 @@ pub fn quad(o: [f32; 3], a: [f32; 3], b: [f32; 3]) -> MeshData {
     MeshData {
         positions: [o, o + a, o + a + b, o + b].map(|v| v.to_array()).to_vec(),
         normals: None,
-        triangles: vec![[0, 2, 1], [0, 3, 2]],
+        triangles: vec![[0, 1, 2], [0, 2, 3]],
     }
 }
 
@@ -291,6 +291,15 @@ mod tests {
             let n = (v[1] - v[0]).cross(v[2] - v[0]);
             let c = (v[0] + v[1] + v[2]) / 3.0 - Vec3::splat(0.5);
             assert!(n.dot(c) > 0.0, "inward face {t:?}");
+        }
+    }
+
+    #[test]
+    fn quad_faces_along_a_cross_b() {
+        let m = quad([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]);
+        for t in &m.triangles {
+            let v = t.map(|i| Vec3::from(m.positions[i as usize]));
+            assert!(crate::scene::face_normal(&v).dot(Vec3::Y) > 0.99);
         }
     }
 

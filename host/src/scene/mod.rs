@@ -86,7 +86,8 @@ pub enum Light {
         /// Irradiance (W/m^2 per channel) on a surface perpendicular to it.
         irradiance: Vec3,
     },
-    /// The emissive triangles of one mesh, sampled uniformly by area.
+    /// The emissive triangles of one mesh, sampled uniformly by area; they emit on their front
+    /// side (counter-clockwise winding) only.
     Area {
         /// Scene triangle indices.
         triangles: Vec<u32>,
