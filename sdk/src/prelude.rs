@@ -17,7 +17,7 @@ pub use glam::{Vec3, Vec3A};
 use crate::abi::{Stage, StageBox, Stage_TO};
 use abi_stable::{
     sabi_trait::TD_Opaque,
-    std_types::{RBox, RErr, ROk, RResult, RSlice, RStr, RString, RVec},
+    std_types::{RErr, ROk, RResult, RSlice, RStr, RString, RVec},
 };
 
 /// A stage implementation in plain Rust; [`export_stage!`](crate::export_stage) puts it behind
@@ -559,7 +559,3 @@ impl SharedBuffer {
         (self.ptr as *mut T).add(index).write(value)
     }
 }
-
-// Keep RBox reachable for the export macro's users without an abi_stable dependency.
-#[doc(hidden)]
-pub type __RBox<T> = RBox<T>;

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use abi_stable::library::{lib_header_from_path, LibraryError, RootModule};
+use abi_stable::library::{lib_header_from_path, LibraryError};
 use tessera_sdk::abi::{Manifest, StageKind, StageModule_Ref, ABI_VERSION};
 
 /// Why a plugin could not be found or loaded. One line naming the library.
@@ -255,9 +255,4 @@ impl Registry {
             ),
         })
     }
-}
-
-/// The library name of `StageModule_Ref`, for messages.
-pub fn root_module_name() -> &'static str {
-    <StageModule_Ref as RootModule>::NAME
 }

@@ -9,7 +9,7 @@ pub mod kernel;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use glam::{Vec3, Vec3A};
+use glam::Vec3;
 use tessera_sdk::abi::{HitPack, RayPack, SamplePack, ShadeQuery, SurfaceInfo, HEADLIGHT, LANES};
 
 use crate::scene::{Light, Scene};
@@ -401,12 +401,6 @@ fn wachter_binder(p: Vec3, n: Vec3) -> Vec3 {
         pick(p.y, p_i.y, n.y),
         pick(p.z, p_i.z, n.z),
     )
-}
-
-/// Converts for the SIMD-friendly types obvhs uses.
-#[inline]
-pub fn to_a(v: Vec3) -> Vec3A {
-    v.into()
 }
 
 #[cfg(test)]
