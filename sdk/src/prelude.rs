@@ -450,6 +450,20 @@ impl CameraInfo {
     }
 }
 
+impl FrameInfo {
+    /// The stock primary ray of pixel (x, y) in this frame: jittered uniformly inside the pixel
+    /// with the sampler's jitter dimensions (thesis 7.2), through the camera of thesis 7.1.
+    /// Every RayGeneration that wants the same samples as the stock one uses this.
+    #[inline(always)]
+    pub fn jittered_primary_ray(&self, x: u32, y: u32) -> (Vec3, Vec3) {
+        use crate::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
+        let pixel = y * self.width + x;
+        let jx = sample_1d(self.seed, pixel, self.frame, DIM_JITTER_X);
+        let jy = sample_1d(self.seed, pixel, self.frame, DIM_JITTER_Y);
+        self.camera.primary_ray(x as f32 + jx, y as f32 + jy)
+    }
+}
+
 impl FramebufferView {
     /// Running mean colour of pixel (x, y). See the type's access rules.
     ///

@@ -9,7 +9,6 @@ use tessera_sdk::abi::{
     FrameContext, FrameInfo, RayPack, ShadeQuery, Tile, LANES, PACKS_PER_TILE, TILE_SIZE,
 };
 use tessera_sdk::prelude::lane_pixel;
-use tessera_sdk::sampler::{sample_1d, DIM_JITTER_X, DIM_JITTER_Y};
 
 use super::{parse_resolution, CliError, PluginDirs};
 use crate::chain::{self, services, ChainSpec, Registry};
@@ -89,7 +88,7 @@ fn time_tiles(
 }
 
 /// The stock raygen's rays, made by host code (the "direct" reference).
-fn direct_rays(info: &FrameInfo, tile: &mut Tile, frame: u32) {
+fn direct_rays(info: &FrameInfo, tile: &mut Tile) {
     for pack in 0..PACKS_PER_TILE {
         let inside = tile.inside_mask(pack);
         let rays = &mut tile.rays[pack];
@@ -99,10 +98,7 @@ fn direct_rays(info: &FrameInfo, tile: &mut Tile, frame: u32) {
                 continue;
             }
             let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
-            let pixel = y * info.width + x;
-            let jx = sample_1d(info.seed, pixel, frame, DIM_JITTER_X);
-            let jy = sample_1d(info.seed, pixel, frame, DIM_JITTER_Y);
-            let (o, d) = info.camera.primary_ray(x as f32 + jx, y as f32 + jy);
+            let (o, d) = info.jittered_primary_ray(x, y);
             rays.set(lane, o, d);
         }
     }
@@ -119,7 +115,7 @@ fn direct_paths(
 ) -> Result<f64, CliError> {
     time_tiles(threads, width, height, frames, |tile, frame| {
         let fi = chain::frame_info(engine, frame, 0, width, height, camera);
-        direct_rays(&fi, tile, frame);
+        direct_rays(&fi, tile);
         for p in 0..PACKS_PER_TILE {
             let mask = tile.inside_mask(p);
             engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
@@ -393,7 +389,7 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
             let _ = trace.process_tile(&ctx, tile);
         })?;
         let direct_primary = time_tiles(threads, width, height, args.frames, |tile, frame| {
-            direct_rays(&info(frame), tile, frame);
+            direct_rays(&info(frame), tile);
             for p in 0..PACKS_PER_TILE {
                 let mask = tile.inside_mask(p);
                 engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);

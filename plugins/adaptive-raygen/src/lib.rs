@@ -28,7 +28,6 @@ use adaptive_common::{
     MAX_N_EPS, OLD_IMAGE,
 };
 use tessera_sdk::prelude::*;
-use tessera_sdk::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
 
 /// Buffers of the current render epoch.
 #[derive(Clone, Copy)]
@@ -192,10 +191,7 @@ impl TileStage for AdaptiveRayGen {
                     rays.set_null(lane);
                     continue;
                 }
-                let pixel = y * info.width + x;
-                let jx = sample_1d(info.seed, pixel, info.frame, DIM_JITTER_X);
-                let jy = sample_1d(info.seed, pixel, info.frame, DIM_JITTER_Y);
-                let (o, d) = info.camera.primary_ray(x as f32 + jx, y as f32 + jy);
+                let (o, d) = info.jittered_primary_ray(x, y);
                 rays.set(lane, o, d);
             }
         }

@@ -15,7 +15,6 @@
 //! pixel", so lane `l` uses `(dx + Rand()) * v_X` with `dx = l & 1` (and likewise for y).
 
 use tessera_sdk::prelude::*;
-use tessera_sdk::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
 
 /// The stock RayGeneration.
 pub struct StockRayGen {
@@ -34,16 +33,11 @@ impl TileStage for StockRayGen {
                     continue;
                 }
                 let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
-                let (jx, jy) = if self.jitter {
-                    let pixel = y * info.width + x;
-                    (
-                        sample_1d(info.seed, pixel, info.frame, DIM_JITTER_X),
-                        sample_1d(info.seed, pixel, info.frame, DIM_JITTER_Y),
-                    )
+                let (origin, direction) = if self.jitter {
+                    info.jittered_primary_ray(x, y)
                 } else {
-                    (0.5, 0.5)
+                    info.camera.primary_ray(x as f32 + 0.5, y as f32 + 0.5)
                 };
-                let (origin, direction) = info.camera.primary_ray(x as f32 + jx, y as f32 + jy);
                 rays.set(lane, origin, direction);
             }
         }
