@@ -181,3 +181,75 @@ fn quick_ab_report_is_complete_and_self_contained() {
         );
     }
 }
+
+/// Runs `tessera ab` on the noisy scene with a small, fast set of sections and `extra` flags.
+fn ab_with(report: &Path, cache: &Path, extra: &[&str]) -> std::process::Output {
+    let scene = repo_root().join("tests/scenes/noisy.toml");
+    Command::new(tessera_bin())
+        .args(["ab", scene.to_str().unwrap(), "--quick", "--sections", "times"])
+        .arg("--report")
+        .arg(report)
+        .args(extra)
+        .env("XDG_CACHE_HOME", cache)
+        .env_remove("TESSERA_PLUGIN_PATH")
+        .output()
+        .unwrap()
+}
+
+/// The "effects: ..." list of a report.
+fn effects_line(md: &str) -> String {
+    let i = md.find("effects: ").expect("report names the effects");
+    md[i..].split('.').next().unwrap().to_string()
+}
+
+/// Host keys given to `ab --set` apply to the scene of both chains (they used to be dropped
+/// silently), and the report names the integrator.
+#[test]
+fn ab_applies_host_keys_to_the_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let plain = dir.path().join("plain");
+    let o = ab_with(&plain, &cache, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(plain.join("report.md")).unwrap();
+    assert!(md.contains("integrator path"), "{md}");
+    assert!(effects_line(&md).contains("shadows"), "{md}");
+    assert!(effects_line(&md).contains("indirect"), "{md}");
+
+    let set = dir.path().join("set");
+    let o = ab_with(
+        &set,
+        &cache,
+        &[
+            "--set",
+            "effects.shadows=false",
+            "--set",
+            "integrator=whitted",
+            "--set",
+            "epsilon=0.01",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(set.join("report.md")).unwrap();
+    assert!(md.contains("integrator whitted"), "{md}");
+    let effects = effects_line(&md);
+    assert!(!effects.contains("shadows"), "{effects}");
+    assert!(!effects.contains("indirect"), "the ray tracer has no indirect bounce: {effects}");
+}
+
+/// A key that neither the host nor either chain knows is refused before any work, naming it.
+#[test]
+fn ab_refuses_a_key_nobody_knows() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report");
+    let o = ab_with(&report, &dir.path().join("cache"), &["--set", "epsilonn=0.01"]);
+    assert_one_line_error(&o, 2, &["epsilonn", "no such key"]);
+    assert!(!report.exists(), "nothing is written for a bad key");
+    let o = ab_with(
+        &report,
+        &dir.path().join("cache"),
+        &["--set", "integrator=photon-mapping"],
+    );
+    assert_one_line_error(&o, 2, &["integrator", "photon-mapping"]);
+    assert!(!report.exists());
+}

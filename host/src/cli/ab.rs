@@ -4,7 +4,8 @@
 //! equal primary rays, the adaptive parameter sweep, and the adaptive AOVs.
 //!
 //! The reference is a stock render with many samples, cached by a hash of the scene file,
-//! resolution, samples, seed and depth (or a user EXR via `--reference`); never an adaptive one.
+//! resolution, samples, seed, depth, integrator and effects (or a user EXR via `--reference`);
+//! never an adaptive one.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -74,9 +75,21 @@ pub struct AbArgs {
     /// Seed of both chains (the reference uses seed + 1).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// `--set` values for both chains (unknown keys of a chain are ignored for it).
+    /// `--set` values: host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of
+    /// both chains; a stage parameter goes to each chain that declares it. A key that neither
+    /// the host nor either chain knows is an error.
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
     pub set: Vec<(String, String)>,
+    /// Report sections to run: `times` (frames vs time, 1), `errors` (accuracy vs time, 2),
+    /// `equal-rays` (3), `sweep` (4), `aovs` (5). Without `errors`, `equal-rays` and `sweep`
+    /// no reference is needed.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "times,errors,equal-rays,sweep,aovs"
+    )]
+    pub sections: Vec<String>,
     /// Small and fast: 48x48, frames 8,16, one thread, a 256-spp reference.
     #[arg(long)]
     pub quick: bool,
@@ -128,6 +141,67 @@ fn error_frames(last: u32, timed: &[u32]) -> Vec<u32> {
     v
 }
 
+/// The chain preset `name`.
+fn preset(name: &str) -> Result<ChainSpec, CliError> {
+    ChainSpec::preset(name).ok_or_else(|| {
+        CliError::input(format!(
+            "--a/--b {name}: unknown chain (known: stock, adaptive)"
+        ))
+    })
+}
+
+/// Every `--set` key the stages of `spec` accept: `param`, `stage.param` and
+/// `plugin-name.param`.
+fn declared_keys(registry: &Registry, spec: &ChainSpec) -> Result<Vec<String>, CliError> {
+    let probe = chain::build_chain(registry, spec, &[], &[]).map_err(CliError::input)?;
+    Ok([&probe.raygen, &probe.trace, &probe.shade]
+        .iter()
+        .flat_map(|s| {
+            let stage = s.plugin.manifest.stage.cli_name().to_string();
+            let name = s.name().to_string();
+            s.plugin.manifest.params.iter().flat_map(move |p| {
+                [
+                    p.name.to_string(),
+                    format!("{stage}.{}", p.name),
+                    format!("{name}.{}", p.name),
+                ]
+            })
+        })
+        .collect())
+}
+
+/// Applies the host's keys of `sets` to `settings` and `overrides` and checks that every other
+/// key is a parameter of one of `chains`; returns the stage keys.
+fn route_sets(
+    registry: &Registry,
+    chains: &[&str],
+    sets: &[(String, String)],
+    settings: &mut EngineSettings,
+    overrides: &mut crate::scene::EffectOverrides,
+) -> Result<Vec<(String, String)>, CliError> {
+    let stage_sets = super::render::apply_host_keys(sets, settings, overrides)?;
+    let mut known: Vec<String> = Vec::new();
+    for name in chains {
+        for k in declared_keys(registry, &preset(name)?)? {
+            if !known.contains(&k) {
+                known.push(k);
+            }
+        }
+    }
+    for (k, _) in &stage_sets {
+        if !known.contains(k) {
+            let mut accepted: Vec<&str> = super::render::HOST_KEYS.to_vec();
+            accepted.extend(known.iter().map(String::as_str));
+            return Err(CliError::input(format!(
+                "--set {k}: no such key in the host or the {} chains (accepted: {})",
+                chains.join(" and "),
+                accepted.join(", ")
+            )));
+        }
+    }
+    Ok(stage_sets)
+}
+
 struct Ctx<'a> {
     engine: &'a Engine,
     registry: Registry,
@@ -139,27 +213,10 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn chain(&self, name: &str, extra: &[(String, String)]) -> Result<chain::Chain, CliError> {
-        let spec = ChainSpec::preset(name).ok_or_else(|| {
-            CliError::input(format!(
-                "--a/--b {name}: unknown chain (known: stock, adaptive)"
-            ))
-        })?;
-        // Keep only the keys this chain declares, so one --set list can serve both chains.
-        let probe = chain::build_chain(&self.registry, &spec, &[], &[]).map_err(CliError::input)?;
-        let declared: Vec<String> = [&probe.raygen, &probe.trace, &probe.shade]
-            .iter()
-            .flat_map(|s| {
-                let stage = s.plugin.manifest.stage.cli_name().to_string();
-                let name = s.name().to_string();
-                s.plugin.manifest.params.iter().flat_map(move |p| {
-                    [
-                        p.name.to_string(),
-                        format!("{stage}.{}", p.name),
-                        format!("{name}.{}", p.name),
-                    ]
-                })
-            })
-            .collect();
+        let spec = preset(name)?;
+        // One --set list serves both chains: each takes the keys it declares (`run` has
+        // checked that every key is declared by one of them).
+        let declared = declared_keys(&self.registry, &spec)?;
         let sets: Vec<(String, String)> = self
             .sets
             .iter()
@@ -264,8 +321,12 @@ fn reference(
     let mut h = hash(&scene_bytes, 0xcbf2_9ce4_8422_2325);
     h = hash(
         format!(
-            "{width}x{height}:{spp}:{}:{}",
-            args.seed, engine.settings.max_depth
+            "{width}x{height}:{spp}:{}:{}:{}:{}:{}",
+            args.seed,
+            engine.settings.max_depth,
+            engine.settings.rr_depth,
+            engine.settings.integrator.name(),
+            engine.effects.names().join("+")
         )
         .as_bytes(),
         h,
@@ -550,17 +611,49 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
                 .ok_or_else(|| CliError::input(format!("--sweep {s}: expected epsilon:n:n_eps")))
         })
         .collect::<Result<_, _>>()?;
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
+    const SECTIONS: &[&str] = &["times", "errors", "equal-rays", "sweep", "aovs"];
+    if let Some(bad) = args
+        .sections
+        .iter()
+        .find(|s| !SECTIONS.contains(&s.as_str()))
+    {
+        return Err(CliError::input(format!(
+            "--sections {bad}: unknown section (known: {})",
+            SECTIONS.join(", ")
+        )));
+    }
+    let section = |name: &str| args.sections.iter().any(|s| s == name);
+    let (times, errors_on, equal_rays, sweep_on, aovs) = (
+        section("times"),
+        section("errors"),
+        section("equal-rays"),
+        section("sweep"),
+        section("aovs"),
+    );
+    let runs_needed = times || errors_on || aovs;
+    let needs_reference = errors_on || equal_rays || sweep_on;
+    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution.unwrap_or(scene.resolution);
     scene.camera.info(width, height).map_err(CliError::input)?;
+    let registry = Registry::new(&args.dirs.plugin_dir);
+    // The scene's [render.set] first, then the command line's, as in `render`.
+    let sets: Vec<(String, String)> = scene
+        .render_set
+        .iter()
+        .chain(args.set.iter())
+        .cloned()
+        .collect();
+    let mut settings = EngineSettings::for_scene(&scene, args.seed);
+    let mut overrides = scene.effect_overrides;
+    let mut chains = vec![args.a.as_str(), args.b.as_str()];
+    if sweep_on {
+        chains.push("adaptive");
+    }
+    let stage_sets = route_sets(&registry, &chains, &sets, &mut settings, &mut overrides)?;
+    scene.effect_overrides = overrides;
     std::fs::create_dir_all(&args.report)
         .map_err(|e| CliError::input(format!("{}: {e}", args.report.display())))?;
     let mut log = String::new();
-    let settings = EngineSettings {
-        seed: args.seed,
-        max_depth: scene.max_depth,
-        ..EngineSettings::default()
-    };
     let scene_name = scene.name.clone();
     // The reference uses another seed than the compared runs, so their noise is independent.
     let ref_engine = Engine::new(
@@ -570,16 +663,20 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
             ..settings
         },
     );
-    let registry = Registry::new(&args.dirs.plugin_dir);
-    let reference = reference(
-        &args,
-        &ref_engine,
-        &registry,
-        width,
-        height,
-        args.reference_spp,
-        &mut log,
-    )?;
+    let reference = if needs_reference {
+        reference(
+            &args,
+            &ref_engine,
+            &registry,
+            width,
+            height,
+            args.reference_spp,
+            &mut log,
+        )?
+    } else {
+        let _ = writeln!(log, "no reference (sections without error figures)");
+        vec![[0.0; 3]; (width * height) as usize]
+    };
     drop(ref_engine);
     let engine = Engine::new(scene, settings);
     let ctx = Ctx {
@@ -588,14 +685,18 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         reference,
         width,
         height,
-        sets: args.set.clone(),
+        sets: stage_sets,
     };
     let dir = args.report.clone();
-    let measure = error_frames(last, &args.frames);
+    let measure = if errors_on {
+        error_frames(last, &args.frames)
+    } else {
+        Vec::new()
+    };
 
     // 1 + 2: frames vs time and error vs time, per chain and thread count.
     let mut runs = Vec::new();
-    for &threads in &args.threads {
+    for &threads in args.threads.iter().filter(|_| runs_needed) {
         for name in [&args.a, &args.b] {
             eprintln!("ab: {name} chain, {threads} threads, {last} frames");
             runs.push(ctx.run(
@@ -628,146 +729,149 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         esc(&title)
     );
     rep.para(&format!(
-        "Scene {}, {width}x{height}, seed {}, max depth {}, effects: {}. {} Error metrics against \
-         the reference: MRSE = mean over pixels and channels of (v-r)^2/(r+0.01)^2 (pbrt-v4), \
-         RMSE, relMSE = mean of (v-r)^2/(r^2+{RELMSE_EPSILON}). Time spent measuring error is \
-         excluded from render time.",
+        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}, effects: {}. {} Error \
+         metrics against the reference: MRSE = mean over pixels and channels of \
+         (v-r)^2/(r+0.01)^2 (pbrt-v4), RMSE, relMSE = mean of (v-r)^2/(r^2+{RELMSE_EPSILON}). \
+         Time spent measuring error is excluded from render time.",
         args.scene,
         args.seed,
+        engine.settings.integrator.name(),
         engine.settings.max_depth,
         engine.effects.names().join(", "),
         log.trim()
     ));
 
-    rep.heading("1. Frames vs time");
-    let mut rows = Vec::new();
-    let mut csv_rows = Vec::new();
-    for &threads in &args.threads {
-        let pair: Vec<&Run> = runs.iter().filter(|r| r.threads == threads).collect();
-        for &f in &args.frames {
-            let t = |r: &Run| {
-                r.frame_times
-                    .iter()
-                    .find(|(g, _)| *g == f)
-                    .map_or(f64::NAN, |x| x.1)
-            };
-            let (ta, tb) = (t(pair[0]), t(pair[1]));
-            rows.push(vec![
-                threads.to_string(),
-                f.to_string(),
-                format!("{ta:.2}"),
-                format!("{tb:.2}"),
-                format!("{:.2}x", ta / tb),
-            ]);
-            csv_rows.push(format!("{threads},{f},{ta:.4},{tb:.4}"));
+    if times {
+        rep.heading("1. Frames vs time");
+        let mut rows = Vec::new();
+        let mut csv_rows = Vec::new();
+        for &threads in &args.threads {
+            let pair: Vec<&Run> = runs.iter().filter(|r| r.threads == threads).collect();
+            for &f in &args.frames {
+                let t = |r: &Run| {
+                    r.frame_times
+                        .iter()
+                        .find(|(g, _)| *g == f)
+                        .map_or(f64::NAN, |x| x.1)
+                };
+                let (ta, tb) = (t(pair[0]), t(pair[1]));
+                rows.push(vec![
+                    threads.to_string(),
+                    f.to_string(),
+                    format!("{ta:.2}"),
+                    format!("{tb:.2}"),
+                    format!("{:.2}x", ta / tb),
+                ]);
+                csv_rows.push(format!("{threads},{f},{ta:.4},{tb:.4}"));
+            }
         }
-    }
-    rep.table(
-        &[
-            "threads",
+        rep.table(
+            &[
+                "threads",
+                "frames",
+                &format!("{} (s)", args.a),
+                &format!("{} (s)", args.b),
+                "speed-up B",
+            ],
+            &rows,
+        );
+        csv(
+            &dir,
+            "frames_time.csv",
+            &format!("threads,frames,{}_s,{}_s", args.a, args.b),
+            &csv_rows,
+        )?;
+        let series: Vec<(String, Vec<(f64, f64)>)> = runs
+            .iter()
+            .map(|r| {
+                (
+                    label(r),
+                    r.frame_times
+                        .iter()
+                        .map(|&(f, t)| (f64::from(f), t))
+                        .collect(),
+                )
+            })
+            .collect();
+        let svg = line_plot(
+            "Render time vs frames (thesis Abb. 18/29)",
             "frames",
-            &format!("{} (s)", args.a),
-            &format!("{} (s)", args.b),
-            "speed-up B",
-        ],
-        &rows,
-    );
-    csv(
-        &dir,
-        "frames_time.csv",
-        &format!("threads,frames,{}_s,{}_s", args.a, args.b),
-        &csv_rows,
-    )?;
-    let series: Vec<(String, Vec<(f64, f64)>)> = runs
-        .iter()
-        .map(|r| {
-            (
-                label(r),
-                r.frame_times
-                    .iter()
-                    .map(|&(f, t)| (f64::from(f), t))
-                    .collect(),
-            )
-        })
-        .collect();
-    let svg = line_plot(
-        "Render time vs frames (thesis Abb. 18/29)",
-        "frames",
-        "wall time (s)",
-        &series,
-        false,
-    )?;
-    rep.svg("frames_time.svg", &svg, "render time vs frames")?;
-
-    rep.heading("2. Accuracy vs time");
-    let mut csv_rows = Vec::new();
-    for r in &runs {
-        for c in &r.checkpoints {
-            csv_rows.push(format!(
-                "{},{},{},{:.6},{},{:.6e},{:.6e},{:.6e}",
-                r.chain,
-                r.threads,
-                c.frames,
-                c.seconds,
-                c.rays,
-                c.errors.mrse,
-                c.errors.rmse,
-                c.errors.relmse
-            ));
-        }
+            "wall time (s)",
+            &series,
+            false,
+        )?;
+        rep.svg("frames_time.svg", &svg, "render time vs frames")?;
     }
-    csv(
-        &dir,
-        "error_time.csv",
-        "chain,threads,frames,seconds,primary_rays,mrse,rmse,relmse",
-        &csv_rows,
-    )?;
-    let series: Vec<(String, Vec<(f64, f64)>)> = runs
-        .iter()
-        .map(|r| {
-            (
-                label(r),
-                r.checkpoints
-                    .iter()
-                    .map(|c| (c.seconds, c.errors.mrse))
-                    .collect(),
-            )
-        })
-        .collect();
-    let svg = line_plot(
-        "MRSE vs render time (log-log)",
-        "wall time (s)",
-        "MRSE",
-        &series,
-        true,
-    )?;
-    rep.svg("error_time.svg", &svg, "error vs time")?;
-    let mut rows = Vec::new();
-    for &threads in &args.threads {
-        let pair: Vec<&Run> = runs.iter().filter(|r| r.threads == threads).collect();
-        let (a, b) = (pair[0], pair[1]);
-        let worst = a.checkpoints.first().map_or(1.0, |c| c.errors.mrse);
-        let best = a.checkpoints.last().map_or(1.0, |c| c.errors.mrse);
-        // Four levels between chain A's first and last error (A reaches all of them).
-        for k in 1..=4 {
-            let level = (worst.ln() + (best.ln() - worst.ln()) * f64::from(k) / 5.0).exp();
-            let (ta, tb) = (time_to_error(a, level), time_to_error(b, level));
-            let f = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.3}"));
-            let speed = match (ta, tb) {
-                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}x", x / y),
-                _ => "-".into(),
-            };
-            rows.push(vec![
-                threads.to_string(),
-                format!("{level:.3e}"),
-                f(ta),
-                f(tb),
-                speed,
-            ]);
+    if errors_on {
+        rep.heading("2. Accuracy vs time");
+        let mut csv_rows = Vec::new();
+        for r in &runs {
+            for c in &r.checkpoints {
+                csv_rows.push(format!(
+                    "{},{},{},{:.6},{},{:.6e},{:.6e},{:.6e}",
+                    r.chain,
+                    r.threads,
+                    c.frames,
+                    c.seconds,
+                    c.rays,
+                    c.errors.mrse,
+                    c.errors.rmse,
+                    c.errors.relmse
+                ));
+            }
         }
-        let last_a = a.checkpoints.last().map(|c| c.errors).unwrap_or_default();
-        let last_b = b.checkpoints.last().map(|c| c.errors).unwrap_or_default();
-        rep.para(&format!(
+        csv(
+            &dir,
+            "error_time.csv",
+            "chain,threads,frames,seconds,primary_rays,mrse,rmse,relmse",
+            &csv_rows,
+        )?;
+        let series: Vec<(String, Vec<(f64, f64)>)> = runs
+            .iter()
+            .map(|r| {
+                (
+                    label(r),
+                    r.checkpoints
+                        .iter()
+                        .map(|c| (c.seconds, c.errors.mrse))
+                        .collect(),
+                )
+            })
+            .collect();
+        let svg = line_plot(
+            "MRSE vs render time (log-log)",
+            "wall time (s)",
+            "MRSE",
+            &series,
+            true,
+        )?;
+        rep.svg("error_time.svg", &svg, "error vs time")?;
+        let mut rows = Vec::new();
+        for &threads in &args.threads {
+            let pair: Vec<&Run> = runs.iter().filter(|r| r.threads == threads).collect();
+            let (a, b) = (pair[0], pair[1]);
+            let worst = a.checkpoints.first().map_or(1.0, |c| c.errors.mrse);
+            let best = a.checkpoints.last().map_or(1.0, |c| c.errors.mrse);
+            // Four levels between chain A's first and last error (A reaches all of them).
+            for k in 1..=4 {
+                let level = (worst.ln() + (best.ln() - worst.ln()) * f64::from(k) / 5.0).exp();
+                let (ta, tb) = (time_to_error(a, level), time_to_error(b, level));
+                let f = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.3}"));
+                let speed = match (ta, tb) {
+                    (Some(x), Some(y)) if y > 0.0 => format!("{:.2}x", x / y),
+                    _ => "-".into(),
+                };
+                rows.push(vec![
+                    threads.to_string(),
+                    format!("{level:.3e}"),
+                    f(ta),
+                    f(tb),
+                    speed,
+                ]);
+            }
+            let last_a = a.checkpoints.last().map(|c| c.errors).unwrap_or_default();
+            let last_b = b.checkpoints.last().map(|c| c.errors).unwrap_or_default();
+            rep.para(&format!(
             "{threads} thread(s), after {last} frames: {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}; \
              {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}.",
             args.a,
@@ -779,211 +883,215 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
             last_b.rmse,
             last_b.relmse
         ));
-    }
-    rep.table(
-        &[
-            "threads",
-            "MRSE level",
-            &format!("{} time (s)", args.a),
-            &format!("{} time (s)", args.b),
-            "speed-up at equal error",
-        ],
-        &rows,
-    );
-
-    // 3: equal primary rays.
-    rep.heading("3. Equal primary rays (thesis 9.2.2)");
-    let pixels = u64::from(width) * u64::from(height);
-    let target = args
-        .equal_rays
-        .unwrap_or(20_000_000 * pixels / (512 * 512))
-        .max(pixels);
-    let threads = *args.threads.iter().max().unwrap_or(&1);
-    let mut items = Vec::new();
-    let mut rows = Vec::new();
-    for name in [&args.a, &args.b] {
-        let limits = RenderLimits {
-            frames: 1_000_000,
-            until_converged: true,
-            ray_limit: Some(target),
-            ..RenderLimits::frames(0)
-        };
-        let r = ctx.run(name, &[], threads, limits, &[], &[])?;
-        let e = ctx.errors_of(&r.fb);
-        let file = format!("equal_rays_{name}.png");
-        output::write_png(&dir.join(&file), &r.fb).map_err(CliError::runtime)?;
-        items.push((
-            file,
-            format!(
-                "{name}: {} frames, {:.2} s, MRSE {:.3e}",
-                r.outcome.frames, r.outcome.seconds, e.mrse
-            ),
-        ));
-        rows.push(vec![
-            name.to_string(),
-            r.outcome.rays_primary.to_string(),
-            r.outcome.frames.to_string(),
-            format!("{:.2}", r.outcome.seconds),
-            format!("{:.3e}", e.mrse),
-            format!("{:.3e}", e.rmse),
-            format!("{:.3e}", e.relmse),
-        ]);
-    }
-    let ref_fb_png = "reference.png".to_string();
-    output::write_png_rgb(
-        &dir.join(&ref_fb_png),
-        width,
-        height,
-        ctx.reference.iter().copied(),
-    )
-    .map_err(CliError::runtime)?;
-    items.push((
-        ref_fb_png,
-        format!("reference ({} spp stock)", args.reference_spp),
-    ));
-    rep.para(&format!(
-        "Both chains until {target} primary rays (or convergence), {threads} thread(s)."
-    ));
-    rep.table(
-        &[
-            "chain",
-            "primary rays",
-            "frames",
-            "time (s)",
-            "MRSE",
-            "RMSE",
-            "relMSE",
-        ],
-        &rows,
-    );
-    rep.pngs(&items)?;
-
-    // 4: the parameter sweep (thesis 9.1).
-    rep.heading("4. Adaptive parameter sweep (thesis 9.1)");
-    let mut rows = Vec::new();
-    let mut csv_rows = Vec::new();
-    let mut items = Vec::new();
-    for (i, (eps, n, neps)) in sweep.iter().enumerate() {
-        let sets = vec![
-            ("epsilon".to_string(), eps.to_string()),
-            ("n".to_string(), n.to_string()),
-            ("n_eps".to_string(), neps.to_string()),
-        ];
-        let limits = RenderLimits {
-            until_converged: true,
-            ..RenderLimits::frames(last)
-        };
-        let r = ctx.run("adaptive", &sets, threads, limits, &[], &[])?;
-        let e = ctx.errors_of(&r.fb);
-        let file = format!("sweep_{i}.png");
-        output::write_png(&dir.join(&file), &r.fb).map_err(CliError::runtime)?;
-        let conv = if r.outcome.converged { "yes" } else { "no" };
-        items.push((
-            file,
-            format!(
-                "eps {eps}, n {n}, n_eps {neps}: MRSE {:.3e}, {:.2} s, converged {conv}",
-                e.mrse, r.outcome.seconds
-            ),
-        ));
-        rows.push(vec![
-            eps.to_string(),
-            n.to_string(),
-            neps.to_string(),
-            r.outcome.frames.to_string(),
-            format!("{:.2}", r.outcome.seconds),
-            r.outcome.rays_primary.to_string(),
-            format!("{:.3e}", e.mrse),
-            conv.to_string(),
-        ]);
-        csv_rows.push(format!(
-            "{eps},{n},{neps},{},{:.4},{},{:.6e},{:.6e},{:.6e},{}",
-            r.outcome.frames,
-            r.outcome.seconds,
-            r.outcome.rays_primary,
-            e.mrse,
-            e.rmse,
-            e.relmse,
-            r.outcome.converged
-        ));
-    }
-    rep.para(&format!(
-        "Adaptive chain until convergence or {last} frames, {threads} thread(s)."
-    ));
-    rep.table(
-        &[
-            "epsilon",
-            "n",
-            "n_eps",
-            "frames",
-            "time (s)",
-            "primary rays",
-            "MRSE",
-            "converged",
-        ],
-        &rows,
-    );
-    csv(
-        &dir,
-        "sweep.csv",
-        "epsilon,n,n_eps,frames,seconds,primary_rays,mrse,rmse,relmse,converged",
-        &csv_rows,
-    )?;
-    rep.pngs(&items)?;
-
-    // 5: per adaptive run: active fraction over time, heatmap, difference x100.
-    rep.heading("5. Adaptive runs: active pixels, samples, difference");
-    let adaptive_runs: Vec<&Run> = runs.iter().filter(|r| r.chain == "adaptive").collect();
-    if adaptive_runs.is_empty() {
-        rep.para("Neither chain is adaptive.");
-    } else {
-        let series: Vec<(String, Vec<(f64, f64)>)> = adaptive_runs
-            .iter()
-            .map(|r| (label(r), r.active.clone()))
-            .collect();
-        let svg = line_plot(
-            "Active pixel fraction vs time",
-            "wall time (s)",
-            "active fraction",
-            &series,
-            false,
-        )?;
-        rep.svg("active_time.svg", &svg, "active pixel fraction vs time")?;
-        let r = adaptive_runs[adaptive_runs.len() - 1];
-        let snap = aov::Snapshot {
-            buffers: &r.outcome.buffers,
-            epoch_frames: r.outcome.epoch_frames,
-        };
-        aov::write_heatmap(&dir.join("heatmap.png"), &r.fb).map_err(CliError::runtime)?;
-        aov::write_diff(&dir.join("diff.png"), &r.fb, snap).map_err(CliError::runtime)?;
-        aov::write_mask(&dir.join("mask.png"), &r.fb, snap).map_err(CliError::runtime)?;
-        output::write_png(&dir.join("adaptive.png"), &r.fb).map_err(CliError::runtime)?;
-        rep.pngs(&[
-            (
-                "adaptive.png".into(),
-                format!("adaptive image after {} frames", r.outcome.frames),
-            ),
-            (
-                "heatmap.png".into(),
-                "samples per pixel (blue few, red most)".into(),
-            ),
-            ("mask.png".into(), "active mask (white = still shot)".into()),
-            (
-                "diff.png".into(),
-                "|image - old image| x 100 (thesis Abb. 34)".into(),
-            ),
-        ])?;
-        let mut csv_rows = Vec::new();
-        for r in &adaptive_runs {
-            for (i, (t, a)) in r.active.iter().enumerate() {
-                csv_rows.push(format!("{},{},{t:.6},{a:.6}", r.threads, i + 1));
-            }
         }
+        rep.table(
+            &[
+                "threads",
+                "MRSE level",
+                &format!("{} time (s)", args.a),
+                &format!("{} time (s)", args.b),
+                "speed-up at equal error",
+            ],
+            &rows,
+        );
+    }
+    let threads = *args.threads.iter().max().unwrap_or(&1);
+    // 3: equal primary rays.
+    if equal_rays {
+        rep.heading("3. Equal primary rays (thesis 9.2.2)");
+        let pixels = u64::from(width) * u64::from(height);
+        let target = args
+            .equal_rays
+            .unwrap_or(20_000_000 * pixels / (512 * 512))
+            .max(pixels);
+        let mut items = Vec::new();
+        let mut rows = Vec::new();
+        for name in [&args.a, &args.b] {
+            let limits = RenderLimits {
+                frames: 1_000_000,
+                until_converged: true,
+                ray_limit: Some(target),
+                ..RenderLimits::frames(0)
+            };
+            let r = ctx.run(name, &[], threads, limits, &[], &[])?;
+            let e = ctx.errors_of(&r.fb);
+            let file = format!("equal_rays_{name}.png");
+            output::write_png(&dir.join(&file), &r.fb).map_err(CliError::runtime)?;
+            items.push((
+                file,
+                format!(
+                    "{name}: {} frames, {:.2} s, MRSE {:.3e}",
+                    r.outcome.frames, r.outcome.seconds, e.mrse
+                ),
+            ));
+            rows.push(vec![
+                name.to_string(),
+                r.outcome.rays_primary.to_string(),
+                r.outcome.frames.to_string(),
+                format!("{:.2}", r.outcome.seconds),
+                format!("{:.3e}", e.mrse),
+                format!("{:.3e}", e.rmse),
+                format!("{:.3e}", e.relmse),
+            ]);
+        }
+        let ref_fb_png = "reference.png".to_string();
+        output::write_png_rgb(
+            &dir.join(&ref_fb_png),
+            width,
+            height,
+            ctx.reference.iter().copied(),
+        )
+        .map_err(CliError::runtime)?;
+        items.push((
+            ref_fb_png,
+            format!("reference ({} spp stock)", args.reference_spp),
+        ));
+        rep.para(&format!(
+            "Both chains until {target} primary rays (or convergence), {threads} thread(s)."
+        ));
+        rep.table(
+            &[
+                "chain",
+                "primary rays",
+                "frames",
+                "time (s)",
+                "MRSE",
+                "RMSE",
+                "relMSE",
+            ],
+            &rows,
+        );
+        rep.pngs(&items)?;
+    }
+    // 4: the parameter sweep (thesis 9.1).
+    if sweep_on {
+        rep.heading("4. Adaptive parameter sweep (thesis 9.1)");
+        let mut rows = Vec::new();
+        let mut csv_rows = Vec::new();
+        let mut items = Vec::new();
+        for (i, (eps, n, neps)) in sweep.iter().enumerate() {
+            let sets = vec![
+                ("epsilon".to_string(), eps.to_string()),
+                ("n".to_string(), n.to_string()),
+                ("n_eps".to_string(), neps.to_string()),
+            ];
+            let limits = RenderLimits {
+                until_converged: true,
+                ..RenderLimits::frames(last)
+            };
+            let r = ctx.run("adaptive", &sets, threads, limits, &[], &[])?;
+            let e = ctx.errors_of(&r.fb);
+            let file = format!("sweep_{i}.png");
+            output::write_png(&dir.join(&file), &r.fb).map_err(CliError::runtime)?;
+            let conv = if r.outcome.converged { "yes" } else { "no" };
+            items.push((
+                file,
+                format!(
+                    "eps {eps}, n {n}, n_eps {neps}: MRSE {:.3e}, {:.2} s, converged {conv}",
+                    e.mrse, r.outcome.seconds
+                ),
+            ));
+            rows.push(vec![
+                eps.to_string(),
+                n.to_string(),
+                neps.to_string(),
+                r.outcome.frames.to_string(),
+                format!("{:.2}", r.outcome.seconds),
+                r.outcome.rays_primary.to_string(),
+                format!("{:.3e}", e.mrse),
+                conv.to_string(),
+            ]);
+            csv_rows.push(format!(
+                "{eps},{n},{neps},{},{:.4},{},{:.6e},{:.6e},{:.6e},{}",
+                r.outcome.frames,
+                r.outcome.seconds,
+                r.outcome.rays_primary,
+                e.mrse,
+                e.rmse,
+                e.relmse,
+                r.outcome.converged
+            ));
+        }
+        rep.para(&format!(
+            "Adaptive chain until convergence or {last} frames, {threads} thread(s)."
+        ));
+        rep.table(
+            &[
+                "epsilon",
+                "n",
+                "n_eps",
+                "frames",
+                "time (s)",
+                "primary rays",
+                "MRSE",
+                "converged",
+            ],
+            &rows,
+        );
         csv(
             &dir,
-            "active.csv",
-            "threads,frames,seconds,active_fraction",
+            "sweep.csv",
+            "epsilon,n,n_eps,frames,seconds,primary_rays,mrse,rmse,relmse,converged",
             &csv_rows,
         )?;
+        rep.pngs(&items)?;
+    }
+    // 5: per adaptive run: active fraction over time, heatmap, difference x100.
+    if aovs {
+        rep.heading("5. Adaptive runs: active pixels, samples, difference");
+        let adaptive_runs: Vec<&Run> = runs.iter().filter(|r| r.chain == "adaptive").collect();
+        if adaptive_runs.is_empty() {
+            rep.para("Neither chain is adaptive.");
+        } else {
+            let series: Vec<(String, Vec<(f64, f64)>)> = adaptive_runs
+                .iter()
+                .map(|r| (label(r), r.active.clone()))
+                .collect();
+            let svg = line_plot(
+                "Active pixel fraction vs time",
+                "wall time (s)",
+                "active fraction",
+                &series,
+                false,
+            )?;
+            rep.svg("active_time.svg", &svg, "active pixel fraction vs time")?;
+            let r = adaptive_runs[adaptive_runs.len() - 1];
+            let snap = aov::Snapshot {
+                buffers: &r.outcome.buffers,
+                epoch_frames: r.outcome.epoch_frames,
+            };
+            aov::write_heatmap(&dir.join("heatmap.png"), &r.fb).map_err(CliError::runtime)?;
+            aov::write_diff(&dir.join("diff.png"), &r.fb, snap).map_err(CliError::runtime)?;
+            aov::write_mask(&dir.join("mask.png"), &r.fb, snap).map_err(CliError::runtime)?;
+            output::write_png(&dir.join("adaptive.png"), &r.fb).map_err(CliError::runtime)?;
+            rep.pngs(&[
+                (
+                    "adaptive.png".into(),
+                    format!("adaptive image after {} frames", r.outcome.frames),
+                ),
+                (
+                    "heatmap.png".into(),
+                    "samples per pixel (blue few, red most)".into(),
+                ),
+                ("mask.png".into(), "active mask (white = still shot)".into()),
+                (
+                    "diff.png".into(),
+                    "|image - old image| x 100 (thesis Abb. 34)".into(),
+                ),
+            ])?;
+            let mut csv_rows = Vec::new();
+            for r in &adaptive_runs {
+                for (i, (t, a)) in r.active.iter().enumerate() {
+                    csv_rows.push(format!("{},{},{t:.6},{a:.6}", r.threads, i + 1));
+                }
+            }
+            csv(
+                &dir,
+                "active.csv",
+                "threads,frames,seconds,active_fraction",
+                &csv_rows,
+            )?;
+        }
     }
     rep.html.push_str("</body></html>\n");
     output::write_text(&dir.join("report.md"), &rep.md).map_err(CliError::runtime)?;

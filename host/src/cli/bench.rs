@@ -140,10 +140,7 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution;
     let camera = scene.camera.info(width, height).map_err(CliError::input)?;
-    let settings = EngineSettings {
-        max_depth: scene.max_depth,
-        ..EngineSettings::default()
-    };
+    let settings = EngineSettings::for_scene(&scene, 0);
     let special = Engine::new(scene.clone(), settings);
     let mut reduced = scene;
     crate::engine::effects::reduce_scene(&mut reduced, &special.effects);
@@ -187,10 +184,7 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
 fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError> {
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution;
-    let settings = EngineSettings {
-        max_depth: scene.max_depth,
-        ..EngineSettings::default()
-    };
+    let settings = EngineSettings::for_scene(&scene, 0);
     let engine = Engine::new(scene, settings);
     let registry = Registry::new(&args.dirs.plugin_dir);
     let last = checkpoints.iter().copied().max().unwrap_or(0);

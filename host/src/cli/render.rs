@@ -18,6 +18,7 @@ static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBoo
 
 /// `--set` keys the host handles itself.
 pub const HOST_KEYS: &[&str] = &[
+    "integrator",
     "engine.max_depth",
     "engine.rr_depth",
     "effects.shadows",
@@ -114,6 +115,15 @@ pub fn apply_host_keys(
         if crate::engine::effects::parse_override(k, v, overrides).map_err(CliError::input)? {
             continue;
         }
+        if k == "integrator" {
+            settings.integrator = crate::scene::Integrator::parse(v).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set integrator={v}: unknown integrator (known: {})",
+                    crate::scene::Integrator::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
         let target = match k.as_str() {
             "engine.max_depth" => &mut settings.max_depth,
             "engine.rr_depth" => &mut settings.rr_depth,
@@ -203,11 +213,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         .camera
         .info(width, height)
         .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
-    let mut settings = EngineSettings {
-        seed: args.seed,
-        max_depth: scene.max_depth,
-        ..EngineSettings::default()
-    };
+    let mut settings = EngineSettings::for_scene(&scene, args.seed);
     // The scene's [render.set] defaults first, then the command line's.
     let sets: Vec<(String, String)> = scene
         .render_set
@@ -259,8 +265,10 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
     if !args.quiet {
         let names = engine.effects.names();
         eprintln!(
-            "tessera: {scene_name}: {triangles} triangles, {} lights, effects: {} (max depth {})",
+            "tessera: {scene_name}: {triangles} triangles, {} lights, integrator {}, effects: {} \
+             (max depth {})",
             engine.light_count(),
+            engine.settings.integrator.name(),
             if names.is_empty() {
                 "none".to_string()
             } else {
@@ -347,6 +355,10 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
             params.insert(key, v);
         }
     }
+    params.insert(
+        "integrator".into(),
+        json!(engine.settings.integrator.name()),
+    );
     params.insert("engine.max_depth".into(), json!(engine.settings.max_depth));
     params.insert("engine.rr_depth".into(), json!(engine.settings.rr_depth));
     let pixels = f64::from(width) * f64::from(height);
@@ -364,6 +376,7 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
         "nan_samples": outcome.nan_samples,
         "chain": chain_json,
         "params": params,
+        "integrator": engine.settings.integrator.name(),
         "effects": engine.effects.names(),
         "threads": threads,
         "seed": args.seed,

@@ -211,6 +211,25 @@ impl Accel {
         })
     }
 
+    /// Whether anything but scene triangle `skip` blocks the ray before `t_max` (shadow rays
+    /// leaving a point lifted off its own triangle, see `engine::light`).
+    #[inline]
+    pub fn occluded_except(&self, origin: Vec3, direction: Vec3, t_max: f32, skip: u32) -> bool {
+        if direction == Vec3::ZERO || !direction.is_finite() || !origin.is_finite() {
+            return false;
+        }
+        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
+        let ray = Ray::new(o, d, 0.0, t_max);
+        let setup = RaySetup::new(o, d);
+        !self.bvh.ray_traverse_miss(ray, |_ray, id| {
+            if self.prim_of[id] == skip {
+                f32::INFINITY
+            } else {
+                Self::intersect(&self.tris[id], &setup, t_max).0
+            }
+        })
+    }
+
     /// Number of triangles.
     pub fn len(&self) -> usize {
         self.tris.len()

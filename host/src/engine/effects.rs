@@ -4,7 +4,7 @@
 
 use glam::Vec3;
 
-use crate::scene::{Bsdf, EffectOverrides, Light, Scene};
+use crate::scene::{Bsdf, EffectOverrides, Integrator, Light, Scene};
 
 /// The effects simulated for a scene.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -21,10 +21,13 @@ pub struct Effects {
     pub environment: bool,
     /// Next-event estimation of emissive triangles.
     pub area_lights: bool,
-    /// Indirect bounces.
+    /// Indirect (diffuse and glossy) bounces: the path tracer only.
     pub indirect: bool,
-    /// Maximum bounces after the primary hit (0 when `indirect` is off).
+    /// Maximum bounces after the primary hit (path tracer: 0 when `indirect` is off; ray
+    /// tracer: the length of mirror and refraction chains, 0 when neither is on).
     pub max_depth: u32,
+    /// The integrator the effects are simulated with.
+    pub integrator: Integrator,
 }
 
 /// The effect names, as in `effects.NAME` and the stats JSON.
@@ -54,9 +57,23 @@ impl Effects {
             refraction: has(Bsdf::transmits),
             environment: scene.environment.is_some(),
             area_lights: emissive,
-            indirect: scene.max_depth > 0,
+            indirect: scene.integrator == Integrator::Path && scene.max_depth > 0,
             max_depth: scene.max_depth,
+            integrator: scene.integrator,
         }
+        .with_depth()
+    }
+
+    /// The bounce limit the other effects leave: nothing to follow, nothing to bound.
+    fn with_depth(mut self) -> Effects {
+        let follows = match self.integrator {
+            Integrator::Path => self.indirect,
+            Integrator::Whitted => self.mirror || self.refraction,
+        };
+        if !follows {
+            self.max_depth = 0;
+        }
+        self
     }
 
     /// Applies switches: an override can turn an effect off (or leave it); turning on an effect
@@ -74,10 +91,7 @@ impl Effects {
         apply(&mut self.environment, o.environment);
         apply(&mut self.area_lights, o.area_lights);
         apply(&mut self.indirect, o.indirect);
-        if !self.indirect {
-            self.max_depth = 0;
-        }
-        self
+        self.with_depth()
     }
 
     /// Names of the effects that are on.
@@ -224,6 +238,7 @@ mod tests {
             seed: 3,
             max_depth,
             rr_depth: 3,
+            integrator: crate::scene::Integrator::Path,
         }
     }
 

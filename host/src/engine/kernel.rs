@@ -10,14 +10,14 @@
 //! variants once per scene, so a switched-off effect costs nothing (no branch, no lookup).
 
 use glam::Vec3;
-use tessera_sdk::abi::HEADLIGHT;
 use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
 
+use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit};
-use crate::scene::{Bsdf, Light};
+use crate::scene::Bsdf;
 
 /// Random-number dimensions used per path vertex.
-const DIMS_PER_BOUNCE: u32 = 8;
+pub(super) const DIMS_PER_BOUNCE: u32 = 8;
 
 /// Signature of every kernel variant: (engine, pixel, frame, light, primary direction,
 /// primary hit) -> (radiance, secondary rays traced).
@@ -36,6 +36,9 @@ pub struct KernelFlags {
     pub indirect: bool,
     /// Materials other than Lambert (or an ambient term) present.
     pub general: bool,
+    /// RenderGin's ray tracer ([`super::whitted`]) instead of the path tracer; `indirect` is
+    /// then ignored (specular chains follow `max_depth`).
+    pub whitted: bool,
 }
 
 impl KernelFlags {
@@ -46,6 +49,7 @@ impl KernelFlags {
         area: true,
         indirect: true,
         general: true,
+        whitted: false,
     };
 }
 
@@ -59,6 +63,9 @@ macro_rules! select_kernel {
 
 /// The kernel variant for `flags`.
 pub fn select(flags: KernelFlags) -> KernelFn {
+    if flags.whitted {
+        return super::whitted::select(flags);
+    }
     select_kernel!(flags;
         false false false false false, false false false false true,
         false false false true false, false false false true true,
@@ -95,16 +102,6 @@ pub struct Counters {
     pub general: std::sync::atomic::AtomicU64,
 }
 
-macro_rules! count {
-    ($engine:expr, $field:ident) => {
-        #[cfg(test)]
-        $engine
-            .counters
-            .$field
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    };
-}
-
 /// An orthonormal basis around unit vector `n` (Duff et al. 2017, branchless).
 #[inline]
 pub fn basis(n: Vec3) -> (Vec3, Vec3) {
@@ -125,145 +122,6 @@ pub fn cosine_hemisphere(n: Vec3, u: [f32; 2]) -> Vec3 {
     let (t, b) = basis(n);
     let z = (1.0 - u[0]).max(0.0).sqrt();
     (t * (r * phi.cos()) + b * (r * phi.sin()) + n * z).normalize()
-}
-
-#[inline]
-fn power_heuristic(a: f32, b: f32) -> f32 {
-    let (a2, b2) = (a * a, b * b);
-    if a2 + b2 > 0.0 && (a2 + b2).is_finite() {
-        a2 / (a2 + b2)
-    } else if a.is_infinite() {
-        1.0
-    } else {
-        0.0
-    }
-}
-
-/// A light sample for next-event estimation.
-struct LightSample {
-    /// Unit direction towards the light.
-    wi: Vec3,
-    /// Radiance (or delta-light equivalent) arriving along `wi`, before the cosine.
-    li: Vec3,
-    /// Shadow-ray length along `wi` (infinite for distant lights).
-    dist: f32,
-    /// Solid-angle pdf, already divided by L (0 for delta lights).
-    pdf: f32,
-}
-
-/// Samples light `light` (or the headlight) from point `p`.
-#[inline]
-fn sample_light<const ENV: bool, const AREA: bool>(
-    engine: &Engine,
-    light: u32,
-    p: Vec3,
-    u: [f32; 2],
-    uc: f32,
-) -> Option<LightSample> {
-    let scene = &engine.scene;
-    let l_count = engine.light_count().max(1) as f32;
-    let point = |pos: Vec3, intensity: Vec3| {
-        let d = pos - p;
-        let dist2 = d.length_squared();
-        (dist2 > 0.0).then(|| {
-            let dist = dist2.sqrt();
-            LightSample {
-                wi: d / dist,
-                li: intensity / dist2,
-                dist: dist * (1.0 - 1e-4),
-                pdf: 0.0,
-            }
-        })
-    };
-    if light == HEADLIGHT {
-        return if scene.headlight {
-            point(engine.headlight_position(), scene.headlight_intensity)
-        } else {
-            None
-        };
-    }
-    match scene.lights.get(light as usize)? {
-        Light::Point {
-            position,
-            intensity,
-        } => point(*position, *intensity),
-        Light::Directional {
-            direction,
-            irradiance,
-        } => Some(LightSample {
-            wi: -*direction,
-            li: *irradiance,
-            dist: f32::INFINITY,
-            pdf: 0.0,
-        }),
-        Light::Area {
-            triangles,
-            cdf,
-            emission,
-        } if AREA => {
-            count!(engine, area);
-            let total = *cdf.last()?;
-            let target = uc * total;
-            let i = cdf
-                .partition_point(|&c| c <= target)
-                .min(triangles.len() - 1);
-            let tri = &scene.triangles[triangles[i] as usize];
-            let (mut a, mut b) = (u[0], u[1]);
-            if a + b > 1.0 {
-                a = 1.0 - a;
-                b = 1.0 - b;
-            }
-            let q = tri[0] + (tri[1] - tri[0]) * a + (tri[2] - tri[0]) * b;
-            let n = crate::scene::face_normal(tri);
-            let d = q - p;
-            let dist2 = d.length_squared();
-            let dist = dist2.sqrt();
-            let wi = d / dist;
-            // Emitters are one-sided: they emit on the side their winding faces.
-            let cos_l = -n.dot(wi);
-            if !(dist2 > 0.0 && cos_l > 1e-7) {
-                return None;
-            }
-            let pdf = dist2 / (cos_l * total) / l_count;
-            Some(LightSample {
-                wi,
-                li: *emission,
-                dist: dist * (1.0 - 1e-4),
-                pdf,
-            })
-        }
-        Light::Environment if ENV => {
-            count!(engine, env);
-            let env = scene.environment.as_ref()?;
-            let (wi, li, pdf) = env.sample(u)?;
-            Some(LightSample {
-                wi,
-                li,
-                dist: f32::INFINITY,
-                pdf: pdf / l_count,
-            })
-        }
-        _ => None,
-    }
-}
-
-/// Solid-angle pdf (divided by L) with which NEE would have sampled the emissive triangle
-/// `prim` hit at distance `t` along unit `dir`.
-#[inline]
-fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
-    let Some(&light) = engine.tri_light.get(prim as usize) else {
-        return 0.0;
-    };
-    let Some(Light::Area { cdf, .. }) = engine.scene.lights.get(light as usize) else {
-        return 0.0;
-    };
-    let total = cdf.last().copied().unwrap_or(0.0);
-    let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
-    let cos_l = -n.dot(dir);
-    if total <= 0.0 || cos_l <= 1e-7 {
-        return 0.0;
-    }
-    t * t / (cos_l * total) / engine.light_count().max(1) as f32
 }
 
 /// Radiance arriving against the primary ray direction `d` whose closest hit is `first`;
@@ -348,56 +206,28 @@ pub fn radiance<
         } else {
             s.normal
         };
-        let (t, b) = basis(n);
-        let to_local = |w: Vec3| Vec3::new(w.dot(t), w.dot(b), w.dot(n));
-        let to_world = |w: Vec3| t * w.x + b * w.y + n * w.z;
-        let wo = to_local(-dir);
+        let frame_l = ShadingFrame::new(n);
+        let wo = frame_l.to_local(-dir);
         let dim = DIM_PATH_BASE + depth * DIMS_PER_BOUNCE;
         let delta_only = GENERAL && material.bsdf.is_pure_delta();
 
-        // Next-event estimation towards this frame's light.
+        // Next-event estimation towards this frame's light; MIS with the bounce below, which
+        // exists only before the last vertex.
         if !delta_only {
-            let u = sample_2d(seed, pixel, frame, dim);
-            let uc = sample_1d(seed, pixel, frame, dim + 2);
-            let origin = offset_ray_origin(s.position, s.geometric_normal);
-            if let Some(ls) = sample_light::<ENV, AREA>(engine, light, origin, u, uc) {
-                let wi_l = to_local(ls.wi);
-                let below = ls.wi.dot(s.geometric_normal) <= 0.0;
-                let (f, pdf_b) = if GENERAL {
-                    count!(engine, general);
-                    (material.bsdf.eval(wo, wi_l), material.bsdf.pdf(wo, wi_l))
-                } else {
-                    let albedo = material.bsdf.albedo();
-                    (
-                        albedo * std::f32::consts::FRAC_1_PI,
-                        wi_l.z.max(0.0) * std::f32::consts::FRAC_1_PI,
-                    )
-                };
-                let cos = wi_l.z.abs();
-                let contrib = f * ls.li * cos;
-                if !below && contrib != Vec3::ZERO {
-                    let visible = if SHADOWS {
-                        count!(engine, shadow_rays);
-                        rays += 1;
-                        !engine.accel().occluded(origin, ls.wi, ls.dist)
-                    } else {
-                        true
-                    };
-                    if visible {
-                        let weight = if ls.pdf > 0.0 {
-                            power_heuristic(ls.pdf, pdf_b) / ls.pdf
-                        } else {
-                            // Delta light: one light per frame, weighted by L.
-                            if light == HEADLIGHT {
-                                1.0
-                            } else {
-                                l_count
-                            }
-                        };
-                        radiance += beta * contrib * weight;
-                    }
-                }
-            }
+            let q = NeeQuery {
+                surface: &s,
+                material,
+                frame: &frame_l,
+                wo,
+                light,
+                pixel,
+                frame_index: frame,
+                dim,
+                mis: depth < max_depth,
+            };
+            let (l, n_rays) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
+            radiance += beta * l;
+            rays += n_rays;
         }
 
         if depth >= max_depth {
@@ -411,7 +241,7 @@ pub fn radiance<
             let Some(bs) = material.bsdf.sample(wo, u, uc) else {
                 break;
             };
-            (to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
+            (frame_l.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
         } else {
             let wi = cosine_hemisphere(n, u);
             (
@@ -467,6 +297,7 @@ mod tests {
     use super::*;
     use crate::engine::EngineSettings;
     use crate::scene::{builtin, Material, Scene};
+    use tessera_sdk::abi::HEADLIGHT;
 
     #[test]
     fn cosine_samples_are_unit_and_in_the_hemisphere() {
@@ -502,6 +333,7 @@ mod tests {
                 seed: 1,
                 max_depth: depth,
                 rr_depth: 100,
+                integrator: crate::scene::Integrator::Path,
             };
             let engine = Engine::new(scene.clone(), settings);
             let expected: f32 = (0..=depth).map(|k| 0.5f32.powi(k as i32)).sum();
@@ -557,6 +389,7 @@ mod tests {
                         seed: 1,
                         max_depth: 0,
                         rr_depth: 3,
+                        integrator: crate::scene::Integrator::Path,
                     },
                 );
                 let expected = 0.5 * std::f32::consts::FRAC_1_PI * t.cos();

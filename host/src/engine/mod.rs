@@ -3,15 +3,29 @@
 //! kernel behind `shade`. Nothing here knows about plugins; `chain::services` adapts it to the
 //! ABI vtable.
 
+/// Counts an effect code path (tests only; see `kernel::Counters`).
+macro_rules! count {
+    ($engine:expr, $field:ident) => {
+        #[cfg(test)]
+        $engine
+            .counters
+            .$field
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    };
+}
+
 pub mod bvh;
 pub mod effects;
 pub mod kernel;
+mod light;
+pub mod whitted;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use glam::Vec3;
 use tessera_sdk::abi::{HitPack, RayPack, SamplePack, ShadeQuery, SurfaceInfo, HEADLIGHT, LANES};
 
+pub use crate::scene::Integrator;
 use crate::scene::{Light, Scene};
 pub use bvh::{Accel, Hit};
 pub use effects::Effects;
@@ -26,6 +40,8 @@ pub struct EngineSettings {
     pub max_depth: u32,
     /// Bounce from which Russian roulette may end paths.
     pub rr_depth: u32,
+    /// The integrator.
+    pub integrator: Integrator,
 }
 
 impl Default for EngineSettings {
@@ -34,6 +50,20 @@ impl Default for EngineSettings {
             seed: 0,
             max_depth: 5,
             rr_depth: 3,
+            integrator: Integrator::Path,
+        }
+    }
+}
+
+impl EngineSettings {
+    /// The scene's own settings (bounce limit, integrator) with `seed`; `--set` keys may
+    /// change them afterwards.
+    pub fn for_scene(scene: &Scene, seed: u64) -> Self {
+        EngineSettings {
+            seed,
+            max_depth: scene.max_depth,
+            integrator: scene.integrator,
+            ..EngineSettings::default()
         }
     }
 }
@@ -69,6 +99,7 @@ impl Engine {
     /// scene to it, picks the specialised kernel and builds the BVH.
     pub fn new(mut scene: Scene, mut settings: EngineSettings) -> Self {
         scene.max_depth = settings.max_depth;
+        scene.integrator = settings.integrator;
         let effects = Effects::derive(&scene).with_overrides(&scene.effect_overrides);
         effects::reduce_scene(&mut scene, &effects);
         settings.max_depth = effects.max_depth;
@@ -113,6 +144,7 @@ impl Engine {
             area: scene.lights.iter().any(|l| matches!(l, Light::Area { .. })),
             indirect: settings.max_depth > 0,
             general,
+            whitted: effects.integrator == Integrator::Whitted,
         });
         Engine {
             scene,
@@ -269,13 +301,52 @@ impl Engine {
         if ns.dot(ng) < 0.0 {
             ns = -ns;
         }
+        // At grazing views of a smooth mesh the viewer can be below the shading hemisphere
+        // while above the triangle; every BSDF would then be black there (dark silhouette
+        // facets). Bend the shading normal just far enough towards the viewer.
+        if let Some(wo) = (-d).try_normalize() {
+            const MIN_COS: f32 = 1e-3;
+            let c = ns.dot(wo);
+            if c < MIN_COS {
+                ns = (ns + wo * (MIN_COS - c) * 2.0).normalize_or(ng);
+            }
+        }
         Surface {
             position,
             normal: ns,
             geometric_normal: ng,
             material: self.scene.tri_material[prim],
             front_face,
+            prim: hit.prim,
+            bary: (u, v),
         }
+    }
+
+    /// The origin of a shadow ray towards a light below the triangle's plane but above the
+    /// smooth surface at `s`: the hit point lifted onto the surface the vertex normals describe
+    /// (Hanika 2021), offset along the shading normal. `None` without vertex normals or where
+    /// the lift would not move towards the viewer (concave or flat surroundings), so a light
+    /// behind such a surface stays blocked.
+    pub fn terminator_origin(&self, s: &Surface) -> Option<Vec3> {
+        let prim = s.prim as usize;
+        let normals = self.scene.normals.get(prim)?;
+        let tri = &self.scene.triangles[prim];
+        let (u, v) = s.bary;
+        let b = [1.0 - u - v, u, v];
+        let mut lift = Vec3::ZERO;
+        for i in 0..3 {
+            // Vertex normals on the viewer's side of the triangle.
+            let n = if normals[i].dot(s.geometric_normal) < 0.0 {
+                -normals[i]
+            } else {
+                normals[i]
+            };
+            let below = (s.position - tri[i]).dot(n).min(0.0);
+            lift -= n * (below * b[i]);
+        }
+        let lifted = s.position + lift;
+        (lift.dot(s.geometric_normal) > 0.0 && lifted.is_finite())
+            .then(|| offset_ray_origin(lifted, s.normal))
     }
 
     /// Surface facts of lane `lane` for the ABI.
@@ -365,6 +436,10 @@ pub struct Surface {
     pub material: u32,
     /// Whether the ray hit the side the triangle's winding faces (outside of a closed mesh).
     pub front_face: bool,
+    /// Scene triangle index.
+    pub prim: u32,
+    /// Barycentrics of vertices 1 and 2.
+    pub bary: (f32, f32),
 }
 
 /// Moves a ray origin off the surface along the geometric normal `n` so the new ray cannot hit

@@ -375,6 +375,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         if let Some(d) = r.u32("max_depth")? {
             scene.max_depth = d.min(1000);
         }
+        if let Some(name) = r.str("integrator")? {
+            scene.integrator = super::Integrator::parse(name).ok_or_else(|| {
+                r.err(
+                    "integrator",
+                    format!(
+                        "unknown integrator `{name}` (known: {})",
+                        super::Integrator::NAMES.join(", ")
+                    ),
+                )
+            })?;
+        }
         match r.get("set") {
             None => {}
             Some(Value::Table(t)) => {
@@ -540,8 +551,24 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
                 vec![(mesh, material)]
             }
         };
+        let from_file = m.table.contains_key("file");
         let mut meshes: Vec<MeshData> = parts.iter_mut().map(|(p, _)| std::mem::take(p)).collect();
         transform_meshes(&mut meshes, &mut m)?;
+        // Scans come without normals: smooth them unless asked not to (after the transform,
+        // which a non-uniform scale would otherwise break). `smooth = false` renders facets,
+        // ignoring the file's normals too.
+        let smooth = m.bool("smooth")?.unwrap_or(true);
+        let crease = m.f32_or("crease_angle", super::mesh::DEFAULT_CREASE_DEG)?;
+        if !(0.0..=180.0).contains(&crease) {
+            return Err(m.err("crease_angle", "expected degrees in 0..=180"));
+        }
+        for mesh in &mut meshes {
+            if !smooth {
+                mesh.normals = None;
+            } else if from_file {
+                mesh.smooth_normals(crease);
+            }
+        }
         m.finish()?;
         for (mesh, (_, mat)) in meshes.iter().zip(&parts) {
             scene

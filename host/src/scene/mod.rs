@@ -112,6 +112,39 @@ impl Light {
     }
 }
 
+/// How light transport is simulated (`[render] integrator`, `--set integrator=...`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Integrator {
+    /// RenderGin's ray tracer, the thesis's integrator: direct light from the frame's light,
+    /// mirror and refraction chains, no diffuse or glossy bounce.
+    Whitted,
+    /// A path tracer with next-event estimation and Russian roulette.
+    #[default]
+    Path,
+}
+
+impl Integrator {
+    /// The accepted names.
+    pub const NAMES: &'static [&'static str] = &["whitted", "path"];
+
+    /// The integrator called `name`.
+    pub fn parse(name: &str) -> Option<Integrator> {
+        match name {
+            "whitted" => Some(Integrator::Whitted),
+            "path" => Some(Integrator::Path),
+            _ => None,
+        }
+    }
+
+    /// Its name, as in scene files, logs and stats.
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Whitted => "whitted",
+            Integrator::Path => "path",
+        }
+    }
+}
+
 /// `effects` overrides of a scene or the command line: `Some(false)` switches an effect off.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct EffectOverrides {
@@ -152,8 +185,11 @@ pub struct Scene {
     pub environment: Option<Arc<EnvMap>>,
     /// Whether the headlight lights the scene when it has no other light.
     pub headlight: bool,
-    /// Maximum number of bounces after the primary hit.
+    /// Maximum number of bounces after the primary hit (the ray tracer: of a mirror or
+    /// refraction chain).
     pub max_depth: u32,
+    /// The integrator the scene asks for.
+    pub integrator: Integrator,
     /// Effect overrides from the scene file.
     pub effect_overrides: EffectOverrides,
     /// Mesh index of each triangle (area lights group emissive triangles by mesh).
@@ -201,6 +237,7 @@ impl Scene {
             environment: None,
             headlight: true,
             max_depth: 5,
+            integrator: Integrator::Path,
             effect_overrides: EffectOverrides::default(),
             tri_mesh: Vec::new(),
             mesh_count: 0,
@@ -364,11 +401,20 @@ pub fn read_mesh(path: &Path) -> Result<MeshData, SceneError> {
     } else if lower.ends_with(".obj") {
         let (meshes, _) = obj::read(path)?;
         let mut all = MeshData::default();
+        // The file's `vn` are kept when every part has them.
+        let all_normals = meshes.iter().all(|(m, _)| m.normals.is_some());
+        let mut normals = Vec::new();
         for (m, _) in meshes {
             let base = all.positions.len() as u32;
             all.positions.extend(&m.positions);
             all.triangles
                 .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+            if let Some(n) = &m.normals {
+                normals.extend(n);
+            }
+        }
+        if all_normals && normals.len() == all.positions.len() {
+            all.normals = Some(normals);
         }
         Ok(all)
     } else {
@@ -379,8 +425,10 @@ pub fn read_mesh(path: &Path) -> Result<MeshData, SceneError> {
     }
 }
 
-/// A scene of one mesh in a grey Lambert material, framed automatically, headlight-lit.
-pub fn mesh_scene(path: &Path, mesh: MeshData) -> Result<Scene, SceneError> {
+/// A scene of one mesh in a grey Lambert material (smooth-shaded), framed automatically,
+/// headlight-lit.
+pub fn mesh_scene(path: &Path, mut mesh: MeshData) -> Result<Scene, SceneError> {
+    mesh.smooth_normals(mesh::DEFAULT_CREASE_DEG);
     let name = path
         .file_name()
         .and_then(|s| s.to_str())

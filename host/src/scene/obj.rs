@@ -94,9 +94,10 @@ pub fn material_from_mtl(m: &tobj::Material) -> Material {
     }
 }
 
-/// A scene made of one OBJ file, framed automatically and lit by the headlight.
+/// A scene made of one OBJ file (smooth-shaded where it has no `vn`), framed automatically
+/// and lit by the headlight.
 pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
-    let (meshes, materials) = read(path)?;
+    let (mut meshes, materials) = read(path)?;
     let name = path
         .file_stem()
         .and_then(|s| s.to_str())
@@ -106,7 +107,8 @@ pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     let n = materials.len();
     scene.materials = materials;
     let grey = scene.add_material(Material::default_grey());
-    for (mesh, mat) in &meshes {
+    for (mesh, mat) in &mut meshes {
+        mesh.smooth_normals(super::mesh::DEFAULT_CREASE_DEG);
         let m = mat.filter(|&i| i < n).map_or(grey, |i| i as u32);
         scene
             .add_mesh_grouped(mesh, m)

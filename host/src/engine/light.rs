@@ -1,0 +1,431 @@
+//! Provides what both integrators share at a surface: sampling the frame's one light (thesis
+//! 6.2), the solid-angle pdfs that multiple importance sampling needs, and next-event
+//! estimation with shadow rays that handles smooth shading normals on coarse meshes.
+//!
+//! Shading normals. A mesh with vertex normals has two normals at a hit: the flat triangle's
+//! (geometric, `ng`) and the interpolated one (`ns`). The cosine and the BSDF use `ns`, so the
+//! shading is continuous across edges. A light that `ns` sees but that lies below the triangle's
+//! plane (the "terminator" band of a coarse sphere, up to ~37 degrees wide on an icosahedron)
+//! would be cut off at every triangle edge if the shadow ray started on the flat triangle: it
+//! would hit the neighbouring triangles, giving black facets. There the shadow ray starts from
+//! the point lifted onto the smooth surface the vertex normals describe (Hanika, "Hacking the
+//! Shadow Terminator", Ray Tracing Gems II ch. 4, 2021) and skips its own triangle. The lift
+//! is used only on the convex side (where it moves the point towards the viewer), so a light
+//! behind a concave or flat surface never leaks through it.
+
+use glam::Vec3;
+use tessera_sdk::abi::HEADLIGHT;
+use tessera_sdk::sampler::{sample_1d, sample_2d};
+
+use super::{offset_ray_origin, Engine, Surface};
+use crate::scene::{Light, Material};
+
+/// Power heuristic (beta = 2) weight of a strategy with pdf `a` against one with pdf `b`.
+#[inline]
+pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
+    let (a2, b2) = (a * a, b * b);
+    if a2 + b2 > 0.0 && (a2 + b2).is_finite() {
+        a2 / (a2 + b2)
+    } else if a.is_infinite() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// A light sample for next-event estimation.
+pub(super) struct LightSample {
+    /// Unit direction towards the light.
+    pub wi: Vec3,
+    /// Radiance (or delta-light equivalent) arriving along `wi`, before the cosine.
+    pub li: Vec3,
+    /// Shadow-ray length along `wi` (infinite for distant lights).
+    pub dist: f32,
+    /// Solid-angle pdf, already divided by L (0 for delta lights).
+    pub pdf: f32,
+}
+
+/// Samples light `light` (or the headlight) from point `p`.
+#[inline]
+pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
+    engine: &Engine,
+    light: u32,
+    p: Vec3,
+    u: [f32; 2],
+    uc: f32,
+) -> Option<LightSample> {
+    let scene = &engine.scene;
+    let l_count = engine.light_count().max(1) as f32;
+    let point = |pos: Vec3, intensity: Vec3| {
+        let d = pos - p;
+        let dist2 = d.length_squared();
+        (dist2 > 0.0).then(|| {
+            let dist = dist2.sqrt();
+            LightSample {
+                wi: d / dist,
+                li: intensity / dist2,
+                dist: dist * (1.0 - 1e-4),
+                pdf: 0.0,
+            }
+        })
+    };
+    if light == HEADLIGHT {
+        return if scene.headlight {
+            point(engine.headlight_position(), scene.headlight_intensity)
+        } else {
+            None
+        };
+    }
+    match scene.lights.get(light as usize)? {
+        Light::Point {
+            position,
+            intensity,
+        } => point(*position, *intensity),
+        Light::Directional {
+            direction,
+            irradiance,
+        } => Some(LightSample {
+            wi: -*direction,
+            li: *irradiance,
+            dist: f32::INFINITY,
+            pdf: 0.0,
+        }),
+        Light::Area {
+            triangles,
+            cdf,
+            emission,
+        } if AREA => {
+            count!(engine, area);
+            let total = *cdf.last()?;
+            let target = uc * total;
+            let i = cdf
+                .partition_point(|&c| c <= target)
+                .min(triangles.len() - 1);
+            let tri = &scene.triangles[triangles[i] as usize];
+            let (mut a, mut b) = (u[0], u[1]);
+            if a + b > 1.0 {
+                a = 1.0 - a;
+                b = 1.0 - b;
+            }
+            let q = tri[0] + (tri[1] - tri[0]) * a + (tri[2] - tri[0]) * b;
+            let n = crate::scene::face_normal(tri);
+            let d = q - p;
+            let dist2 = d.length_squared();
+            let dist = dist2.sqrt();
+            let wi = d / dist;
+            // Emitters are one-sided: they emit on the side their winding faces.
+            let cos_l = -n.dot(wi);
+            if !(dist2 > 0.0 && cos_l > 1e-7) {
+                return None;
+            }
+            let pdf = dist2 / (cos_l * total) / l_count;
+            Some(LightSample {
+                wi,
+                li: *emission,
+                dist: dist * (1.0 - 1e-4),
+                pdf,
+            })
+        }
+        Light::Environment if ENV => {
+            count!(engine, env);
+            let env = scene.environment.as_ref()?;
+            let (wi, li, pdf) = env.sample(u)?;
+            Some(LightSample {
+                wi,
+                li,
+                dist: f32::INFINITY,
+                pdf: pdf / l_count,
+            })
+        }
+        _ => None,
+    }
+}
+
+/// Solid-angle pdf (divided by L) with which NEE would have sampled the emissive triangle
+/// `prim` hit at distance `t` along unit `dir`.
+#[inline]
+pub(super) fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
+    let Some(&light) = engine.tri_light.get(prim as usize) else {
+        return 0.0;
+    };
+    let Some(Light::Area { cdf, .. }) = engine.scene.lights.get(light as usize) else {
+        return 0.0;
+    };
+    let total = cdf.last().copied().unwrap_or(0.0);
+    let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
+    let cos_l = -n.dot(dir);
+    if total <= 0.0 || cos_l <= 1e-7 {
+        return 0.0;
+    }
+    t * t / (cos_l * total) / engine.light_count().max(1) as f32
+}
+
+/// The local shading frame at a surface: tangent, bitangent and normal.
+#[derive(Clone, Copy)]
+pub(super) struct ShadingFrame {
+    pub t: Vec3,
+    pub b: Vec3,
+    pub n: Vec3,
+}
+
+impl ShadingFrame {
+    #[inline]
+    pub fn new(n: Vec3) -> Self {
+        let (t, b) = super::kernel::basis(n);
+        ShadingFrame { t, b, n }
+    }
+
+    #[inline]
+    pub fn to_local(&self, w: Vec3) -> Vec3 {
+        Vec3::new(w.dot(self.t), w.dot(self.b), w.dot(self.n))
+    }
+
+    #[inline]
+    pub fn to_world(&self, w: Vec3) -> Vec3 {
+        self.t * w.x + self.b * w.y + self.n * w.z
+    }
+}
+
+/// Where one next-event estimate is taken.
+pub(super) struct NeeQuery<'a> {
+    pub surface: &'a Surface,
+    pub material: &'a Material,
+    pub frame: &'a ShadingFrame,
+    /// Outgoing direction in the local frame.
+    pub wo: Vec3,
+    /// The frame's light (index or `HEADLIGHT`).
+    pub light: u32,
+    pub pixel: u32,
+    pub frame_index: u32,
+    /// First random dimension of this vertex (uses `dim`, `dim + 1`, `dim + 2`).
+    pub dim: u32,
+    /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
+    /// takes its multiple-importance weight rather than the full contribution.
+    pub mis: bool,
+}
+
+/// Next-event estimation towards the frame's light: the contribution leaving towards `wo`
+/// (before the path throughput) and the number of shadow rays traced.
+#[inline]
+pub(super) fn direct_light<
+    const SHADOWS: bool,
+    const ENV: bool,
+    const AREA: bool,
+    const GENERAL: bool,
+>(
+    engine: &Engine,
+    q: &NeeQuery<'_>,
+) -> (Vec3, u64) {
+    let seed = engine.settings.seed;
+    let s = q.surface;
+    let u = sample_2d(seed, q.pixel, q.frame_index, q.dim);
+    let uc = sample_1d(seed, q.pixel, q.frame_index, q.dim + 2);
+    let origin = offset_ray_origin(s.position, s.geometric_normal);
+    let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
+        return (Vec3::ZERO, 0);
+    };
+    let wi_l = q.frame.to_local(ls.wi);
+    // Every non-delta lobe reflects: a light below the shading hemisphere adds nothing.
+    if wi_l.z <= 0.0 {
+        return (Vec3::ZERO, 0);
+    }
+    let (f, pdf_b) = if GENERAL {
+        count!(engine, general);
+        (
+            q.material.bsdf.eval(q.wo, wi_l),
+            q.material.bsdf.pdf(q.wo, wi_l),
+        )
+    } else {
+        let albedo = q.material.bsdf.albedo();
+        (
+            albedo * std::f32::consts::FRAC_1_PI,
+            wi_l.z * std::f32::consts::FRAC_1_PI,
+        )
+    };
+    let contrib = f * ls.li * wi_l.z;
+    if contrib == Vec3::ZERO {
+        return (Vec3::ZERO, 0);
+    }
+    let mut rays = 0;
+    if SHADOWS {
+        count!(engine, shadow_rays);
+        rays = 1;
+        let blocked = if ls.wi.dot(s.geometric_normal) > 0.0 {
+            engine.accel().occluded(origin, ls.wi, ls.dist)
+        } else {
+            // The terminator band: the light is below the flat triangle but above the smooth
+            // surface (see the module documentation).
+            match engine.terminator_origin(s) {
+                Some(lifted) => {
+                    let t_max = ls.dist - (lifted - s.position).length();
+                    t_max <= 0.0 || engine.accel().occluded_except(lifted, ls.wi, t_max, s.prim)
+                }
+                None => true,
+            }
+        };
+        if blocked {
+            return (Vec3::ZERO, rays);
+        }
+    } else if ls.wi.dot(s.geometric_normal) <= 0.0 && engine.terminator_origin(s).is_none() {
+        // Without shadow rays a light behind a flat or concave surface still cannot reach it.
+        return (Vec3::ZERO, 0);
+    }
+    let weight = if ls.pdf > 0.0 {
+        if q.mis {
+            power_heuristic(ls.pdf, pdf_b) / ls.pdf
+        } else {
+            1.0 / ls.pdf
+        }
+    } else if q.light == HEADLIGHT {
+        1.0
+    } else {
+        // Delta light: one light per frame, weighted by L.
+        engine.light_count().max(1) as f32
+    };
+    (contrib * weight, rays)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::{EngineSettings, Integrator};
+    use crate::scene::{builtin, CameraDesc, Material, Scene};
+
+    /// A 20-triangle icosahedron (level 0) of radius 1 with or without its vertex normals,
+    /// under a point light to the side, so the terminator crosses the visible face.
+    fn icosahedron(smooth: bool) -> Engine {
+        let mut scene = Scene::empty("icosahedron");
+        let m = scene.add_material(Material::lambert("white", Vec3::splat(0.8)));
+        let ico = builtin::icosphere(Vec3::ZERO, 1.0, 0, smooth);
+        assert_eq!(ico.triangles.len(), 20);
+        scene.add_mesh_grouped(&ico, m).unwrap();
+        scene.lights.push(Light::Point {
+            position: Vec3::new(6.0, 1.0, 2.0),
+            intensity: Vec3::splat(40.0),
+        });
+        scene.background = Vec3::ZERO;
+        scene.camera = CameraDesc {
+            position: Vec3::new(0.0, 0.0, 3.5),
+            look_at: Vec3::ZERO,
+            up: Vec3::Y,
+            fov_deg: 40.0,
+        };
+        scene.finish_lights();
+        Engine::new(
+            scene,
+            EngineSettings {
+                seed: 1,
+                max_depth: 0,
+                rr_depth: 3,
+                integrator: Integrator::Whitted,
+            },
+        )
+    }
+
+    /// (largest step between neighbouring pixels on different triangles, largest step
+    /// between neighbouring pixels on the same triangle, pixels lit beyond the smooth
+    /// terminator) over a 128x128 image of pixel-centre rays.
+    fn steps(engine: &Engine) -> (f32, f32, usize) {
+        const N: u32 = 128;
+        let cam = engine.scene.camera.info(N, N).unwrap();
+        let light_pos = Vec3::new(6.0, 1.0, 2.0);
+        let mut img = vec![None; (N * N) as usize];
+        let mut leaks = 0;
+        for y in 0..N {
+            for x in 0..N {
+                let (o, d) = cam.primary_ray(x as f32 + 0.5, y as f32 + 0.5);
+                if let Some(h) = engine.accel().closest(o, d, f32::INFINITY) {
+                    let (l, _) = (engine.kernel)(engine, y * N + x, 0, 0, d, Some(h));
+                    let s = engine.surface_at(d.normalize(), &h);
+                    if s.normal.dot(light_pos - s.position) <= 0.0 && l.x > 0.0 {
+                        leaks += 1;
+                    }
+                    img[(y * N + x) as usize] = Some((l.x, h.prim));
+                }
+            }
+        }
+        let (mut across, mut within) = (0.0f32, 0.0f32);
+        for y in 0..N - 1 {
+            for x in 0..N - 1 {
+                let Some((a, pa)) = img[(y * N + x) as usize] else {
+                    continue;
+                };
+                for (dx, dy) in [(1, 0), (0, 1)] {
+                    if let Some((b, pb)) = img[((y + dy) * N + x + dx) as usize] {
+                        let step = (a - b).abs();
+                        if pa == pb {
+                            within = within.max(step);
+                        } else {
+                            across = across.max(step);
+                        }
+                    }
+                }
+            }
+        }
+        (across, within, leaks)
+    }
+
+    /// Smooth shading of a coarse sphere is continuous across its edges, also in the
+    /// terminator band, where shadow rays from the flat triangles would hit the neighbours:
+    /// the largest step between pixels on neighbouring triangles is at most 1.5x the largest
+    /// step within one triangle (the shading gradient times a pixel, plus the jitter of the
+    /// edge position within a pixel). Flat shading, the control, jumps by far more (> 4x).
+    /// No pixel beyond the smooth terminator receives light.
+    #[test]
+    fn coarse_sphere_shades_without_edges_or_terminator_facets() {
+        let (across, within, leaks) = steps(&icosahedron(true));
+        assert!(within > 0.0);
+        assert!(
+            across <= 1.5 * within,
+            "smooth: step across edges {across} vs within triangles {within}"
+        );
+        assert_eq!(leaks, 0, "pixels lit beyond the terminator");
+        let (across, within, _) = steps(&icosahedron(false));
+        assert!(
+            across > 4.0 * within.max(1e-3),
+            "flat control: across {across}, within {within}"
+        );
+    }
+
+    /// No light leaks through a smooth closed surface: a camera inside a smooth icosphere with
+    /// the point light outside sees black everywhere (the background is black too).
+    #[test]
+    fn no_light_leaks_into_a_closed_smooth_sphere() {
+        let mut scene = Scene::empty("inside");
+        let m = scene.add_material(Material::lambert("white", Vec3::splat(0.8)));
+        scene
+            .add_mesh_grouped(&builtin::icosphere(Vec3::ZERO, 1.0, 1, true), m)
+            .unwrap();
+        scene.lights.push(Light::Point {
+            position: Vec3::new(0.0, 0.0, 3.0),
+            intensity: Vec3::splat(40.0),
+        });
+        scene.background = Vec3::ZERO;
+        scene.camera = CameraDesc {
+            position: Vec3::new(0.0, 0.0, 0.2),
+            look_at: Vec3::new(0.0, 0.0, 1.0),
+            up: Vec3::Y,
+            fov_deg: 120.0,
+        };
+        scene.finish_lights();
+        for integrator in [Integrator::Whitted, Integrator::Path] {
+            let engine = Engine::new(
+                scene.clone(),
+                EngineSettings {
+                    seed: 1,
+                    max_depth: 2,
+                    rr_depth: 3,
+                    integrator,
+                },
+            );
+            let cam = engine.scene.camera.info(48, 48).unwrap();
+            for i in 0..48 * 48u32 {
+                let (o, d) = cam.primary_ray((i % 48) as f32 + 0.5, (i / 48) as f32 + 0.5);
+                let h = engine.accel().closest(o, d, f32::INFINITY);
+                assert!(h.is_some(), "the sphere is closed");
+                let (l, _) = (engine.kernel)(&engine, i, 0, 0, d, h);
+                assert_eq!(l, Vec3::ZERO, "{integrator:?}: light leaked into pixel {i}");
+            }
+        }
+    }
+}
