@@ -710,6 +710,10 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         }
     }
     let label = |r: &Run| format!("{} ({} thr)", r.chain, r.threads);
+    for r in &runs {
+        let file = format!("frames_{}_{}t.png", r.chain, r.threads);
+        output::write_png(&dir.join(file), &r.fb).map_err(CliError::runtime)?;
+    }
 
     let mut rep = Report {
         dir: dir.clone(),
@@ -906,6 +910,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
             .max(pixels);
         let mut items = Vec::new();
         let mut rows = Vec::new();
+        let mut csv_rows = Vec::new();
         for name in [&args.a, &args.b] {
             let limits = RenderLimits {
                 frames: 1_000_000,
@@ -933,7 +938,22 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
                 format!("{:.3e}", e.rmse),
                 format!("{:.3e}", e.relmse),
             ]);
+            csv_rows.push(format!(
+                "{name},{threads},{},{},{:.4},{:.6e},{:.6e},{:.6e}",
+                r.outcome.rays_primary,
+                r.outcome.frames,
+                r.outcome.seconds,
+                e.mrse,
+                e.rmse,
+                e.relmse
+            ));
         }
+        csv(
+            &dir,
+            "equal_rays.csv",
+            "chain,threads,primary_rays,frames,seconds,mrse,rmse,relmse",
+            &csv_rows,
+        )?;
         let ref_fb_png = "reference.png".to_string();
         output::write_png_rgb(
             &dir.join(&ref_fb_png),
