@@ -186,7 +186,13 @@ fn quick_ab_report_is_complete_and_self_contained() {
 fn ab_with(report: &Path, cache: &Path, extra: &[&str]) -> std::process::Output {
     let scene = repo_root().join("tests/scenes/noisy.toml");
     Command::new(tessera_bin())
-        .args(["ab", scene.to_str().unwrap(), "--quick", "--sections", "times"])
+        .args([
+            "ab",
+            scene.to_str().unwrap(),
+            "--quick",
+            "--sections",
+            "times",
+        ])
         .arg("--report")
         .arg(report)
         .args(extra)
@@ -234,7 +240,10 @@ fn ab_applies_host_keys_to_the_scene() {
     assert!(md.contains("integrator whitted"), "{md}");
     let effects = effects_line(&md);
     assert!(!effects.contains("shadows"), "{effects}");
-    assert!(!effects.contains("indirect"), "the ray tracer has no indirect bounce: {effects}");
+    assert!(
+        !effects.contains("indirect"),
+        "the ray tracer has no indirect bounce: {effects}"
+    );
 }
 
 /// A key that neither the host nor either chain knows is refused before any work, naming it.
@@ -242,7 +251,11 @@ fn ab_applies_host_keys_to_the_scene() {
 fn ab_refuses_a_key_nobody_knows() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("report");
-    let o = ab_with(&report, &dir.path().join("cache"), &["--set", "epsilonn=0.01"]);
+    let o = ab_with(
+        &report,
+        &dir.path().join("cache"),
+        &["--set", "epsilonn=0.01"],
+    );
     assert_one_line_error(&o, 2, &["epsilonn", "no such key"]);
     assert!(!report.exists(), "nothing is written for a bad key");
     let o = ab_with(

@@ -47,7 +47,8 @@ pub struct BenchArgs {
     /// these frame counts (comma-separated), per thread count, plus the evaluation cost.
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub adaptive: Option<Vec<u32>>,
-    /// `--set` values for the adaptive chain (e.g. `epsilon=0.001`).
+    /// `--set` values: host keys (`integrator=path`, `effects.*`) for the scene, the rest for
+    /// the adaptive chain (e.g. `epsilon=0.001`).
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = super::parse_set)]
     pub set: Vec<(String, String)>,
     /// Where else to look for plugins.
@@ -148,7 +149,11 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
         reduced,
         special.settings,
         special.effects,
-        Some(crate::engine::kernel::KernelFlags::ALL),
+        // Every effect on, for the same integrator.
+        Some(crate::engine::kernel::KernelFlags {
+            whitted: special.flags.whitted,
+            ..crate::engine::kernel::KernelFlags::ALL
+        }),
     );
     println!(
         "scene {} {width}x{height}, {} frames; effects: {}; specialised kernel flags {:?}",
@@ -184,7 +189,13 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
 fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError> {
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution;
-    let settings = EngineSettings::for_scene(&scene, 0);
+    let mut scene = scene;
+    let mut settings = EngineSettings::for_scene(&scene, 0);
+    // Host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of both chains;
+    // the rest are the adaptive chain's parameters.
+    let mut overrides = scene.effect_overrides;
+    let stage_sets = super::render::apply_host_keys(&args.set, &mut settings, &mut overrides)?;
+    scene.effect_overrides = overrides;
     let engine = Engine::new(scene, settings);
     let registry = Registry::new(&args.dirs.plugin_dir);
     let last = checkpoints.iter().copied().max().unwrap_or(0);
@@ -192,14 +203,17 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
         return Err(CliError::input("--adaptive: give frame counts > 0"));
     }
     println!(
-        "scene {} {width}x{height}; adaptive params {:?}; times in seconds to reach each frame count",
-        args.scene, args.set
+        "scene {} {width}x{height}, integrator {}; --set {:?}; times in seconds to reach each \
+         frame count",
+        args.scene,
+        engine.settings.integrator.name(),
+        args.set
     );
     for &threads in &args.threads {
         let mut times = Vec::new();
         for chain_name in ["stock", "adaptive"] {
             let sets = if chain_name == "adaptive" {
-                args.set.clone()
+                stage_sets.clone()
             } else {
                 Vec::new()
             };

@@ -176,12 +176,12 @@ impl ShadingFrame {
     }
 
     #[inline]
-    pub fn to_local(&self, w: Vec3) -> Vec3 {
+    pub fn to_local(self, w: Vec3) -> Vec3 {
         Vec3::new(w.dot(self.t), w.dot(self.b), w.dot(self.n))
     }
 
     #[inline]
-    pub fn to_world(&self, w: Vec3) -> Vec3 {
+    pub fn to_world(self, w: Vec3) -> Vec3 {
         self.t * w.x + self.b * w.y + self.n * w.z
     }
 }

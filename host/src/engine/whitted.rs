@@ -299,7 +299,10 @@ mod tests {
         };
         let scene = sphere_in_env(mirror);
         let engine = Engine::new(scene.clone(), settings(Integrator::Whitted, 4));
-        assert_eq!(engine.settings.max_depth, 4, "mirrors keep the chain length");
+        assert_eq!(
+            engine.settings.max_depth, 4,
+            "mirrors keep the chain length"
+        );
         let (mean, n) = mean_over_hits(&engine, 24, 1);
         assert!(n > 100 && (mean - 0.9).abs() < 1e-4, "mean {mean} over {n}");
         let cut = Engine::new(scene, settings(Integrator::Whitted, 0));

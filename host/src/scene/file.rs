@@ -867,6 +867,82 @@ refraction = false
         assert_eq!(n, 10, "the thesis test set has ten scenes");
     }
 
+    /// The thesis's scenes are ray traced as RenderGin was; the others are path traced. Each
+    /// scan is smooth-shaded (it has a normal per triangle corner).
+    #[test]
+    fn thesis_scenes_are_ray_traced_and_smooth() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+        for (name, integrator) in [
+            ("dragon-white", super::super::Integrator::Whitted),
+            ("dragon-env", super::super::Integrator::Whitted),
+            ("dragon-phong-env", super::super::Integrator::Whitted),
+            ("armadillo-gold-env", super::super::Integrator::Whitted),
+            ("armadillo-phong-white", super::super::Integrator::Whitted),
+            ("bunny-diffuse-env", super::super::Integrator::Whitted),
+            ("bunny-shadow", super::super::Integrator::Whitted),
+            ("cornell", super::super::Integrator::Path),
+            ("materials", super::super::Integrator::Path),
+            ("menger", super::super::Integrator::Path),
+        ] {
+            let p = dir.join(format!("{name}.toml"));
+            let text = std::fs::read_to_string(&p).unwrap();
+            let s = parse(&text, &p).unwrap();
+            assert_eq!(s.integrator, integrator, "{name}");
+            if integrator == super::super::Integrator::Whitted {
+                assert!(
+                    text.contains("Abb."),
+                    "{name} names the thesis figure it stands for"
+                );
+                assert_eq!(
+                    s.normals.len(),
+                    s.triangles.len(),
+                    "{name} is smooth-shaded"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn integrator_smooth_and_crease_keys_are_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let mesh = write(
+            dir.path(),
+            "ico.off",
+            "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n",
+        );
+        let scene = |extra: &str, mesh_extra: &str| {
+            format!(
+                "[render]\n{extra}\n[[mesh]]\nfile = \"{}\"\n{mesh_extra}\n",
+                mesh.display()
+            )
+        };
+        let load_text = |t: String| parse(&t, &dir.path().join("s.toml"));
+        let s = load_text(scene("integrator = \"whitted\"", "")).unwrap();
+        assert_eq!(s.integrator, super::super::Integrator::Whitted);
+        // A tetrahedron's edges (109.5 degrees between face normals) stay sharp at the default
+        // 60 degrees and are smoothed at 180.
+        assert_eq!(s.normals.len(), 4);
+        let flat = |s: &Scene| {
+            s.normals.iter().zip(&s.triangles).all(|(n, t)| {
+                n.iter()
+                    .all(|v| (*v - super::super::face_normal(t)).length() < 1e-5)
+            })
+        };
+        assert!(flat(&s), "sharp at the default crease angle");
+        let s = load_text(scene("", "crease_angle = 180")).unwrap();
+        assert!(!flat(&s), "smoothed at 180 degrees");
+        assert_eq!(s.integrator, super::super::Integrator::Path, "the default");
+        let s = load_text(scene("", "smooth = false\ncrease_angle = 180")).unwrap();
+        assert!(s.normals.is_empty(), "smooth = false renders facets");
+        let e = error_of(&format!("[render]\nintegrator = \"photons\"\n{CUBE}"));
+        assert!(
+            e.contains("`render.integrator`") && e.contains("whitted, path"),
+            "{e}"
+        );
+        let e = error_of(&format!("{CUBE}crease_angle = 200\n"));
+        assert!(e.contains("crease_angle"), "{e}");
+    }
+
     #[test]
     fn cornell_box_obj_keeps_its_objects_and_maps_its_materials() {
         let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes/cornell.toml");

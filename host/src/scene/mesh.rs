@@ -324,7 +324,10 @@ mod smooth_tests {
         assert_eq!(ico.positions.len(), 12, "no creases, no copies");
         for (p, n) in ico.positions.iter().zip(normals) {
             let radial = Vec3::from(*p).normalize();
-            assert!((Vec3::from(*n) - radial).length() < 1e-5, "{n:?} vs {radial}");
+            assert!(
+                (Vec3::from(*n) - radial).length() < 1e-5,
+                "{n:?} vs {radial}"
+            );
         }
         let mut cube = crate::scene::builtin::cuboid(Vec3::ZERO, Vec3::ONE, 0.0);
         cube.smooth_normals(DEFAULT_CREASE_DEG);
@@ -335,7 +338,10 @@ mod smooth_tests {
             let face = (v[1] - v[0]).cross(v[2] - v[0]).normalize();
             for &i in tri {
                 let n = Vec3::from(normals[i as usize]);
-                assert!((n - face).length() < 1e-6, "box corner normal {n} vs face {face}");
+                assert!(
+                    (n - face).length() < 1e-6,
+                    "box corner normal {n} vs face {face}"
+                );
             }
         }
         // A crease angle of 180 degrees smooths the box too.
