@@ -261,3 +261,40 @@ fn effects_can_be_switched_off_from_the_command_line() {
     );
     assert_one_line_error(&o, 2, &["effects.caustics", "unknown effect"]);
 }
+
+/// The integrator is a host key: `--set integrator=whitted` ray traces (no indirect effect, a
+/// dimmer image than the path tracer's on the default scene, whose walls light each other),
+/// and the stats and params name it; an unknown integrator is refused before any work.
+#[test]
+fn integrator_is_chosen_with_set_and_named_in_the_stats() {
+    let args = ["--resolution", "48x32", "--frames", "16"];
+    let (_d, path_img, path_stats) = render(&args);
+    let mut whitted_args = args.to_vec();
+    whitted_args.extend_from_slice(&["--set", "integrator=whitted"]);
+    let (_d, img, stats) = render(&whitted_args);
+    assert_eq!(path_stats["integrator"], "path");
+    assert_eq!(stats["integrator"], "whitted");
+    assert_eq!(stats["params"]["integrator"], "whitted");
+    let effects: Vec<&str> = stats["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e.as_str().unwrap())
+        .collect();
+    assert_eq!(effects, ["shadows"]);
+    let mean = |img: &ExrImage| img.rgb.iter().map(|p| p[0] + p[1] + p[2]).sum::<f32>();
+    // Indirect light is at least 5% of the default scene's image.
+    assert!(
+        mean(&img) < 0.95 * mean(&path_img),
+        "ray traced {} vs path traced {}",
+        mean(&img),
+        mean(&path_img)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(
+        dir.path(),
+        &["render", "--set", "integrator=photons", "--out", "x.exr"],
+    );
+    assert_one_line_error(&o, 2, &["integrator", "photons", "whitted, path"]);
+    assert!(!dir.path().join("x.exr").exists());
+}

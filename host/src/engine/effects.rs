@@ -212,7 +212,7 @@ mod tests {
 
     use super::*;
     use crate::engine::{Engine, EngineSettings};
-    use crate::scene::{builtin, EnvMap, Material, Scene};
+    use crate::scene::{builtin, EnvMap, Integrator, Material, Scene};
 
     /// Mean radiance per pixel over `frames` frames of pixel-centre primary rays.
     fn render(engine: &Engine, w: u32, h: u32, frames: u32) -> Vec<Vec3> {
@@ -249,6 +249,29 @@ mod tests {
         render(&engine, 24, 16, 2);
         let c = &engine.counters;
         assert!(c.shadow_rays.load(Relaxed) > 0 && c.bounces.load(Relaxed) > 0);
+        assert_eq!(c.env.load(Relaxed), 0, "environment code entered");
+        assert_eq!(c.area.load(Relaxed), 0, "area-light code entered");
+        assert_eq!(c.general.load(Relaxed), 0, "general BSDF code entered");
+    }
+
+    /// The ray tracer simulates only what the scene calls for too: on the default scene
+    /// (Lambert, one light) it is shadow rays and nothing else, with no bounce at all.
+    #[test]
+    fn ray_tracer_on_the_default_scene_traces_shadow_rays_only() {
+        let engine = Engine::new(
+            builtin::default_scene(),
+            EngineSettings {
+                integrator: Integrator::Whitted,
+                ..settings(5)
+            },
+        );
+        assert_eq!(engine.effects.names(), ["shadows"]);
+        assert_eq!(engine.settings.max_depth, 0, "no mirror, no refraction: no chain");
+        assert!(engine.flags.whitted);
+        render(&engine, 24, 16, 2);
+        let c = &engine.counters;
+        assert!(c.shadow_rays.load(Relaxed) > 0);
+        assert_eq!(c.bounces.load(Relaxed), 0, "bounced");
         assert_eq!(c.env.load(Relaxed), 0, "environment code entered");
         assert_eq!(c.area.load(Relaxed), 0, "area-light code entered");
         assert_eq!(c.general.load(Relaxed), 0, "general BSDF code entered");
