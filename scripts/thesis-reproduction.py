@@ -310,33 +310,47 @@ def write_doc():
     w("Accuracy against a 1024-sample stock reference (from the run's report):\n")
     w(acc + "\n")
 
-    # Why the figures differ.
+    # Why the figures differ: the figures behind each reason come from the runs above.
+    def late_cost(times, stock1000):
+        """Seconds per adaptive frame between frames 300 and 1000, over a stock frame's."""
+        return (times[1000] - times[300]) / 700 / (stock1000 / 1000)
+
+    def active_at_end(name, threads):
+        last = [r for r in rows(name, "active.csv") if int(r["threads"]) == threads][-1]
+        return float(last["active_fraction"])
+
+    ft = {int(r["frames"]): r for r in rows("921-armadillo-phong-white", "frames_time.csv")
+          if int(r["threads"]) == 1}
+    ours_late = late_cost({f: float(r["adaptive_s"]) for f, r in ft.items()},
+                          float(ft[1000]["stock_s"]))
+    th = THESIS_921["armadillo-phong-white"][1]
+    thesis_late = late_cost({300: th[300][1], 1000: th[1000][1]}, th[1000][0])
+    white_active = active_at_end("921-armadillo-phong-white", 1)
+    gold_active = active_at_end("921-armadillo-gold-env", 1)
     w("## Where tessera differs from the thesis, and why\n")
-    w(f"- **Per-pixel cost structure.** The adaptive chain saves the work of pixels it stops. "
-      f"What that is worth depends on how much of a frame's time the stopped pixels cost. "
-      f"The thesis's RenderGin spent about the same time on a background pixel as on an "
-      f"object pixel (it spawned a random reflection ray per ray, section 4), so stopping the "
-      f"converged background paid in full. In tessera a background pixel costs a primary ray "
-      f"that misses the bounding box and a lookup, far less than an object pixel with its "
-      f"shadow ray and shading, so stopping it saves less. The adaptive chain's own overhead "
-      f"(evaluation every frame the headlight lights, the masked trace) is paid per pixel "
-      f"as in the thesis.\n"
-      f"- **Background cost.** On `armadillo-phong-white` the white background is most of the "
-      f"image and converges within the first n_eps frames; the object pixels converge later "
-      f"under the jittered anti-aliasing. The speed-up grows with the frame count as in the "
-      f"thesis (1.47x at 300 frames, 2.51x at 1000 on 1 thread there) because the adaptive "
-      f"frames get cheaper while stock frames cost the same.\n"
-      f"- **One light per frame.** As in RenderGin, each frame samples one light, and the "
-      f"adaptive criterion is evaluated only on frames where the light cycle restarts "
-      f"(thesis 6.2). The env-map scenes have one light, the environment, sampled by "
-      f"importance: every object pixel keeps its Monte Carlo noise, which under "
-      f"epsilon = 1e-4 never converges within 1000 frames, so only the background pixels "
-      f"stop, and the speed-up is small there as in the thesis (1.11x at 1000 frames on 1 "
-      f"thread).\n"
+    w(f"- **Per-pixel cost structure.** Once most pixels have stopped, an adaptive frame "
+      f"still costs the evaluation of every pixel, the NULL rays of the stopped ones and the "
+      f"work of the active ones. On the Phong scene, 1 thread, an adaptive frame between "
+      f"frames 300 and 1000 costs {ours_late:.0%} of a stock frame in tessera and "
+      f"{thesis_late:.0%} in the thesis (from the tables above), with "
+      f"{white_active:.1%} of the pixels still active at frame 1000. tessera's converged "
+      f"pixels are cheaper to carry, so its speed-up at 1000 frames is above the thesis's; the "
+      f"same structure makes both grow with the frame count, since stock frames cost the same "
+      f"throughout.\n"
+      f"- **Background cost.** The white background is most of the image; its pixels converge "
+      f"after the first n_eps = 50 frames, because only the anti-aliasing jitter at the "
+      f"silhouette changes them. The speed-up at 100 frames is therefore already above 1 "
+      f"(the thesis gives no 100-frame figure for this scene).\n"
+      f"- **One light per frame.** As in RenderGin each frame samples one light (thesis 6.2), "
+      f"and the env-map scene's one light is the environment, importance-sampled. Its object "
+      f"pixels keep their Monte Carlo noise, which under epsilon = 1e-4 never settles within "
+      f"1000 frames: {gold_active:.1%} of the pixels (the object and its noisy neighbours) "
+      f"are still active at frame 1000, against {white_active:.1%} on the white scene with "
+      f"the same mesh and camera. Only the background stops, so the speed-up stays small, as "
+      f"in the thesis (1.11x at 1000 frames on 1 thread there).\n"
       f"- **Hardware.** The thesis's 4 threads ran on 2 hyper-threaded cores; tessera's 2 "
       f"threads run on 2 cores of a virtual machine. Absolute seconds are not comparable "
-      f"(different CPU, scene and mesh: the armadillo stands in for the Buddha); the ratios "
-      f"are.\n")
+      f"(different CPU, and the armadillo stands in for the Buddha); the ratios are.\n")
     DOC.write_text("\n".join(md))
     print(f"wrote {DOC}", file=sys.stderr)
 

@@ -1,5 +1,5 @@
 //! Provides the engine services the stages call (RenderGin's AUGENBLICK core): closest-hit and
-//! occlusion queries over the BVH, surface facts, background radiance, and the path-tracing
+//! occlusion queries over the BVH, surface facts, background radiance, and the shading
 //! kernel behind `shade`. Nothing here knows about plugins; `chain::services` adapts it to the
 //! ABI vtable.
 
