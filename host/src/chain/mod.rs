@@ -4,8 +4,11 @@
 //! One frame: `begin_frame` of each stage on one thread; then, in parallel over tiles,
 //! RayGeneration -> Trace -> Shade -> merge into the framebuffer; a barrier; `end_frame`.
 
+pub mod checkpoint;
+pub mod hash;
 pub mod loader;
 pub mod services;
+pub mod watchdog;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -22,6 +25,8 @@ use crate::engine::Engine;
 use crate::film::Framebuffer;
 pub use loader::{LoadError, Plugin, Registry};
 use services::{HostServices, SharedBuffers};
+pub use services::BufferView;
+use watchdog::{StageTimeout, Watch, Watchdog};
 
 /// Why a chain could not be built. One line naming the plugin, stage or key.
 #[derive(Debug, thiserror::Error)]
@@ -307,6 +312,61 @@ pub struct RenderOutcome {
     pub epoch_frames: u32,
     /// The shared buffers at the end, by name.
     pub buffers: Vec<(String, Vec<u8>)>,
+    /// The counters at the end (what a checkpoint stores).
+    pub progress: Progress,
+}
+
+/// Progress of a render at a frame boundary: with the framebuffer and the shared buffers, all
+/// a resume needs (the rest is a function of the frame counters).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Frames completed over all epochs.
+    pub frames: u32,
+    /// Camera changes so far (the current epoch's number).
+    pub epoch: u32,
+    /// Frames completed in the current epoch (the frame number the stages see next).
+    pub epoch_frames: u32,
+    /// Primary rays traced.
+    pub rays_primary: u64,
+    /// Secondary rays traced.
+    pub rays_secondary: u64,
+    /// Non-finite samples refused.
+    pub nan_samples: u64,
+    /// Render restarts (camera changes).
+    pub resets: u32,
+    /// Whether a frame had no active pixel.
+    pub converged: bool,
+    /// Active pixels per completed frame.
+    pub active_pixels: Vec<u64>,
+}
+
+/// The render state after a completed frame, handed to the `on_frame` callback of
+/// [`render_resumable`] (e.g. to write a checkpoint).
+pub struct FrameBoundary<'a> {
+    /// Counters.
+    pub progress: &'a Progress,
+    /// Render time so far, seconds (time spent in the callback excluded).
+    pub seconds: f64,
+    /// The framebuffer.
+    pub framebuffer: &'a Framebuffer,
+    /// The stages' shared buffers.
+    pub buffers: &'a SharedBuffers,
+    /// A stage's `end_frame` failed: the render stops here and this state is not one to
+    /// resume from.
+    pub failed: bool,
+}
+
+/// Where a render starts and what watches it.
+#[derive(Default)]
+pub struct RenderStart<'a> {
+    /// Continue from this state: counters and epoch. The caller has put the checkpoint's
+    /// pixels into the framebuffer and its shared buffers into `buffers`.
+    pub resume: Option<&'a Progress>,
+    /// The shared buffers to use (the caller's, so it can checkpoint them after the render);
+    /// a fresh set when `None`.
+    pub buffers: Option<&'a SharedBuffers>,
+    /// Report a `process_tile` call that takes longer than this.
+    pub stage_timeout: Option<StageTimeout>,
 }
 
 /// The camera orbited by `degrees` about its look-at point around its up vector.
@@ -357,6 +417,18 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Box<Tile>> = std::cell::RefCell::new(Tile::empty());
 }
 
+thread_local! {
+    /// The tile this worker thread is processing (index, x0, y0), for fault reports of engine
+    /// services, which are called from plugin code and do not know the tile.
+    static CURRENT_TILE: std::cell::Cell<Option<(u32, u32, u32)>> =
+        const { std::cell::Cell::new(None) };
+}
+
+/// The tile the calling worker thread is processing: (index, x0, y0).
+pub fn current_tile() -> Option<(u32, u32, u32)> {
+    CURRENT_TILE.with(|t| t.get())
+}
+
 /// Runs `f` with this thread's scratch tile.
 pub fn with_scratch_tile<R>(f: impl FnOnce(&mut Tile) -> R) -> R {
     SCRATCH.with(|t| f(&mut t.borrow_mut()))
@@ -379,8 +451,38 @@ pub fn render(
     limits: RenderLimits,
     mut on_frame: impl FnMut(u32, f64, &Framebuffer),
 ) -> Result<RenderOutcome, ChainError> {
+    render_resumable(
+        engine,
+        chain,
+        fb,
+        threads,
+        limits,
+        RenderStart::default(),
+        |b| on_frame(b.progress.frames, b.seconds, b.framebuffer),
+    )
+}
+
+/// [`render`] from a checkpoint's state and with a stage watchdog; `on_frame` sees the whole
+/// state at every frame boundary.
+pub fn render_resumable(
+    engine: &Engine,
+    chain: &mut Chain,
+    fb: &mut Framebuffer,
+    threads: usize,
+    limits: RenderLimits,
+    start_at: RenderStart<'_>,
+    mut on_frame: impl FnMut(&FrameBoundary<'_>),
+) -> Result<RenderOutcome, ChainError> {
     let (width, height) = (fb.width(), fb.height());
+    let own_buffers = SharedBuffers::default();
+    let buffers = start_at.buffers.unwrap_or(&own_buffers);
+    let mut progress = start_at.resume.cloned().unwrap_or_default();
+    // The camera of the current epoch: the scene's, orbited once per camera change, exactly
+    // as the uninterrupted render moved it.
     let mut camera_desc = engine.scene.camera;
+    for _ in 0..progress.epoch {
+        camera_desc = orbit(&camera_desc, 10.0);
+    }
     let mut camera = camera_desc
         .info(width, height)
         .map_err(|e| ChainError::Invalid(e.to_string()))?;
@@ -389,27 +491,45 @@ pub fn render(
         .num_threads(threads)
         .build()
         .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))?;
-    let buffers = SharedBuffers::default();
-    let services = HostServices::new(engine, &buffers);
+    let services = HostServices::new(engine, buffers);
+    let watchdog = match start_at.stage_timeout {
+        Some(t) => Some(
+            Watchdog::start(
+                t,
+                threads,
+                [chain.raygen.name(), chain.trace.name(), chain.shade.name()]
+                    .map(str::to_string),
+            )
+            .map_err(ChainError::Invalid)?,
+        ),
+        None => None,
+    };
+    let watch: Option<&Watch> = watchdog.as_ref().map(|w| &*w.watch);
     let tiles_x = width.div_ceil(TILE_SIZE);
     let tiles_y = height.div_ceil(TILE_SIZE);
     let tile_count = tiles_x * tiles_y;
-    let secondary_before = engine.secondary_rays();
+    // The engine's counter is cumulative over the process; a frame adds its difference.
+    let mut secondary_mark = engine.secondary_rays();
     let mut outcome = RenderOutcome::default();
     let start = Instant::now();
     // Time spent in `on_frame`, excluded from the render time.
     let mut paused = 0.0f64;
     let elapsed = |paused: f64| start.elapsed().as_secs_f64() - paused;
 
-    let mut epoch = 0u32;
-    let mut frame = 0u32;
-    for total in 0..limits.frames {
+    let mut epoch = progress.epoch;
+    let mut frame = progress.epoch_frames;
+    // A resumed --until-converged render that had converged is done.
+    let done_already = limits.until_converged && progress.converged;
+    for total in progress.frames..limits.frames {
+        if done_already {
+            break;
+        }
         if limits.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             outcome.interrupted = true;
             break;
         }
         if limits.time_limit.is_some_and(|t| elapsed(paused) >= t)
-            || limits.ray_limit.is_some_and(|r| outcome.rays_primary >= r)
+            || limits.ray_limit.is_some_and(|r| progress.rays_primary >= r)
         {
             break;
         }
@@ -424,10 +544,13 @@ pub fn render(
             buffers.clear();
             epoch += 1;
             frame = 0;
-            outcome.resets += 1;
-            outcome.converged = false;
+            progress.resets += 1;
+            progress.converged = false;
         }
         let shared = fb.shared();
+        if let Some(w) = watch {
+            w.set_framebuffer(shared.raw());
+        }
         let ctx = FrameContext {
             info: frame_info(engine, frame, epoch, width, height, camera),
             framebuffer: shared.view(),
@@ -471,11 +594,19 @@ pub fn render(
                 tile.hits[p].valid = 0;
                 tile.samples[p].has_sample = 0;
             }
+            let worker = rayon::current_thread_index().unwrap_or(0);
+            if watch.is_some_and(|w| w.aborted()) {
+                return Err(());
+            }
+            CURRENT_TILE.with(|t| t.set(Some((index, tile.x0, tile.y0))));
             for (slot, kind) in [
                 (&chain_ref.raygen, StageKind::RayGeneration),
                 (&chain_ref.trace, StageKind::Trace),
                 (&chain_ref.shade, StageKind::Shade),
             ] {
+                if let Some(w) = watch {
+                    w.enter(worker, index, (tile.x0, tile.y0), frame, Some(kind));
+                }
                 let result = slot.stage.process_tile(&ctx, tile).into_result();
                 if let Err(e) = result {
                     let mut f = failure.lock();
@@ -490,6 +621,9 @@ pub fn render(
                             ),
                         });
                     }
+                    if let Some(w) = watch {
+                        w.leave(worker);
+                    }
                     return Err(());
                 }
                 if kind == StageKind::RayGeneration {
@@ -499,9 +633,22 @@ pub fn render(
                     primary.fetch_add(u64::from(live), Ordering::Relaxed);
                 }
             }
+            CURRENT_TILE.with(|t| t.set(None));
+            if let Some(w) = watch {
+                // Declared a merge before looking at the abort flag, so the watchdog waits
+                // for it or the merge is skipped (see the watchdog's docs).
+                w.enter(worker, index, (tile.x0, tile.y0), frame, None);
+                if w.aborted() {
+                    w.leave(worker);
+                    return Err(());
+                }
+            }
             // SAFETY: each tile index is processed by exactly one thread in this frame.
             let counts = unsafe { shared.merge_tile(tile) };
             nan.fetch_add(counts.non_finite, Ordering::Relaxed);
+            if let Some(w) = watch {
+                w.leave(worker);
+            }
             Ok(())
         };
         let _ = pool.install(|| {
@@ -513,13 +660,20 @@ pub fn render(
                 .with_max_len(1)
                 .try_for_each(|index| with_scratch_tile(|tile| run_tile(tile, index)))
         });
+        if watch.is_some_and(|w| w.aborted()) {
+            // The watchdog fired and ends the process; this frame is incomplete, so no
+            // further frame may start and no output may be written from here.
+            loop {
+                std::thread::park();
+            }
+        }
         services
             .in_tiles
             .store(false, std::sync::atomic::Ordering::Release);
 
         let frame_primary = primary.load(Ordering::Relaxed);
-        outcome.rays_primary += frame_primary;
-        outcome.nan_samples += nan.load(Ordering::Relaxed);
+        progress.rays_primary += frame_primary;
+        progress.nan_samples += nan.load(Ordering::Relaxed);
         if let Some(f) = failure.into_inner() {
             outcome.error = Some(f.message);
             break;
@@ -542,29 +696,53 @@ pub fn render(
                 break;
             }
         }
-        outcome.frames = total + 1;
         frame += 1;
-        outcome.epoch_frames = frame;
-        outcome.active_pixels.push(frame_primary);
+        progress.frames = total + 1;
+        progress.epoch = epoch;
+        progress.epoch_frames = frame;
+        progress.active_pixels.push(frame_primary);
+        let secondary_now = engine.secondary_rays();
+        progress.rays_secondary += secondary_now - secondary_mark;
+        secondary_mark = secondary_now;
+        if frame_primary == 0 {
+            progress.converged = true;
+        }
+        if let Some(w) = watch {
+            w.frame_done(progress.frames);
+        }
         let before = Instant::now();
-        on_frame(outcome.frames, elapsed(paused), fb);
+        on_frame(&FrameBoundary {
+            progress: &progress,
+            seconds: elapsed(paused),
+            framebuffer: fb,
+            buffers,
+            failed: outcome.error.is_some(),
+        });
         paused += before.elapsed().as_secs_f64();
         if outcome.error.is_some() {
             break;
         }
-        if frame_primary == 0 {
-            outcome.converged = true;
-            if limits.until_converged {
-                break;
-            }
+        if frame_primary == 0 && limits.until_converged {
+            break;
         }
     }
+    if let Some(w) = watchdog {
+        w.stop();
+    }
     outcome.seconds = elapsed(paused);
-    outcome.rays_total = outcome.rays_primary + (engine.secondary_rays() - secondary_before);
+    outcome.frames = progress.frames;
+    outcome.epoch_frames = progress.epoch_frames;
+    outcome.rays_primary = progress.rays_primary;
+    outcome.rays_total = progress.rays_primary + progress.rays_secondary;
+    outcome.nan_samples = progress.nan_samples;
+    outcome.resets = progress.resets;
+    outcome.converged = progress.converged;
+    outcome.active_pixels = progress.active_pixels.clone();
     outcome.shared_buffer_bytes = buffers.total_bytes();
     outcome.buffers = SNAPSHOT_BUFFERS
         .iter()
         .filter_map(|n| buffers.snapshot(n).map(|b| (n.to_string(), b)))
         .collect();
+    outcome.progress = progress;
     Ok(outcome)
 }

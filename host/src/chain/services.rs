@@ -1,11 +1,19 @@
 //! Provides the engine-services vtable the host hands to stages, and the named shared buffers.
 //!
 //! Every function catches panics of host code (a panic must not unwind through `extern "C"`):
-//! the lane gets no hit / no sample, and the fault is recorded and reported after the tile.
+//! the lane gets no hit / no sample, and the fault is recorded (service, tile, panic message
+//! and location) and reported after the tile's frame, which stops the render with the image of
+//! the completed frames.
+//!
+//! Test hook: `TESSERA_TEST_PANIC_SERVICE=SERVICE[@TILE]` (e.g. `trace@3`) makes the named
+//! service panic on its first call (on tile TILE). It exists so the end-to-end tests can prove
+//! the path above; it is read once and costs one load per call otherwise.
 
 use std::collections::HashMap;
 use std::ffi::c_void;
+use std::cell::{Cell, RefCell};
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use abi_stable::prefix_type::WithMetadata;
@@ -23,6 +31,19 @@ struct Buffer {
     data: Box<[u128]>,
     elem_size: u32,
     count: u64,
+}
+
+/// One shared buffer seen from outside: its name, layout and bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BufferView<'a> {
+    /// The name the stages use.
+    pub name: &'a str,
+    /// Bytes per element.
+    pub elem_size: u32,
+    /// Elements.
+    pub count: u64,
+    /// `elem_size * count` bytes.
+    pub bytes: &'a [u8],
 }
 
 /// The named shared buffers of one render epoch.
@@ -98,6 +119,53 @@ impl SharedBuffers {
         Some(bytes.to_vec())
     }
 
+    /// Calls `f` with every buffer (sorted by name, so a checkpoint's bytes do not depend on
+    /// hash order) while holding the lock: between frames nobody else touches them.
+    pub fn with_all<R>(&self, f: impl FnOnce(&[BufferView<'_>]) -> R) -> R {
+        let map = self.buffers.lock();
+        let mut views: Vec<BufferView<'_>> = map
+            .iter()
+            .map(|(name, b)| {
+                let len = (u64::from(b.elem_size) * b.count) as usize;
+                BufferView {
+                    name,
+                    elem_size: b.elem_size,
+                    count: b.count,
+                    // SAFETY: `data` holds at least `len` initialised bytes.
+                    bytes: unsafe { std::slice::from_raw_parts(b.data.as_ptr() as *const u8, len) },
+                }
+            })
+            .collect();
+        views.sort_by(|a, b| a.name.cmp(b.name));
+        f(&views)
+    }
+
+    /// Creates buffer `name` with the bytes of a checkpoint, so the stage that asks for it in
+    /// its next `begin_frame` finds its state as it was.
+    pub fn restore(&self, view: &BufferView<'_>) -> Result<(), String> {
+        let expected = u64::from(view.elem_size).checked_mul(view.count);
+        if expected != Some(view.bytes.len() as u64) {
+            return Err(format!(
+                "shared buffer `{}`: {} bytes for {} x {}",
+                view.name,
+                view.bytes.len(),
+                view.count,
+                view.elem_size
+            ));
+        }
+        self.get_or_create(view.name, view.elem_size, view.count)?;
+        let mut map = self.buffers.lock();
+        let b = map
+            .get_mut(view.name)
+            .ok_or_else(|| format!("shared buffer `{}` vanished", view.name))?;
+        // SAFETY: the buffer holds at least `bytes.len()` bytes (checked above at creation).
+        let dst = unsafe {
+            std::slice::from_raw_parts_mut(b.data.as_mut_ptr() as *mut u8, view.bytes.len())
+        };
+        dst.copy_from_slice(view.bytes);
+        Ok(())
+    }
+
     /// Frees every buffer (the render restarts).
     pub fn clear(&self) {
         self.buffers.lock().clear();
@@ -135,12 +203,84 @@ impl<'a> HostServices<'a> {
         }
     }
 
-    fn record(&self, what: &str) {
+    fn record(&self, what: &str, panic: String) {
         let mut f = self.fault.lock();
         if f.is_none() {
-            *f = Some(format!("engine service `{what}` panicked"));
+            let tile = super::current_tile().map_or_else(String::new, |(i, x, y)| {
+                format!(" on tile {i} (pixels {x},{y})")
+            });
+            *f = Some(format!("engine service `{what}` panicked{tile}: {panic}"));
         }
     }
+}
+
+thread_local! {
+    /// Set while a service runs under [`guarded`]: the host's panic hook records instead of
+    /// printing, so the fault is reported in the render's one error line.
+    static IN_SERVICE: Cell<bool> = const { Cell::new(false) };
+    static SERVICE_PANIC: RefCell<Option<String>> = const { RefCell::new(None) };
+}
+
+fn install_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !IN_SERVICE.with(Cell::get) {
+                previous(info);
+                return;
+            }
+            let message = if let Some(s) = info.payload().downcast_ref::<&str>() {
+                (*s).to_string()
+            } else if let Some(s) = info.payload().downcast_ref::<String>() {
+                s.clone()
+            } else {
+                "non-string panic payload".to_string()
+            };
+            let at = info
+                .location()
+                .map(|l| format!(" at {}:{}", l.file(), l.line()))
+                .unwrap_or_default();
+            SERVICE_PANIC.with(|p| *p.borrow_mut() = Some(format!("{message}{at}")));
+        }));
+    });
+}
+
+/// The service and tile named by `TESSERA_TEST_PANIC_SERVICE`, read once.
+fn injected_fault() -> Option<&'static (String, Option<u32>)> {
+    static FAULT: OnceLock<Option<(String, Option<u32>)>> = OnceLock::new();
+    FAULT
+        .get_or_init(|| {
+            let v = std::env::var("TESSERA_TEST_PANIC_SERVICE").ok()?;
+            let (name, tile) = match v.split_once('@') {
+                Some((n, t)) => (n.to_string(), t.parse().ok()),
+                None => (v, None),
+            };
+            Some((name, tile))
+        })
+        .as_ref()
+}
+
+/// Runs service `what`, turning a panic into `Err(message at location)`.
+fn guarded<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, String> {
+    install_panic_hook();
+    let outer = IN_SERVICE.with(|g| g.replace(true));
+    let result = catch_unwind(AssertUnwindSafe(|| {
+        if let Some((name, tile)) = injected_fault() {
+            let tile_matches =
+                tile.is_none_or(|t| super::current_tile().is_some_and(|(i, _, _)| i == t));
+            if name == what && tile_matches {
+                panic!("injected fault (TESSERA_TEST_PANIC_SERVICE)");
+            }
+        }
+        f()
+    }));
+    IN_SERVICE.with(|g| g.set(outer));
+    result.map_err(|_| {
+        SERVICE_PANIC
+            .with(|p| p.borrow_mut().take())
+            .unwrap_or_else(|| "unknown panic".to_string())
+    })
 }
 
 /// # Safety
@@ -152,20 +292,17 @@ unsafe fn services<'a>(this: *const c_void) -> &'a HostServices<'a> {
 extern "C" fn trace(this: *const c_void, rays: &RayPack, hits: &mut HitPack, mask: u32) {
     // SAFETY: the host passes its own pointer.
     let s = unsafe { services(this) };
-    if catch_unwind(AssertUnwindSafe(|| s.engine.trace_pack(rays, hits, mask))).is_err() {
+    if let Err(e) = guarded("trace", || s.engine.trace_pack(rays, hits, mask)) {
         *hits = HitPack::default();
-        s.record("trace");
+        s.record("trace", e);
     }
 }
 
 extern "C" fn occluded(this: *const c_void, rays: &RayPack, t_max: &[f32; 4], mask: u32) -> u32 {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    catch_unwind(AssertUnwindSafe(|| {
-        s.engine.occluded_pack(rays, t_max, mask)
-    }))
-    .unwrap_or_else(|_| {
-        s.record("occluded");
+    guarded("occluded", || s.engine.occluded_pack(rays, t_max, mask)).unwrap_or_else(|e| {
+        s.record("occluded", e);
         0
     })
 }
@@ -180,13 +317,9 @@ extern "C" fn shade(
 ) {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    if catch_unwind(AssertUnwindSafe(|| {
-        s.engine.shade_pack(query, rays, hits, out, mask)
-    }))
-    .is_err()
-    {
+    if let Err(e) = guarded("shade", || s.engine.shade_pack(query, rays, hits, out, mask)) {
         out.has_sample &= !mask;
-        s.record("shade");
+        s.record("shade", e);
     }
 }
 
@@ -199,16 +332,14 @@ extern "C" fn surface(
 ) -> bool {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    match catch_unwind(AssertUnwindSafe(|| {
-        s.engine.surface_info(rays, hits, lane as usize)
-    })) {
+    match guarded("surface", || s.engine.surface_info(rays, hits, lane as usize)) {
         Ok(Some(info)) => {
             *out = info;
             true
         }
         Ok(None) => false,
-        Err(_) => {
-            s.record("surface");
+        Err(e) => {
+            s.record("surface", e);
             false
         }
     }
@@ -217,7 +348,12 @@ extern "C" fn surface(
 extern "C" fn background(this: *const c_void, direction: &Vec3f) -> Vec3f {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    s.engine.background((*direction).into()).into()
+    guarded("background", || s.engine.background((*direction).into()).into()).unwrap_or_else(
+        |e| {
+            s.record("background", e);
+            Vec3f::default()
+        },
+    )
 }
 
 extern "C" fn shared_buffer(

@@ -1,16 +1,19 @@
 //! Provides the `tessera` command line (DESIGN.md section 8): `render`, `plugins`, `bench`.
 //!
-//! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input. Every error is one line naming
-//! the file or key and the cause.
+//! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input, 130 interrupted (SIGINT or
+//! SIGTERM; the image so far and a checkpoint are written). Every error is one line naming the
+//! file or key and the cause.
 
 pub mod ab;
 pub mod bench;
+pub mod outputs;
 pub mod plugins;
 pub mod render;
+pub mod resume;
 
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// Largest image the host accepts (64 Mpx), checked before anything is allocated.
 pub const MAX_PIXELS: u64 = 1 << 26;
@@ -118,8 +121,26 @@ pub fn parse_set(s: &str) -> Result<(String, String), String> {
 
 /// Runs the CLI on `args` (including the program name); returns the exit code.
 pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
-    let cli = match Cli::try_parse_from(args) {
-        Ok(c) => c,
+    let parsed = Cli::command()
+        .try_get_matches_from(args)
+        .and_then(|m| Cli::from_arg_matches(&m).map(|c| (c, m)));
+    let cli = match parsed {
+        Ok((mut c, matches)) => {
+            // `--resume` fills what the command line did not give, so it needs to know which
+            // values were typed rather than defaulted.
+            if let (Command::Render(a), Some(sub)) =
+                (&mut c.command, matches.subcommand_matches("render"))
+            {
+                a.explicit = sub
+                    .ids()
+                    .filter(|id| {
+                        sub.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
+                    })
+                    .map(|id| id.as_str().to_string())
+                    .collect();
+            }
+            c
+        }
         Err(e) => {
             use clap::error::ErrorKind;
             return match e.kind() {

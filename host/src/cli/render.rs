@@ -7,13 +7,17 @@ use std::time::Instant;
 use serde_json::json;
 use tessera_sdk::abi::Capabilities;
 
+use super::outputs::{self, Output, Rescued};
+use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{self, ChainSpec, Registry, RenderLimits};
+use crate::chain::services::SharedBuffers;
+use crate::chain::watchdog::{Hang, StageTimeout};
+use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::{output, Framebuffer};
 use crate::scene;
 
-/// Set by the Ctrl-C handler.
+/// Set by the SIGINT/SIGTERM handler.
 static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// `--set` keys the host handles itself.
@@ -100,6 +104,26 @@ pub struct RenderArgs {
     /// No progress bar and no summary line.
     #[arg(long)]
     pub quiet: bool,
+    /// Checkpoint file: written atomically on SIGINT/SIGTERM, at the end and every
+    /// --checkpoint-every; everything `--resume` needs for an exact continuation.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Interval of periodic checkpoints: wall time (`90`, `90s`, `15m`, `2h`) or frames
+    /// (`100f`).
+    #[arg(long, value_name = "SECS|Nf", default_value = "60s", value_parser = resume::parse_every)]
+    pub checkpoint_every: resume::Every,
+    /// Continue the render saved in a checkpoint, bit-identical to an uninterrupted render.
+    /// Settings not given on the command line come from the checkpoint; checkpoints keep going
+    /// to this file unless --checkpoint names another.
+    #[arg(long, value_name = "FILE")]
+    pub resume: Option<PathBuf>,
+    /// Report a stage whose process_tile call does not return within SECS (plugin, stage,
+    /// tile), write the image so far and exit 1. Default: no limit.
+    #[arg(long, value_name = "SECS")]
+    pub stage_timeout: Option<f64>,
+    /// The argument ids given on the command line (filled by `cli::run`, for `--resume`).
+    #[arg(skip)]
+    pub explicit: Vec<String>,
 }
 
 /// Splits the host's own keys off `sets` and applies them to `settings` and the effect
@@ -161,36 +185,205 @@ pub fn snapshot(outcome: &chain::RenderOutcome) -> crate::film::aov::Snapshot<'_
     }
 }
 
-/// Writes the requested adaptive AOV PNGs (mask, sample heatmap, difference x100).
-fn write_aovs(
-    args: &RenderArgs,
+/// The output files of a render, with the flags that named them: EXR, PNG, stats, AOVs.
+/// Without any of `--out`, `--png`, `--stats`, `render.exr` and `render.png` are written.
+fn output_plan(args: &RenderArgs) -> Vec<Output> {
+    let mut plan = Vec::new();
+    let mut add = |flag, path: &Option<PathBuf>| {
+        if let Some(p) = path {
+            plan.push(Output {
+                flag,
+                path: p.clone(),
+            });
+        }
+    };
+    if args.out.is_none() && args.png.is_none() && args.stats.is_none() {
+        add("--out", &Some(PathBuf::from("render.exr")));
+        add("--png", &Some(PathBuf::from("render.png")));
+    } else {
+        add("--out", &args.out);
+        add("--png", &args.png);
+        add("--stats", &args.stats);
+    }
+    add("--mask", &args.mask);
+    add("--heatmap", &args.heatmap);
+    add("--diff", &args.diff);
+    plan
+}
+
+/// What the output writers need to know about the render besides the framebuffer.
+#[derive(Clone)]
+struct StatsContext {
+    scene_name: String,
+    width: u32,
+    height: u32,
+    triangles: usize,
+    setup_seconds: f64,
+    chain: Vec<serde_json::Value>,
+    params: serde_json::Map<String, serde_json::Value>,
+    effects: Vec<String>,
+    threads: usize,
+    seed: u64,
+    emits_null: bool,
+}
+
+impl StatsContext {
+    fn json(&self, outcome: &chain::RenderOutcome) -> serde_json::Value {
+        let pixels = f64::from(self.width) * f64::from(self.height);
+        json!({
+            "scene": self.scene_name,
+            "resolution": [self.width, self.height],
+            "triangles": self.triangles,
+            "frames": outcome.frames,
+            "seconds": outcome.seconds,
+            "setup_seconds": self.setup_seconds,
+            "rays_primary": outcome.rays_primary,
+            "rays_total": outcome.rays_total,
+            "converged": outcome.converged,
+            "active_pixels": outcome.active_pixels,
+            "nan_samples": outcome.nan_samples,
+            "chain": self.chain,
+            "params": self.params,
+            "effects": self.effects,
+            "threads": self.threads,
+            "seed": self.seed,
+            "adaptive_bytes_per_pixel": if self.emits_null {
+                json!(outcome.shared_buffer_bytes as f64 / pixels)
+            } else {
+                serde_json::Value::Null
+            },
+            "resets": outcome.resets,
+            "interrupted": outcome.interrupted,
+            "complete": outcome.error.is_none() && !outcome.interrupted,
+            "error": outcome.error,
+        })
+    }
+}
+
+/// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
+/// rescued failures. An AOV the chain cannot give is a usage error.
+fn write_outputs(
+    plan: &[Output],
     fb: &Framebuffer,
     outcome: &chain::RenderOutcome,
-) -> Result<(), CliError> {
+    stats: &serde_json::Value,
+) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
     use crate::film::aov;
-    if let Some(p) = &args.heatmap {
-        aov::write_heatmap(p, fb).map_err(CliError::runtime)?;
-    }
-    if let Some(p) = &args.mask {
-        if !aov::write_mask(p, fb, snapshot(outcome)).map_err(CliError::runtime)? {
+    let (mut written, mut rescued) = (Vec::new(), Vec::new());
+    let stats_text = serde_json::to_string_pretty(stats).map_err(CliError::runtime)?;
+    for o in plan {
+        let snap = snapshot(outcome);
+        if o.flag == "--mask" && aov::active_mask(fb, snap).is_none() {
             return Err(CliError::input(
                 "--mask: the chain keeps no adaptive mask (use --chain adaptive)",
             ));
         }
-    }
-    if let Some(p) = &args.diff {
-        if !aov::write_diff(p, fb, snapshot(outcome)).map_err(CliError::runtime)? {
+        if o.flag == "--diff" && !outcome.buffers.iter().any(|(n, _)| n == adaptive_common::OLD_IMAGE)
+        {
             return Err(CliError::input(
                 "--diff: the chain keeps no old image (use --chain adaptive)",
             ));
         }
+        let result = outputs::write_or_rescue(o, |p| match o.flag {
+            "--out" => output::write_exr(p, fb),
+            "--png" => output::write_png(p, fb),
+            "--stats" => output::write_text(p, &stats_text),
+            "--mask" => aov::write_mask(p, fb, snap).map(|_| ()),
+            "--heatmap" => aov::write_heatmap(p, fb),
+            _ => aov::write_diff(p, fb, snap).map(|_| ()),
+        });
+        match result {
+            Ok(p) => written.push(p),
+            Err(r) => {
+                if let Some(p) = &r.rescue {
+                    written.push(p.clone());
+                }
+                rescued.push(r);
+            }
+        }
     }
-    Ok(())
+    Ok((written, rescued))
+}
+
+/// The `--stage-timeout` reaction: write the image so far (EXR, PNG, stats; with rescue), print
+/// the one-line report and exit 1. Runs on the watchdog thread while the render is blocked.
+fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang {
+    Box::new(move |hang: Hang| {
+        let outcome = chain::RenderOutcome {
+            frames: hang.frames,
+            error: Some(hang.message.clone()),
+            ..Default::default()
+        };
+        let images: Vec<Output> = plan
+            .iter()
+            .filter(|o| matches!(o.flag, "--out" | "--png" | "--stats"))
+            .cloned()
+            .collect();
+        let note = match write_outputs(&images, &hang.framebuffer, &outcome, &ctx.json(&outcome)) {
+            Ok((written, rescued)) if rescued.is_empty() => format!(
+                "image so far written to {}",
+                written
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Ok((_, rescued)) => rescued
+                .iter()
+                .map(Rescued::describe)
+                .collect::<Vec<_>>()
+                .join("; "),
+            Err(e) => e.message,
+        };
+        eprintln!("error: {} ({note})", hang.message);
+        std::process::exit(1);
+    })
 }
 
 /// Runs `tessera render`.
-pub fn run(args: RenderArgs) -> Result<(), CliError> {
+pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let t_load = Instant::now();
+    // A checkpoint to resume is read (and its checksum checked) first: its settings fill in
+    // what the command line left out, before anything else is decided.
+    let resumed = match &args.resume {
+        Some(p) => {
+            Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?)
+        }
+        None => None,
+    };
+    if let Some(c) = &resumed {
+        resume::apply_settings(&mut args, &c.settings)?;
+    }
+    let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
+
+    // Every output is checked before the scene is built: a typo must not cost a render.
+    let plan = output_plan(&args);
+    outputs::check_all(&plan)?;
+    if let Some(p) = &checkpoint_path {
+        let flag = if args.checkpoint.is_some() {
+            "--checkpoint"
+        } else {
+            "--resume"
+        };
+        let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", p.display()));
+        if p.is_dir() {
+            return Err(bad("is a directory".into()));
+        }
+        outputs::check_dir_writable(&outputs::parent_dir(p)).map_err(bad)?;
+        if let Some(o) = plan.iter().find(|o| o.path == *p) {
+            return Err(bad(format!("also given as {}", o.flag)));
+        }
+    }
+    let stage_timeout = match args.stage_timeout {
+        None => None,
+        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => Some(std::time::Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(CliError::input(format!(
+                "--stage-timeout {t}: expected seconds > 0"
+            )))
+        }
+    };
+
     let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
     if scene.dropped_triangles > 0 && !args.quiet {
         eprintln!(
@@ -252,77 +445,65 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
     } else {
         args.frames.unwrap_or(scene.frames)
     };
+    let scene_hash = if checkpoint_path.is_some() {
+        resume::scene_hash(&args.scene)?
+    } else {
+        0
+    };
     let scene_name = scene.name.clone();
     let triangles = scene.triangles.len();
     let engine = Engine::new(scene, settings);
+    let identity = resume::identity(
+        &args,
+        scene_hash,
+        &scene_name,
+        (width, height),
+        &engine,
+        &chain,
+    );
+
+    // The framebuffer and the stages' buffers: fresh, or the checkpoint's after its identity
+    // was checked against this render.
+    let buffers = SharedBuffers::default();
+    let (mut fb, start_progress) = match resumed {
+        None => (Framebuffer::new(width, height), None),
+        Some(c) => {
+            let path = args.resume.clone().unwrap_or_default();
+            resume::check_identity(&path, &c.identity, &identity)?;
+            let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
+            if c.progress.frames > frames {
+                return Err(bad(format!(
+                    "the checkpoint already holds {} frames, more than the {frames} asked for",
+                    c.progress.frames
+                )));
+            }
+            for v in c.buffer_views() {
+                buffers.restore(&v).map_err(bad)?;
+            }
+            let fb = Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(
+                || bad(format!("the framebuffer is not {width}x{height} (corrupted)")),
+            )?;
+            (fb, Some(c.progress))
+        }
+    };
     let setup_seconds = t_load.elapsed().as_secs_f64();
     if !args.quiet {
         let names = engine.effects.names();
         eprintln!(
-            "tessera: {scene_name}: {triangles} triangles, {} lights, effects: {} (max depth {})",
+            "tessera: {scene_name}: {triangles} triangles, {} lights, effects: {} (max depth {}){}",
             engine.light_count(),
             if names.is_empty() {
                 "none".to_string()
             } else {
                 names.join(", ")
             },
-            engine.settings.max_depth
+            engine.settings.max_depth,
+            start_progress
+                .as_ref()
+                .map_or_else(String::new, |p| format!(", resumed at frame {}", p.frames))
         );
     }
 
-    let mut fb = Framebuffer::new(width, height);
-    let show_progress = !args.quiet && std::io::stderr().is_terminal();
-    let bar = indicatif::ProgressBar::hidden();
-    bar.set_length(u64::from(frames));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} frame {pos}/{len} [{bar:30}] {elapsed_precise} eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    let limits = RenderLimits {
-        frames,
-        until_converged: args.until_converged,
-        time_limit: args.time_limit,
-        camera_change_at: args.camera_change_at,
-        ray_limit: None,
-        stop: Some(&INTERRUPTED),
-    };
-    // Ctrl-C finishes the current frame, writes the image so far and exits with 130. A second
-    // Ctrl-C is not caught differently: the frame in progress is short.
-    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::Relaxed));
-    let outcome = chain::render(
-        &engine,
-        &mut chain,
-        &mut fb,
-        threads,
-        limits,
-        |done, secs, _fb| {
-            if show_progress && secs > 1.0 && bar.is_hidden() {
-                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-            }
-            bar.set_position(u64::from(done));
-        },
-    )
-    .map_err(CliError::input)?;
-    bar.finish_and_clear();
-
-    // Outputs: the image so far is written even when the render stopped on an error.
-    let (out, png) = match (&args.out, &args.png, &args.stats) {
-        (None, None, None) => (
-            Some(PathBuf::from("render.exr")),
-            Some(PathBuf::from("render.png")),
-        ),
-        _ => (args.out.clone(), args.png.clone()),
-    };
-    if let Some(p) = &out {
-        output::write_exr(p, &fb).map_err(CliError::runtime)?;
-    }
-    if let Some(p) = &png {
-        output::write_png(p, &fb).map_err(CliError::runtime)?;
-    }
-    write_aovs(&args, &fb, &outcome)?;
     let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
         .iter()
         .map(|s| {
@@ -349,47 +530,110 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
     }
     params.insert("engine.max_depth".into(), json!(engine.settings.max_depth));
     params.insert("engine.rr_depth".into(), json!(engine.settings.rr_depth));
-    let pixels = f64::from(width) * f64::from(height);
-    let stats = json!({
-        "scene": scene_name,
-        "resolution": [width, height],
-        "triangles": triangles,
-        "frames": outcome.frames,
-        "seconds": outcome.seconds,
-        "setup_seconds": setup_seconds,
-        "rays_primary": outcome.rays_primary,
-        "rays_total": outcome.rays_total,
-        "converged": outcome.converged,
-        "active_pixels": outcome.active_pixels,
-        "nan_samples": outcome.nan_samples,
-        "chain": chain_json,
-        "params": params,
-        "effects": engine.effects.names(),
-        "threads": threads,
-        "seed": args.seed,
-        "adaptive_bytes_per_pixel": if emits_null {
-            json!(outcome.shared_buffer_bytes as f64 / pixels)
-        } else {
-            serde_json::Value::Null
-        },
-        "resets": outcome.resets,
-        "interrupted": outcome.interrupted,
-        "complete": outcome.error.is_none() && !outcome.interrupted,
-        "error": outcome.error,
+    let stats_ctx = StatsContext {
+        scene_name: scene_name.clone(),
+        width,
+        height,
+        triangles,
+        setup_seconds,
+        chain: chain_json,
+        params,
+        effects: engine.effects.names().iter().map(|n| n.to_string()).collect(),
+        threads,
+        seed: args.seed,
+        emits_null,
+    };
+
+    let show_progress = !args.quiet && std::io::stderr().is_terminal();
+    let bar = indicatif::ProgressBar::hidden();
+    bar.set_length(u64::from(frames));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} frame {pos}/{len} [{bar:30}] {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let limits = RenderLimits {
+        frames,
+        until_converged: args.until_converged,
+        time_limit: args.time_limit,
+        camera_change_at: args.camera_change_at,
+        ray_limit: None,
+        stop: Some(&INTERRUPTED),
+    };
+    let mut checkpointer = checkpoint_path.clone().map(|p| {
+        Checkpointer::new(
+            p,
+            args.checkpoint_every,
+            identity.clone(),
+            resume::settings(&args, &args.scene),
+            args.quiet,
+        )
     });
-    if let Some(p) = &args.stats {
-        let text = serde_json::to_string_pretty(&stats).map_err(CliError::runtime)?;
-        output::write_text(p, &text).map_err(CliError::runtime)?;
+    // SIGINT and SIGTERM (what Slurm sends before preemption and at its time limit) finish the
+    // current frame, write the image so far and the checkpoint, and exit with 130. A second
+    // signal is not caught differently: the frame in progress is short.
+    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::Relaxed));
+    let start = chain::RenderStart {
+        resume: start_progress.as_ref(),
+        buffers: Some(&buffers),
+        stage_timeout: stage_timeout.map(|limit| StageTimeout {
+            limit,
+            on_hang: on_hang(plan.clone(), stats_ctx.clone()),
+        }),
+    };
+    let outcome = chain::render_resumable(
+        &engine,
+        &mut chain,
+        &mut fb,
+        threads,
+        limits,
+        start,
+        |b: &FrameBoundary<'_>| {
+            if show_progress && b.seconds > 1.0 && bar.is_hidden() {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            }
+            bar.set_position(u64::from(b.progress.frames));
+            if let Some(c) = &mut checkpointer {
+                c.on_frame(b);
+            }
+        },
+    )
+    .map_err(CliError::input)?;
+    bar.finish_and_clear();
+
+    // The final checkpoint, at the last frame boundary. After a failure inside a frame the
+    // state is not a frame boundary: the last periodic checkpoint stays.
+    let mut checkpoint_note = String::new();
+    if let Some(c) = &mut checkpointer {
+        if outcome.error.is_none() {
+            let boundary = FrameBoundary {
+                progress: &outcome.progress,
+                seconds: outcome.seconds,
+                framebuffer: &fb,
+                buffers: &buffers,
+                failed: false,
+            };
+            if let Err(e) = c.write(&boundary) {
+                c.failure = Some(e);
+            }
+        }
+        checkpoint_note = match (&c.failure, c.written) {
+            (Some(e), _) => format!(", checkpoint failed: {e}"),
+            (None, 0) => ", no checkpoint written".to_string(),
+            (None, _) => format!(", checkpoint {}", c.path.display()),
+        };
     }
+
+    // Outputs: the image so far is written even when the render stopped on an error.
+    let stats = stats_ctx.json(&outcome);
+    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats)?;
     if !args.quiet {
-        let written: Vec<String> = [&out, &png, &args.stats]
-            .iter()
-            .filter_map(|p| p.as_ref().map(|p| p.display().to_string()))
-            .collect();
         let secs = outcome.seconds.max(1e-9);
         eprintln!(
             "tessera: {scene_name} {width}x{height}, {} frames in {:.2} s ({:.2} Mrays/s primary, \
-             {:.2} Mrays/s total), chain {}/{}/{}, {threads} threads{}{} -> {}",
+             {:.2} Mrays/s total), chain {}/{}/{}, {threads} threads{}{} -> {}{}",
             outcome.frames,
             outcome.seconds,
             outcome.rays_primary as f64 / secs / 1e6,
@@ -403,22 +647,62 @@ pub fn run(args: RenderArgs) -> Result<(), CliError> {
             } else {
                 String::new()
             },
-            written.join(", ")
+            written
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            checkpointer.as_ref().map_or_else(String::new, |c| {
+                if c.written > 0 {
+                    format!(
+                        " (checkpoints: {} x {:.1} MB, {:.3} s writing)",
+                        c.written,
+                        c.bytes as f64 / 1e6,
+                        c.seconds
+                    )
+                } else {
+                    String::new()
+                }
+            })
         );
     }
+    if !rescued.is_empty() {
+        return Err(CliError::runtime(
+            rescued
+                .iter()
+                .map(Rescued::describe)
+                .collect::<Vec<_>>()
+                .join("; "),
+        ));
+    }
     if outcome.interrupted {
+        let resume_hint = checkpointer
+            .as_ref()
+            .filter(|c| c.failure.is_none() && c.written > 0)
+            .map_or_else(String::new, |c| {
+                format!(" (continue with --resume {})", c.path.display())
+            });
         return Err(CliError {
             code: 130,
             message: format!(
-                "interrupted: image of the {} completed frames written, stats marked incomplete",
+                "interrupted: image of the {} completed frames written{checkpoint_note}, stats \
+                 marked incomplete{resume_hint}",
                 outcome.frames
             ),
         });
     }
     if let Some(e) = outcome.error {
         return Err(CliError::runtime(format!(
-            "{e} (image of the {} completed frames written, stats marked incomplete)",
+            "{e} (image of the {} completed frames written{checkpoint_note}, stats marked \
+             incomplete)",
             outcome.frames
+        )));
+    }
+    if let Some(c) = checkpointer.as_ref().filter(|c| c.failure.is_some()) {
+        return Err(CliError::runtime(format!(
+            "--checkpoint {}: the image was written, the checkpoint was not: {}",
+            c.path.display(),
+            c.failure.as_deref().unwrap_or_default()
         )));
     }
     Ok(())

@@ -66,6 +66,45 @@ impl Framebuffer {
         &self.samples
     }
 
+    /// The exact f64 sums of every pixel's samples, row-major (what a checkpoint stores).
+    pub fn sums(&self) -> &[[f64; 3]] {
+        &self.sums
+    }
+
+    /// A framebuffer from stored sums and counts (a checkpoint). The means are recomputed the
+    /// way a merge computes them, so they are bit-identical to the framebuffer that was saved.
+    /// `None` if the lengths do not match `width` x `height`.
+    pub fn from_sums(
+        width: u32,
+        height: u32,
+        sums: Vec<[f64; 3]>,
+        samples: Vec<u32>,
+    ) -> Option<Self> {
+        let n = width as usize * height as usize;
+        if sums.len() != n || samples.len() != n {
+            return None;
+        }
+        let color = sums
+            .iter()
+            .zip(&samples)
+            .map(|(s, &count)| {
+                if count == 0 {
+                    [0.0, 0.0, 0.0, 1.0]
+                } else {
+                    let n = f64::from(count);
+                    [(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32, 1.0]
+                }
+            })
+            .collect();
+        Some(Framebuffer {
+            width,
+            height,
+            color,
+            samples,
+            sums,
+        })
+    }
+
     /// Merges one sample into a pixel (see the module docs).
     #[inline(always)]
     fn merge_one(color: &mut [f32; 4], count: &mut u32, sum: &mut [f64; 3], s: [f32; 3]) {
@@ -127,7 +166,52 @@ pub struct SharedFramebuffer<'a> {
 unsafe impl Send for SharedFramebuffer<'_> {}
 unsafe impl Sync for SharedFramebuffer<'_> {}
 
+/// The framebuffer's pixel pointers without a lifetime, for the stage watchdog's last-resort
+/// copy of the image so far while the render thread is blocked in a hung frame.
+#[derive(Debug, Clone, Copy)]
+pub struct RawFramebuffer {
+    color: *const [f32; 4],
+    samples: *const u32,
+    sums: *const [f64; 3],
+    width: u32,
+    height: u32,
+}
+
+// SAFETY: only read through `copy`, whose contract excludes concurrent writers.
+unsafe impl Send for RawFramebuffer {}
+
+impl RawFramebuffer {
+    /// A copy of the pixels.
+    ///
+    /// # Safety
+    /// The framebuffer must still be alive, and no thread may write it during the call.
+    pub unsafe fn copy(&self) -> Framebuffer {
+        let n = self.width as usize * self.height as usize;
+        // SAFETY: the pointers cover n pixels of a live framebuffer (caller's contract).
+        unsafe {
+            Framebuffer {
+                width: self.width,
+                height: self.height,
+                color: std::slice::from_raw_parts(self.color, n).to_vec(),
+                samples: std::slice::from_raw_parts(self.samples, n).to_vec(),
+                sums: std::slice::from_raw_parts(self.sums, n).to_vec(),
+            }
+        }
+    }
+}
+
 impl SharedFramebuffer<'_> {
+    /// The pointers without the lifetime (see [`RawFramebuffer`]).
+    pub fn raw(&self) -> RawFramebuffer {
+        RawFramebuffer {
+            color: self.color,
+            samples: self.samples,
+            sums: self.sums,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
     /// The read-only view passed to stages.
     pub fn view(&self) -> FramebufferView {
         FramebufferView {
@@ -215,6 +299,31 @@ mod tests {
                 c[k]
             );
         }
+    }
+
+    #[test]
+    fn a_framebuffer_rebuilt_from_its_sums_is_bit_identical() {
+        let mut fb = Framebuffer::new(5, 3);
+        for round in 0..7u32 {
+            let mut tile = Tile::empty();
+            tile.width = 5;
+            tile.height = 3;
+            for lane in 0..4 {
+                let u = tessera_sdk::sampler::sample_1d(1, round, lane, 0);
+                tile.samples[lane as usize % 2].set(lane as usize, glam::Vec3::new(u, u * u, 3.0 * u));
+            }
+            let shared = fb.shared();
+            // SAFETY: single thread.
+            unsafe { shared.merge_tile(&tile) };
+        }
+        let back = Framebuffer::from_sums(5, 3, fb.sums().to_vec(), fb.sample_counts().to_vec())
+            .expect("matching lengths");
+        let bits = |f: &Framebuffer| -> Vec<u32> {
+            f.colors().iter().flatten().map(|c| c.to_bits()).collect()
+        };
+        assert_eq!(bits(&back), bits(&fb));
+        assert_eq!(back.sample_counts(), fb.sample_counts());
+        assert!(Framebuffer::from_sums(5, 2, fb.sums().to_vec(), fb.sample_counts().to_vec()).is_none());
     }
 
     #[test]

@@ -1,0 +1,188 @@
+//! Provides the render's output paths: checked before any work (an existing, writable
+//! directory, not a directory itself, no two outputs on one file), and written with a rescue:
+//! when the final write fails anyway (disk full, permissions changed), the result goes to a
+//! rescue path in the working directory, else the temporary directory, and the error names both.
+//!
+//! Test hook: `TESSERA_TEST_FAIL_WRITE=FLAG[,FLAG...]` (flags without dashes: `out`, `png`,
+//! `stats`, `mask`, `heatmap`, `diff`) makes the final write of those outputs fail as a full
+//! disk would, after the check passed. It exists so the end-to-end tests can prove the rescue.
+
+use std::path::{Path, PathBuf};
+
+use super::CliError;
+use crate::film::output::OutputError;
+
+/// One output: the flag that named it and its path.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Output {
+    /// The flag, e.g. `--out`.
+    pub flag: &'static str,
+    /// The path as given.
+    pub path: PathBuf,
+}
+
+/// The directory a file is written into (`.` for a bare file name).
+pub fn parent_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Checks that `dir` exists, is a directory and accepts new files, by creating and removing a
+/// probe file: permission bits say nothing about read-only mounts, ACLs or quotas.
+pub fn check_dir_writable(dir: &Path) -> Result<(), String> {
+    match std::fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(format!("directory {} does not exist", dir.display()))
+        }
+        Err(e) => return Err(format!("directory {}: {e}", dir.display())),
+        Ok(m) if !m.is_dir() => return Err(format!("{} is not a directory", dir.display())),
+        Ok(_) => {}
+    }
+    let probe = dir.join(format!(".tessera-probe-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(|e| format!("directory {} is not writable: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Checks every output before the scene is built: a one-line error naming the flag, the path
+/// and the cause (exit 2).
+pub fn check_all(outputs: &[Output]) -> Result<(), CliError> {
+    for (i, o) in outputs.iter().enumerate() {
+        let bad = |cause: String| {
+            CliError::input(format!("{} {}: {cause}", o.flag, o.path.display()))
+        };
+        if o.path.file_name().is_none() {
+            return Err(bad("not a file name".into()));
+        }
+        if o.path.is_dir() {
+            return Err(bad("is a directory".into()));
+        }
+        check_dir_writable(&parent_dir(&o.path)).map_err(bad)?;
+        if let Some(first) = outputs[..i].iter().find(|p| same_file(&p.path, &o.path)) {
+            return Err(bad(format!("also given as {}", first.flag)));
+        }
+    }
+    Ok(())
+}
+
+/// Whether two output paths name the same file (spelled alike, or the same file on disk).
+fn same_file(a: &Path, b: &Path) -> bool {
+    if a == b {
+        return true;
+    }
+    let canon = |p: &Path| {
+        let dir = std::fs::canonicalize(parent_dir(p)).ok()?;
+        Some(dir.join(p.file_name()?))
+    };
+    matches!((canon(a), canon(b)), (Some(x), Some(y)) if x == y)
+}
+
+/// Whether the test hook makes the write of `flag` fail.
+fn injected_failure(flag: &str) -> bool {
+    std::env::var("TESSERA_TEST_FAIL_WRITE").is_ok_and(|v| {
+        v.split(',')
+            .any(|f| f.trim().trim_start_matches('-') == flag.trim_start_matches('-'))
+    })
+}
+
+/// An output written somewhere other than asked.
+#[derive(Debug, Clone)]
+pub struct Rescued {
+    /// The flag.
+    pub flag: &'static str,
+    /// Why the requested path failed.
+    pub cause: String,
+    /// Where the result went instead, if anywhere.
+    pub rescue: Option<PathBuf>,
+}
+
+impl Rescued {
+    /// One line for the error message.
+    pub fn describe(&self) -> String {
+        match &self.rescue {
+            Some(p) => format!("{}; written to {} instead", self.cause, p.display()),
+            None => format!("{}; no rescue path was writable either", self.cause),
+        }
+    }
+}
+
+/// Candidate rescue paths for `path`: the working directory, then the temporary directory.
+fn rescue_paths(path: &Path) -> Vec<PathBuf> {
+    let name = path
+        .file_name()
+        .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
+    let file = format!("tessera-rescue-{}-{name}", std::process::id());
+    let mut v = Vec::new();
+    if let Ok(cwd) = std::env::current_dir() {
+        v.push(cwd.join(&file));
+    }
+    v.push(std::env::temp_dir().join(&file));
+    v
+}
+
+/// Writes one output with `write`; if that fails, writes to a rescue path. Returns the path
+/// written, or what went wrong and where the result went.
+pub fn write_or_rescue(
+    output: &Output,
+    write: impl Fn(&Path) -> Result<(), OutputError>,
+) -> Result<PathBuf, Rescued> {
+    let first = if injected_failure(output.flag) {
+        Err(format!(
+            "{}: injected write failure (TESSERA_TEST_FAIL_WRITE)",
+            output.path.display()
+        ))
+    } else {
+        write(&output.path).map_err(|e| e.to_string())
+    };
+    let cause = match first {
+        Ok(()) => return Ok(output.path.clone()),
+        Err(e) => format!("{} {e}", output.flag),
+    };
+    let rescue = rescue_paths(&output.path)
+        .into_iter()
+        .find(|p| p.parent().is_some_and(|d| d.is_dir()) && write(p).is_ok());
+    Err(Rescued {
+        flag: output.flag,
+        cause,
+        rescue,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn out(flag: &'static str, path: &Path) -> Output {
+        Output {
+            flag,
+            path: path.to_path_buf(),
+        }
+    }
+
+    #[test]
+    fn missing_directories_files_as_directories_and_duplicates_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = dir.path().join("x.exr");
+        assert!(check_all(&[out("--out", &ok)]).is_ok());
+        let e = check_all(&[out("--png", &dir.path().join("nope/x.png"))]).unwrap_err();
+        assert_eq!(e.code, 2);
+        assert!(e.message.starts_with("--png "), "{}", e.message);
+        assert!(e.message.contains("does not exist"), "{}", e.message);
+        let e = check_all(&[out("--stats", dir.path())]).unwrap_err();
+        assert!(e.message.contains("is a directory"), "{}", e.message);
+        let e = check_all(&[out("--out", &ok), out("--png", &ok)]).unwrap_err();
+        assert!(e.message.contains("also given as --out"), "{}", e.message);
+        // A file where the directory should be.
+        std::fs::write(dir.path().join("f"), "").unwrap();
+        let e = check_all(&[out("--out", &dir.path().join("f/x.exr"))]).unwrap_err();
+        assert!(e.message.contains("not a directory"), "{}", e.message);
+        // The probe file is gone.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+}

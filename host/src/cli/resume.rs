@@ -1,0 +1,412 @@
+//! Provides checkpoint and resume at the command line: what identifies a render (so a
+//! checkpoint of another render is refused), the settings a `--resume` restores, the
+//! `--checkpoint-every` syntax, and the policy of when a checkpoint is written.
+//!
+//! Identity (compared key by key; the first difference is the error): the tessera version, the
+//! scene (its name and a hash of the scene file and every file it references: meshes, MTL
+//! libraries, environment maps), the resolution, the seed, each stage's plugin name and version,
+//! every stage parameter, the engine settings, the active effects and `--camera-change-at`.
+//! Thread count, frame target, time limit and outputs are not part of it: they do not change
+//! the pixels.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use super::render::RenderArgs;
+use super::CliError;
+use crate::chain::hash::Hasher64;
+use crate::chain::{checkpoint, Chain, FrameBoundary};
+use crate::engine::Engine;
+
+/// When periodic checkpoints are written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Every {
+    /// After the first frame that ends this long after the last checkpoint.
+    Seconds(f64),
+    /// After every this many frames (counted over the whole render).
+    Frames(u32),
+}
+
+/// Parses `--checkpoint-every`: `90`, `90s`, `15m`, `2h` (wall time) or `100f` (frames).
+pub fn parse_every(s: &str) -> Result<Every, String> {
+    let t = s.trim();
+    let bad = || format!("`{s}`: expected seconds (`90`, `90s`, `15m`, `2h`) or frames (`100f`)");
+    if let Some(n) = t.strip_suffix('f') {
+        return match n.parse::<u32>() {
+            Ok(n) if n > 0 => Ok(Every::Frames(n)),
+            _ => Err(bad()),
+        };
+    }
+    let (num, scale) = match t.char_indices().last() {
+        Some((i, 's')) => (&t[..i], 1.0),
+        Some((i, 'm')) => (&t[..i], 60.0),
+        Some((i, 'h')) => (&t[..i], 3600.0),
+        _ => (t, 1.0),
+    };
+    match num.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(Every::Seconds(v * scale)),
+        _ => Err(bad()),
+    }
+}
+
+/// The files a scene is read from: the scene file, and for a TOML scene every `file = "..."`
+/// it names; for OBJ files also their `mtllib`s. Built-in scenes have none.
+fn scene_files(spec: &str) -> Vec<PathBuf> {
+    let path = Path::new(spec);
+    if !path.is_file() {
+        return Vec::new();
+    }
+    let mut files = vec![path.to_path_buf()];
+    let base = super::outputs::parent_dir(path);
+    if spec.to_ascii_lowercase().ends_with(".toml") {
+        if let Ok(value) = std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| t.parse::<toml::Table>().map_err(|e| e.to_string()))
+        {
+            collect_file_keys(&toml::Value::Table(value), &base, &mut files);
+        }
+    }
+    let objs: Vec<PathBuf> = files
+        .iter()
+        .filter(|f| f.to_string_lossy().to_ascii_lowercase().ends_with(".obj"))
+        .cloned()
+        .collect();
+    for obj in objs {
+        let dir = super::outputs::parent_dir(&obj);
+        if let Ok(text) = std::fs::read_to_string(&obj) {
+            for line in text.lines() {
+                if let Some(rest) = line.trim_start().strip_prefix("mtllib") {
+                    for name in rest.split_whitespace() {
+                        files.push(dir.join(name));
+                    }
+                }
+            }
+        }
+    }
+    files
+}
+
+fn collect_file_keys(v: &toml::Value, base: &Path, out: &mut Vec<PathBuf>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                match (k.as_str(), v) {
+                    ("file", toml::Value::String(f)) => {
+                        let p = Path::new(f);
+                        out.push(if p.is_absolute() {
+                            p.to_path_buf()
+                        } else {
+                            base.join(p)
+                        });
+                    }
+                    _ => collect_file_keys(v, base, out),
+                }
+            }
+        }
+        toml::Value::Array(a) => {
+            for v in a {
+                collect_file_keys(v, base, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A hash of the contents of every file the scene is read from (names excluded, so a moved
+/// copy of the same files is the same scene).
+pub fn scene_hash(spec: &str) -> Result<u64, CliError> {
+    let mut h = Hasher64::default();
+    h.update(b"tessera scene");
+    let files = scene_files(spec);
+    if files.is_empty() {
+        h.update(spec.as_bytes());
+    }
+    for f in files {
+        let bytes = std::fs::read(&f)
+            .map_err(|e| CliError::input(format!("{}: {e} (hashing the scene)", f.display())))?;
+        h.update(&(bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(h.finish())
+}
+
+/// A parameter value as text, exact for floats (`{:?}` round-trips).
+fn value_text(v: &tessera_sdk::abi::Value) -> String {
+    use tessera_sdk::abi::Value;
+    match v {
+        Value::Float(f) => format!("{f:?}"),
+        Value::Int(i) => i.to_string(),
+        Value::Bool(b) => b.to_string(),
+        Value::Text(t) => format!("{:?}", t.as_str()),
+    }
+}
+
+/// The identity of a render (see the module docs).
+pub fn identity(
+    args: &RenderArgs,
+    scene_hash: u64,
+    scene_name: &str,
+    (width, height): (u32, u32),
+    engine: &Engine,
+    chain: &Chain,
+) -> Vec<(String, String)> {
+    let mut id = vec![
+        ("tessera".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        (
+            "scene".to_string(),
+            format!("{scene_name} (files hash {scene_hash:016x})"),
+        ),
+        ("resolution".to_string(), format!("{width}x{height}")),
+        ("seed".to_string(), engine.settings.seed.to_string()),
+    ];
+    for s in [&chain.raygen, &chain.trace, &chain.shade] {
+        let stage = s.plugin.manifest.stage.cli_name();
+        id.push((
+            stage.to_string(),
+            format!("{} {}", s.name(), s.plugin.manifest.version.as_str()),
+        ));
+        for p in &s.params {
+            id.push((format!("{stage}.{}", p.name), value_text(&p.value)));
+        }
+    }
+    id.push((
+        "engine.max_depth".into(),
+        engine.settings.max_depth.to_string(),
+    ));
+    id.push(("engine.rr_depth".into(), engine.settings.rr_depth.to_string()));
+    id.push(("effects".into(), engine.effects.names().join(",")));
+    id.push((
+        "camera-change-at".into(),
+        args.camera_change_at
+            .map_or_else(|| "none".to_string(), |f| f.to_string()),
+    ));
+    id
+}
+
+/// The refusal of a checkpoint whose identity differs from this render's: one line naming the
+/// differing key.
+pub fn check_identity(
+    path: &Path,
+    saved: &[(String, String)],
+    now: &[(String, String)],
+) -> Result<(), CliError> {
+    match checkpoint::first_mismatch(saved, now) {
+        None => Ok(()),
+        Some((key, was, is)) => Err(CliError::input(format!(
+            "--resume {}: the checkpoint is of another render: {key} was `{was}`, is `{is}` now",
+            path.display()
+        ))),
+    }
+}
+
+/// The command-line settings a checkpoint records so `--resume FILE` alone recreates the
+/// render. The scene path is made absolute, so the resume may run from another directory.
+pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
+    let scene = match std::fs::canonicalize(scene_spec) {
+        Ok(p) if Path::new(scene_spec).is_file() => p.display().to_string(),
+        _ => scene_spec.to_string(),
+    };
+    let mut s = vec![
+        ("scene".to_string(), scene),
+        ("chain".to_string(), args.chain.clone()),
+        ("seed".to_string(), args.seed.to_string()),
+    ];
+    for (k, v) in [("raygen", &args.raygen), ("trace", &args.trace), ("shade", &args.shade)] {
+        if let Some(v) = v {
+            s.push((k.to_string(), v.clone()));
+        }
+    }
+    if let Some((w, h)) = args.resolution {
+        s.push(("resolution".into(), format!("{w}x{h}")));
+    }
+    if let Some(f) = args.camera_change_at {
+        s.push(("camera-change-at".into(), f.to_string()));
+    }
+    for (k, v) in &args.set {
+        s.push(("set".into(), format!("{k}={v}")));
+    }
+    if args.until_converged {
+        s.push(("until-converged".into(), args.frames_cap.to_string()));
+    } else if let Some(f) = args.frames {
+        s.push(("frames".into(), f.to_string()));
+    }
+    s
+}
+
+/// Fills the settings the command line did not give from a checkpoint's. Settings given on
+/// the command line win (and the identity check refuses them if they change the render).
+pub fn apply_settings(args: &mut RenderArgs, saved: &[(String, String)]) -> Result<(), CliError> {
+    let given = |id: &str| args.explicit.iter().any(|e| e == id);
+    let bad = |k: &str, v: &str| CliError::input(format!("--resume: bad setting {k} = `{v}`"));
+    let (g_scene, g_chain, g_seed, g_res) = (
+        given("scene"),
+        given("chain"),
+        given("seed"),
+        given("resolution"),
+    );
+    let (g_cam, g_set) = (given("camera_change_at"), given("set"));
+    let g_frames = given("frames") || given("until_converged");
+    let mut sets = Vec::new();
+    for (k, v) in saved {
+        match k.as_str() {
+            "scene" if !g_scene => args.scene = v.clone(),
+            "chain" if !g_chain => args.chain = v.clone(),
+            "seed" if !g_seed => args.seed = v.parse().map_err(|_| bad(k, v))?,
+            "raygen" if !given("raygen") => args.raygen = Some(v.clone()),
+            "trace" if !given("trace") => args.trace = Some(v.clone()),
+            "shade" if !given("shade") => args.shade = Some(v.clone()),
+            "resolution" if !g_res => {
+                args.resolution = Some(super::parse_resolution(v).map_err(|_| bad(k, v))?)
+            }
+            "camera-change-at" if !g_cam => {
+                args.camera_change_at = Some(v.parse().map_err(|_| bad(k, v))?)
+            }
+            "set" if !g_set => sets.push(super::parse_set(v).map_err(|_| bad(k, v))?),
+            "frames" if !g_frames => args.frames = Some(v.parse().map_err(|_| bad(k, v))?),
+            "until-converged" if !g_frames => {
+                args.until_converged = true;
+                args.frames_cap = v.parse().map_err(|_| bad(k, v))?;
+            }
+            _ => {}
+        }
+    }
+    if !g_set {
+        args.set = sets;
+    }
+    Ok(())
+}
+
+/// Writes checkpoints at the requested interval and at the end, and remembers what it wrote.
+pub struct Checkpointer {
+    /// The checkpoint file.
+    pub path: PathBuf,
+    every: Every,
+    identity: Vec<(String, String)>,
+    settings: Vec<(String, String)>,
+    last: Instant,
+    /// Checkpoints written, their total bytes and seconds (for the summary and the stats).
+    pub written: u32,
+    /// Bytes of the last checkpoint.
+    pub bytes: u64,
+    /// Seconds spent writing checkpoints.
+    pub seconds: f64,
+    /// The last write failure, if any (a periodic failure does not stop the render).
+    pub failure: Option<String>,
+    quiet: bool,
+}
+
+impl Checkpointer {
+    /// A checkpointer for `path`.
+    pub fn new(
+        path: PathBuf,
+        every: Every,
+        identity: Vec<(String, String)>,
+        settings: Vec<(String, String)>,
+        quiet: bool,
+    ) -> Self {
+        Checkpointer {
+            path,
+            every,
+            identity,
+            settings,
+            last: Instant::now(),
+            written: 0,
+            bytes: 0,
+            seconds: 0.0,
+            failure: None,
+            quiet,
+        }
+    }
+
+    /// Called at every frame boundary: writes a checkpoint when one is due.
+    pub fn on_frame(&mut self, b: &FrameBoundary<'_>) {
+        if b.failed {
+            return;
+        }
+        let due = match self.every {
+            Every::Seconds(s) => self.last.elapsed() >= Duration::from_secs_f64(s),
+            Every::Frames(n) => b.progress.frames.is_multiple_of(n),
+        };
+        if due {
+            if let Err(e) = self.write(b) {
+                if !self.quiet {
+                    eprintln!("warning: --checkpoint {e} (the render goes on)");
+                }
+                self.failure = Some(e);
+            }
+        }
+    }
+
+    /// Writes a checkpoint of `b` now.
+    pub fn write(&mut self, b: &FrameBoundary<'_>) -> Result<(), String> {
+        let t = Instant::now();
+        let size = b
+            .buffers
+            .with_all(|views| {
+                checkpoint::write(
+                    &self.path,
+                    &self.identity,
+                    &self.settings,
+                    b.progress,
+                    b.framebuffer,
+                    views,
+                )
+            })
+            .map_err(|e| e.to_string())?;
+        self.seconds += t.elapsed().as_secs_f64();
+        self.written += 1;
+        self.bytes = size;
+        self.last = Instant::now();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoint_interval_syntax() {
+        assert_eq!(parse_every("90"), Ok(Every::Seconds(90.0)));
+        assert_eq!(parse_every("90s"), Ok(Every::Seconds(90.0)));
+        assert_eq!(parse_every("1.5m"), Ok(Every::Seconds(90.0)));
+        assert_eq!(parse_every("2h"), Ok(Every::Seconds(7200.0)));
+        assert_eq!(parse_every("100f"), Ok(Every::Frames(100)));
+        for bad in ["", "0", "-5s", "0f", "10x", "f", "nan", "inf"] {
+            assert!(parse_every(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_toml_scene_hashes_the_files_it_references() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = dir.path().join("s.toml");
+        std::fs::write(
+            &scene,
+            "[[mesh]]\nfile = \"m.obj\"\n[environment]\nfile = \"/abs/env.exr\"\n",
+        )
+        .unwrap();
+        std::fs::write(dir.path().join("m.obj"), "mtllib m.mtl\nv 0 0 0\n").unwrap();
+        let mut files = scene_files(scene.to_str().unwrap());
+        files.sort();
+        let mut expected = vec![
+            scene.clone(),
+            dir.path().join("m.obj"),
+            PathBuf::from("/abs/env.exr"),
+            dir.path().join("m.mtl"),
+        ];
+        expected.sort();
+        assert_eq!(files, expected);
+        std::fs::write(dir.path().join("m.mtl"), "newmtl a\n").unwrap();
+        std::fs::write(dir.path().join("m2.obj"), "").unwrap();
+        let before = {
+            // The environment file does not exist: hashing reports it.
+            assert!(scene_hash(scene.to_str().unwrap()).is_err());
+            std::fs::write(&scene, "[[mesh]]\nfile = \"m.obj\"\n").unwrap();
+            scene_hash(scene.to_str().unwrap()).unwrap()
+        };
+        std::fs::write(dir.path().join("m.mtl"), "newmtl b\n").unwrap();
+        assert_ne!(scene_hash(scene.to_str().unwrap()).unwrap(), before);
+        assert_ne!(scene_hash("default").unwrap(), scene_hash("cornell-builtin").unwrap());
+    }
+}
