@@ -22,6 +22,7 @@ const PACKAGES: &[&str] = &[
     "fixture-old-abi-raygen",
     "fixture-no-root",
     "fixture-null-raygen",
+    "fixture-hang-shade",
 ];
 
 /// `target/<profile>` of the running test binary.
