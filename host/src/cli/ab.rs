@@ -550,6 +550,8 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
                 .ok_or_else(|| CliError::input(format!("--sweep {s}: expected epsilon:n:n_eps")))
         })
         .collect::<Result<_, _>>()?;
+    // Before the scene is built: a typo in the report path must not cost the runs.
+    super::outputs::check_report_dir("--report", &args.report)?;
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution.unwrap_or(scene.resolution);
     scene.camera.info(width, height).map_err(CliError::input)?;

@@ -71,6 +71,16 @@ pub fn check_all(outputs: &[Output]) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Checks a report directory: an existing writable directory, or a new one whose parent is an
+/// existing writable directory (one level is created, not a mistyped tree). Exit 2 otherwise.
+pub fn check_report_dir(flag: &str, dir: &Path) -> Result<(), CliError> {
+    let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", dir.display()));
+    if dir.exists() {
+        return check_dir_writable(dir).map_err(bad);
+    }
+    check_dir_writable(&parent_dir(dir)).map_err(bad)
+}
+
 /// Whether two output paths name the same file (spelled alike, or the same file on disk).
 fn same_file(a: &Path, b: &Path) -> bool {
     if a == b {
@@ -182,6 +192,10 @@ mod tests {
         std::fs::write(dir.path().join("f"), "").unwrap();
         let e = check_all(&[out("--out", &dir.path().join("f/x.exr"))]).unwrap_err();
         assert!(e.message.contains("not a directory"), "{}", e.message);
+        // A report directory may be new, but its parent must exist.
+        assert!(check_report_dir("--report", &dir.path().join("new")).is_ok());
+        let e = check_report_dir("--report", &dir.path().join("a/b")).unwrap_err();
+        assert!(e.message.contains("does not exist"), "{}", e.message);
         // The probe file is gone.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
