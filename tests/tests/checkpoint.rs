@@ -307,3 +307,28 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
     assert!(frames_seen > 1, "the renders made progress");
     eprintln!("{kills_inside_a_write} of {} kills interrupted a checkpoint write", delays.len());
 }
+
+#[test]
+fn a_resume_after_a_camera_change_continues_the_new_epoch_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let scene = scene(d);
+    let base = [
+        scene.as_str(), "--chain", "adaptive", "--camera-change-at", "20", "--set", "n_eps=3",
+    ];
+    let mut full = base.to_vec();
+    full.extend(["--frames", "30", "--out", "full.exr", "--stats", "full.json"]);
+    run_ok(d, &full);
+    let reference = std::fs::read(d.join("full.exr")).unwrap();
+    assert_eq!(read_stats(&d.join("full.json"))["resets"], 1);
+    for k in ["19", "20", "21", "25"] {
+        let mut part = base.to_vec();
+        part.extend(["--frames", k, "--checkpoint", "c.ckpt", "--out", "p.exr"]);
+        run_ok(d, &part);
+        run_ok(d, &["--resume", "c.ckpt", "--frames", "30", "--out", "r.exr"]);
+        assert!(
+            std::fs::read(d.join("r.exr")).unwrap() == reference,
+            "interrupted at frame {k}: the EXR differs"
+        );
+    }
+}

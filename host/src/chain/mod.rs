@@ -624,6 +624,7 @@ pub fn render_resumable(
                     if let Some(w) = watch {
                         w.leave(worker);
                     }
+                    CURRENT_TILE.with(|t| t.set(None));
                     return Err(());
                 }
                 if kind == StageKind::RayGeneration {
