@@ -78,8 +78,17 @@ fn resumed_renders_are_bit_identical_to_uninterrupted_ones() {
         run_ok(
             d,
             &[
-                &scene, "--chain", chain, "--threads", "1", "--frames", &frames, "--out", &full,
-                "--stats", &full_stats,
+                &scene,
+                "--chain",
+                chain,
+                "--threads",
+                "1",
+                "--frames",
+                &frames,
+                "--out",
+                &full,
+                "--stats",
+                &full_stats,
             ],
         );
         let reference = std::fs::read(d.join(&full)).unwrap();
@@ -90,7 +99,10 @@ fn resumed_renders_are_bit_identical_to_uninterrupted_ones() {
             let last = active.last().unwrap().as_u64().unwrap();
             assert!(0 < last && last < 64 * 64, "last frame shot {last} pixels");
             assert_eq!(active[59].as_u64(), Some(64 * 64), "frame 59 shoots all");
-            assert!(active[60].as_u64().unwrap() < 64 * 64, "frame 60 deactivates");
+            assert!(
+                active[60].as_u64().unwrap() < 64 * 64,
+                "frame 60 deactivates"
+            );
         }
         for threads in ["1", "2"] {
             for k in [0u32, 1, 59, 60, 61] {
@@ -101,16 +113,33 @@ fn resumed_renders_are_bit_identical_to_uninterrupted_ones() {
                 run_ok(
                     d,
                     &[
-                        &scene, "--chain", chain, "--threads", threads, "--frames", &k_text,
-                        "--checkpoint", &ckpt, "--out", "part.exr",
+                        &scene,
+                        "--chain",
+                        chain,
+                        "--threads",
+                        threads,
+                        "--frames",
+                        &k_text,
+                        "--checkpoint",
+                        &ckpt,
+                        "--out",
+                        "part.exr",
                     ],
                 );
                 // The resume restores scene, chain and seed from the checkpoint.
                 run_ok(
                     d,
                     &[
-                        "--resume", &ckpt, "--threads", threads, "--frames", &frames, "--out",
-                        &out, "--stats", &stats,
+                        "--resume",
+                        &ckpt,
+                        "--threads",
+                        threads,
+                        "--frames",
+                        &frames,
+                        "--out",
+                        &out,
+                        "--stats",
+                        &stats,
                     ],
                 );
                 let resumed = std::fs::read(d.join(&out)).unwrap();
@@ -135,7 +164,14 @@ fn sigterm_writes_a_checkpoint_that_resumes_exactly() {
     let scene = scene(d);
     let child = Command::new(tessera_bin())
         .args([
-            "render", &scene, "--frames", "100000", "--checkpoint", "c.ckpt", "--out", "x.exr",
+            "render",
+            &scene,
+            "--frames",
+            "100000",
+            "--checkpoint",
+            "c.ckpt",
+            "--out",
+            "x.exr",
             "--quiet",
         ])
         .current_dir(d)
@@ -157,7 +193,10 @@ fn sigterm_writes_a_checkpoint_that_resumes_exactly() {
     assert!(frames > 0);
     // Resume to 2 more frames and compare with a render of that many frames from scratch.
     let target = (frames + 2).to_string();
-    run_ok(d, &["--resume", "c.ckpt", "--frames", &target, "--out", "r.exr"]);
+    run_ok(
+        d,
+        &["--resume", "c.ckpt", "--frames", &target, "--out", "r.exr"],
+    );
     run_ok(d, &[&scene, "--frames", &target, "--out", "f.exr"]);
     assert!(std::fs::read(d.join("r.exr")).unwrap() == std::fs::read(d.join("f.exr")).unwrap());
 }
@@ -169,12 +208,24 @@ fn checkpoints_of_another_render_are_refused_naming_the_difference() {
     let scene = scene(d);
     run_ok(
         d,
-        &[&scene, "--chain", "adaptive", "--frames", "3", "--checkpoint", "c.ckpt", "--out", "a.exr"],
+        &[
+            &scene,
+            "--chain",
+            "adaptive",
+            "--frames",
+            "3",
+            "--checkpoint",
+            "c.ckpt",
+            "--out",
+            "a.exr",
+        ],
     );
     let other = d.join("other.toml");
     std::fs::write(
         &other,
-        std::fs::read_to_string(&scene).unwrap().replace("0.75]", "0.8]"),
+        std::fs::read_to_string(&scene)
+            .unwrap()
+            .replace("0.75]", "0.8]"),
     )
     .unwrap();
     let cases: [(&[&str], &[&str]); 6] = [
@@ -182,7 +233,10 @@ fn checkpoints_of_another_render_are_refused_naming_the_difference() {
         (&[other.to_str().unwrap()], &["scene was"]),
         (&["--set", "n_eps=5"], &["raygen.n_eps was `50`, is `5`"]),
         (&["--seed", "3"], &["seed was `0`, is `3`"]),
-        (&["--resolution", "32x32"], &["resolution was `64x64`, is `32x32`"]),
+        (
+            &["--resolution", "32x32"],
+            &["resolution was `64x64`, is `32x32`"],
+        ),
         (&["--set", "engine.max_depth=2"], &["engine.max_depth"]),
     ];
     for (extra, needles) in cases {
@@ -194,15 +248,23 @@ fn checkpoints_of_another_render_are_refused_naming_the_difference() {
         assert_one_line_error(&o, 2, &n);
     }
     // Fewer frames than the checkpoint holds.
-    let o = run_in(d, &["render", "--quiet", "--resume", "c.ckpt", "--frames", "2"]);
+    let o = run_in(
+        d,
+        &["render", "--quiet", "--resume", "c.ckpt", "--frames", "2"],
+    );
     assert_one_line_error(&o, 2, &["already holds 3 frames"]);
     // A changed scene file is another scene, even under the same name.
     std::fs::write(
         &scene,
-        std::fs::read_to_string(&scene).unwrap().replace("0.6", "0.7"),
+        std::fs::read_to_string(&scene)
+            .unwrap()
+            .replace("0.6", "0.7"),
     )
     .unwrap();
-    let o = run_in(d, &["render", "--quiet", "--resume", "c.ckpt", "--frames", "5"]);
+    let o = run_in(
+        d,
+        &["render", "--quiet", "--resume", "c.ckpt", "--frames", "5"],
+    );
     assert_one_line_error(&o, 2, &["scene was", "files hash"]);
 }
 
@@ -211,7 +273,18 @@ fn truncated_and_corrupted_checkpoints_are_refused_in_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let scene = scene(d);
-    run_ok(d, &[&scene, "--frames", "2", "--checkpoint", "c.ckpt", "--out", "a.exr"]);
+    run_ok(
+        d,
+        &[
+            &scene,
+            "--frames",
+            "2",
+            "--checkpoint",
+            "c.ckpt",
+            "--out",
+            "a.exr",
+        ],
+    );
     let good = std::fs::read(d.join("c.ckpt")).unwrap();
     let mut flipped = good.clone();
     let mid = flipped.len() / 2;
@@ -220,7 +293,11 @@ fn truncated_and_corrupted_checkpoints_are_refused_in_one_line() {
         ("truncated", good[..good.len() - 100].to_vec(), "truncated"),
         ("flipped", flipped, "checksum"),
         ("empty", Vec::new(), "not a tessera checkpoint"),
-        ("text", b"hello, world\n".to_vec(), "not a tessera checkpoint"),
+        (
+            "text",
+            b"hello, world\n".to_vec(),
+            "not a tessera checkpoint",
+        ),
     ];
     for (name, bytes, needle) in cases {
         let path = d.join(format!("{name}.ckpt"));
@@ -244,8 +321,17 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
     run_ok(
         d,
         &[
-            &scene, "--resolution", "256x256", "--set", "engine.max_depth=0", "--frames", "1",
-            "--checkpoint", "c.ckpt", "--out", "a.exr",
+            &scene,
+            "--resolution",
+            "256x256",
+            "--set",
+            "engine.max_depth=0",
+            "--frames",
+            "1",
+            "--checkpoint",
+            "c.ckpt",
+            "--out",
+            "a.exr",
         ],
     );
     let mut frames_seen = 1;
@@ -261,8 +347,16 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
         let before = inode(&d.join("c.ckpt"));
         let child = Command::new(tessera_bin())
             .args([
-                "render", "--quiet", "--resume", "c.ckpt", "--frames", "100000",
-                "--checkpoint-every", "1f", "--out", "a.exr",
+                "render",
+                "--quiet",
+                "--resume",
+                "c.ckpt",
+                "--frames",
+                "100000",
+                "--checkpoint-every",
+                "1f",
+                "--out",
+                "a.exr",
             ])
             .current_dir(d)
             .env_remove("TESSERA_PLUGIN_PATH")
@@ -281,7 +375,17 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
         // The checkpoint is whole: it reads back and resumes.
         let o = run_in(
             d,
-            &["render", "--resume", "c.ckpt", "--frames", "100000", "--time-limit", "0.001", "--out", "a.exr"],
+            &[
+                "render",
+                "--resume",
+                "c.ckpt",
+                "--frames",
+                "100000",
+                "--time-limit",
+                "0.001",
+                "--out",
+                "a.exr",
+            ],
         );
         assert!(o.status.success(), "iteration {i}: {}", stderr(&o));
         let err = stderr(&o);
@@ -291,7 +395,10 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
             .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
             .and_then(|n| n.parse().ok())
             .unwrap_or_else(|| panic!("no resume frame in: {err}"));
-        assert!(at >= frames_seen, "iteration {i}: went back from {frames_seen} to {at}");
+        assert!(
+            at >= frames_seen,
+            "iteration {i}: went back from {frames_seen} to {at}"
+        );
         frames_seen = at;
         let leftovers: Vec<String> = std::fs::read_dir(d)
             .unwrap()
@@ -305,7 +412,10 @@ fn kill_9_during_checkpoint_writes_leaves_the_previous_checkpoint_intact() {
         }
     }
     assert!(frames_seen > 1, "the renders made progress");
-    eprintln!("{kills_inside_a_write} of {} kills interrupted a checkpoint write", delays.len());
+    eprintln!(
+        "{kills_inside_a_write} of {} kills interrupted a checkpoint write",
+        delays.len()
+    );
 }
 
 #[test]
@@ -314,10 +424,23 @@ fn a_resume_after_a_camera_change_continues_the_new_epoch_exactly() {
     let d = dir.path();
     let scene = scene(d);
     let base = [
-        scene.as_str(), "--chain", "adaptive", "--camera-change-at", "20", "--set", "n_eps=3",
+        scene.as_str(),
+        "--chain",
+        "adaptive",
+        "--camera-change-at",
+        "20",
+        "--set",
+        "n_eps=3",
     ];
     let mut full = base.to_vec();
-    full.extend(["--frames", "30", "--out", "full.exr", "--stats", "full.json"]);
+    full.extend([
+        "--frames",
+        "30",
+        "--out",
+        "full.exr",
+        "--stats",
+        "full.json",
+    ]);
     run_ok(d, &full);
     let reference = std::fs::read(d.join("full.exr")).unwrap();
     assert_eq!(read_stats(&d.join("full.json"))["resets"], 1);
@@ -325,7 +448,10 @@ fn a_resume_after_a_camera_change_continues_the_new_epoch_exactly() {
         let mut part = base.to_vec();
         part.extend(["--frames", k, "--checkpoint", "c.ckpt", "--out", "p.exr"]);
         run_ok(d, &part);
-        run_ok(d, &["--resume", "c.ckpt", "--frames", "30", "--out", "r.exr"]);
+        run_ok(
+            d,
+            &["--resume", "c.ckpt", "--frames", "30", "--out", "r.exr"],
+        );
         assert!(
             std::fs::read(d.join("r.exr")).unwrap() == reference,
             "interrupted at frame {k}: the EXR differs"

@@ -36,15 +36,27 @@ fn a_bad_output_path_is_refused_before_frame_0() {
     for (flag, path, cause) in cases {
         // 100000 frames: if the check came after the render, the test would not end.
         let mut args = vec![
-            "render", "--chain", "adaptive", "--resolution", "64x64", "--frames", "100000",
-            "--quiet", flag, path,
+            "render",
+            "--chain",
+            "adaptive",
+            "--resolution",
+            "64x64",
+            "--frames",
+            "100000",
+            "--quiet",
+            flag,
+            path,
         ];
         if flag != "--out" {
             args.extend(["--out", "r.exr"]);
         }
         let o = run_in(d, &args);
         assert_one_line_error(&o, 2, &[flag, path, cause]);
-        assert_eq!(names(d), ["file", "sub"], "{flag} {path}: something was written");
+        assert_eq!(
+            names(d),
+            ["file", "sub"],
+            "{flag} {path}: something was written"
+        );
     }
     // A read-only directory, unless we are root (root writes anyway).
     let ro = d.join("ro");
@@ -53,12 +65,30 @@ fn a_bad_output_path_is_refused_before_frame_0() {
     std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o555);
     std::fs::set_permissions(&ro, perm).unwrap();
     if std::fs::write(ro.join("probe"), "").is_err() {
-        let o = run_in(d, &["render", "--frames", "100000", "--out", "ro/x.exr", "--quiet"]);
+        let o = run_in(
+            d,
+            &[
+                "render", "--frames", "100000", "--out", "ro/x.exr", "--quiet",
+            ],
+        );
         assert_one_line_error(&o, 2, &["--out ro/x.exr", "not writable"]);
     }
     // `tessera ab --report` with a missing parent.
-    let o = run_in(d, &["ab", "default", "--quick", "--report", "/nonexistent_dir/report"]);
-    assert_one_line_error(&o, 2, &["--report /nonexistent_dir/report", "does not exist"]);
+    let o = run_in(
+        d,
+        &[
+            "ab",
+            "default",
+            "--quick",
+            "--report",
+            "/nonexistent_dir/report",
+        ],
+    );
+    assert_one_line_error(
+        &o,
+        2,
+        &["--report /nonexistent_dir/report", "does not exist"],
+    );
 }
 
 #[test]
@@ -67,8 +97,18 @@ fn a_write_failing_after_the_check_goes_to_a_rescue_path() {
     let d = dir.path();
     let o = std::process::Command::new(tessera_bin())
         .args([
-            "render", "--resolution", "40x30", "--frames", "3", "--out", "x.exr", "--png",
-            "x.png", "--stats", "s.json", "--quiet",
+            "render",
+            "--resolution",
+            "40x30",
+            "--frames",
+            "3",
+            "--out",
+            "x.exr",
+            "--png",
+            "x.png",
+            "--stats",
+            "s.json",
+            "--quiet",
         ])
         .current_dir(d)
         .env_remove("TESSERA_PLUGIN_PATH")
@@ -76,7 +116,11 @@ fn a_write_failing_after_the_check_goes_to_a_rescue_path() {
         .output()
         .unwrap();
     let rescue = "tessera-rescue-";
-    assert_one_line_error(&o, 1, &["--out", "x.exr", "injected write failure", "written to"]);
+    assert_one_line_error(
+        &o,
+        1,
+        &["--out", "x.exr", "injected write failure", "written to"],
+    );
     let err = stderr(&o);
     let path = err
         .split("written to ")
@@ -99,8 +143,16 @@ fn a_panicking_engine_service_is_reported_with_its_tile_and_the_image_is_kept() 
     let d = dir.path();
     let o = std::process::Command::new(tessera_bin())
         .args([
-            "render", "--resolution", "64x64", "--frames", "4", "--out", "x.exr", "--stats",
-            "s.json", "--quiet",
+            "render",
+            "--resolution",
+            "64x64",
+            "--frames",
+            "4",
+            "--out",
+            "x.exr",
+            "--stats",
+            "s.json",
+            "--quiet",
         ])
         .current_dir(d)
         .env_remove("TESSERA_PLUGIN_PATH")
@@ -135,12 +187,29 @@ fn a_stage_that_never_returns_is_reported_and_the_image_so_far_is_written() {
     let o = run_in(
         d,
         &[
-            "render", "--resolution", "96x64", "--frames", "10", "--threads", "2", "--shade",
-            lib.to_str().unwrap(), "--stage-timeout", "1", "--out", "x.exr", "--stats", "s.json",
+            "render",
+            "--resolution",
+            "96x64",
+            "--frames",
+            "10",
+            "--threads",
+            "2",
+            "--shade",
+            lib.to_str().unwrap(),
+            "--stage-timeout",
+            "1",
+            "--out",
+            "x.exr",
+            "--stats",
+            "s.json",
             "--quiet",
         ],
     );
-    assert!(t.elapsed().as_secs() < 30, "the watchdog took {:?}", t.elapsed());
+    assert!(
+        t.elapsed().as_secs() < 30,
+        "the watchdog took {:?}",
+        t.elapsed()
+    );
     assert_one_line_error(
         &o,
         1,
@@ -155,7 +224,10 @@ fn a_stage_that_never_returns_is_reported_and_the_image_so_far_is_written() {
     let img = read_exr(&d.join("x.exr")).unwrap();
     let samples = img.samples.unwrap();
     assert!(samples.iter().all(|&s| s == 2 || s == 3), "{samples:?}");
-    assert!(img.rgb.iter().all(|p| *p == [0.5; 3]), "the fixture shades grey");
+    assert!(
+        img.rgb.iter().all(|p| *p == [0.5; 3]),
+        "the fixture shades grey"
+    );
     let stats = read_stats(&d.join("s.json"));
     assert_eq!(stats["frames"], 2);
     assert_eq!(stats["complete"], false);

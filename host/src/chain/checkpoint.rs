@@ -39,6 +39,32 @@ use super::services::BufferView;
 use super::Progress;
 use crate::film::Framebuffer;
 
+/// The framebuffer part of a checkpoint, borrowed from a live framebuffer or from a copy being
+/// written in the background.
+#[derive(Debug, Clone, Copy)]
+pub struct Pixels<'a> {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Per-pixel f64 sums, row-major.
+    pub sums: &'a [[f64; 3]],
+    /// Per-pixel sample counts, row-major.
+    pub counts: &'a [u32],
+}
+
+impl<'a> Pixels<'a> {
+    /// The pixels of `fb`.
+    pub fn of(fb: &'a Framebuffer) -> Self {
+        Pixels {
+            width: fb.width(),
+            height: fb.height(),
+            sums: fb.sums(),
+            counts: fb.sample_counts(),
+        }
+    }
+}
+
 /// The file's first bytes.
 pub const MAGIC: &[u8; 8] = b"TESSCKPT";
 /// The format version this host writes and reads.
@@ -139,10 +165,10 @@ fn payload_len(
     identity: &[(String, String)],
     settings: &[(String, String)],
     progress: &Progress,
-    fb: &Framebuffer,
+    fb: Pixels<'_>,
     buffers: &[BufferView<'_>],
 ) -> u64 {
-    let pixels = u64::from(fb.width()) * u64::from(fb.height());
+    let pixels = u64::from(fb.width) * u64::from(fb.height);
     let list_len = |l: &[(String, String)]| {
         4 + l
             .iter()
@@ -208,7 +234,7 @@ pub fn write(
     identity: &[(String, String)],
     settings: &[(String, String)],
     progress: &Progress,
-    fb: &Framebuffer,
+    fb: Pixels<'_>,
     buffers: &[BufferView<'_>],
 ) -> Result<u64, CheckpointError> {
     let tmp = temp_path(path)?;
@@ -232,7 +258,7 @@ fn write_file(
     tmp: &Path,
     lists: [&[(String, String)]; 2],
     progress: &Progress,
-    fb: &Framebuffer,
+    fb: Pixels<'_>,
     buffers: &[BufferView<'_>],
 ) -> std::io::Result<u64> {
     let len = payload_len(lists[0], lists[1], progress, fb, buffers);
@@ -268,14 +294,21 @@ fn write_file(
         s.put(&v.to_le_bytes())?;
     }
 
-    s.put(&fb.width().to_le_bytes())?;
-    s.put(&fb.height().to_le_bytes())?;
-    for sum in fb.sums() {
+    s.put(&fb.width.to_le_bytes())?;
+    s.put(&fb.height.to_le_bytes())?;
+    if fb.sums.len() != fb.counts.len()
+        || fb.sums.len() as u64 != u64::from(fb.width) * u64::from(fb.height)
+    {
+        return Err(std::io::Error::other(
+            "internal: pixel arrays do not match the size",
+        ));
+    }
+    for sum in fb.sums {
         for c in sum {
             s.put(&c.to_le_bytes())?;
         }
     }
-    for count in fb.sample_counts() {
+    for count in fb.counts {
         s.put(&count.to_le_bytes())?;
     }
 
@@ -526,7 +559,9 @@ mod tests {
             converged: false,
             active_pixels: vec![12, 12, 12],
         };
-        let sums = (0..12).map(|i| [f64::from(i) * 0.1, 1e-300, -0.0]).collect();
+        let sums = (0..12)
+            .map(|i| [f64::from(i) * 0.1, 1e-300, -0.0])
+            .collect();
         let fb = Framebuffer::from_sums(4, 3, sums, vec![3; 12]).unwrap();
         (identity, progress, fb, (0u8..=200).collect())
     }
@@ -541,7 +576,15 @@ mod tests {
         }];
         let path = dir.join("c.ckpt");
         let settings = vec![("frames".to_string(), "9".to_string())];
-        let size = write(&path, &identity, &settings, &progress, &fb, &views).unwrap();
+        let size = write(
+            &path,
+            &identity,
+            &settings,
+            &progress,
+            Pixels::of(&fb),
+            &views,
+        )
+        .unwrap();
         assert_eq!(size, std::fs::metadata(&path).unwrap().len());
         path
     }
@@ -556,7 +599,8 @@ mod tests {
         assert_eq!(c.settings, vec![("frames".to_string(), "9".to_string())]);
         assert_eq!(c.progress, progress);
         assert_eq!((c.width, c.height), (4, 3));
-        let bits = |s: &[[f64; 3]]| -> Vec<u64> { s.iter().flatten().map(|v| v.to_bits()).collect() };
+        let bits =
+            |s: &[[f64; 3]]| -> Vec<u64> { s.iter().flatten().map(|v| v.to_bits()).collect() };
         assert_eq!(bits(&c.sums), bits(fb.sums()));
         assert_eq!(c.counts, fb.sample_counts());
         assert_eq!(c.buffers, vec![("a.buf".to_string(), 1, 201, buf)]);

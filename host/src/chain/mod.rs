@@ -24,8 +24,8 @@ use tessera_sdk::abi::{
 use crate::engine::Engine;
 use crate::film::Framebuffer;
 pub use loader::{LoadError, Plugin, Registry};
-use services::{HostServices, SharedBuffers};
 pub use services::BufferView;
+use services::{HostServices, SharedBuffers};
 use watchdog::{StageTimeout, Watch, Watchdog};
 
 /// Why a chain could not be built. One line naming the plugin, stage or key.
@@ -497,8 +497,7 @@ pub fn render_resumable(
             Watchdog::start(
                 t,
                 threads,
-                [chain.raygen.name(), chain.trace.name(), chain.shade.name()]
-                    .map(str::to_string),
+                [chain.raygen.name(), chain.trace.name(), chain.shade.name()].map(str::to_string),
             )
             .map_err(ChainError::Invalid)?,
         ),

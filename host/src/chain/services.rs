@@ -9,12 +9,12 @@
 //! service panic on its first call (on tile TILE). It exists so the end-to-end tests can prove
 //! the path above; it is read once and costs one load per call otherwise.
 
+use std::cell::{Cell, RefCell};
 use std::collections::HashMap;
 use std::ffi::c_void;
-use std::cell::{Cell, RefCell};
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
 use abi_stable::prefix_type::WithMetadata;
 use abi_stable::std_types::{RErr, ROk, RResult, RStr};
@@ -317,7 +317,9 @@ extern "C" fn shade(
 ) {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    if let Err(e) = guarded("shade", || s.engine.shade_pack(query, rays, hits, out, mask)) {
+    if let Err(e) = guarded("shade", || {
+        s.engine.shade_pack(query, rays, hits, out, mask)
+    }) {
         out.has_sample &= !mask;
         s.record("shade", e);
     }
@@ -332,7 +334,9 @@ extern "C" fn surface(
 ) -> bool {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    match guarded("surface", || s.engine.surface_info(rays, hits, lane as usize)) {
+    match guarded("surface", || {
+        s.engine.surface_info(rays, hits, lane as usize)
+    }) {
         Ok(Some(info)) => {
             *out = info;
             true
@@ -348,12 +352,13 @@ extern "C" fn surface(
 extern "C" fn background(this: *const c_void, direction: &Vec3f) -> Vec3f {
     // SAFETY: as above.
     let s = unsafe { services(this) };
-    guarded("background", || s.engine.background((*direction).into()).into()).unwrap_or_else(
-        |e| {
-            s.record("background", e);
-            Vec3f::default()
-        },
-    )
+    guarded("background", || {
+        s.engine.background((*direction).into()).into()
+    })
+    .unwrap_or_else(|e| {
+        s.record("background", e);
+        Vec3f::default()
+    })
 }
 
 extern "C" fn shared_buffer(

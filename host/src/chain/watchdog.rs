@@ -79,7 +79,14 @@ impl Watch {
     }
 
     /// Worker `thread` starts `stage` on a tile (or, with `stage = None`, its merge).
-    pub fn enter(&self, thread: usize, tile: u32, xy: (u32, u32), frame: u32, stage: Option<StageKind>) {
+    pub fn enter(
+        &self,
+        thread: usize,
+        tile: u32,
+        xy: (u32, u32),
+        frame: u32,
+        stage: Option<StageKind>,
+    ) {
         if let Some(slot) = self.slots.get(thread) {
             *slot.lock() = Some(Busy {
                 since: Instant::now(),

@@ -9,6 +9,7 @@ pub mod bench;
 pub mod outputs;
 pub mod plugins;
 pub mod render;
+pub mod render_outputs;
 pub mod resume;
 
 use std::path::PathBuf;
@@ -134,7 +135,8 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
                 a.explicit = sub
                     .ids()
                     .filter(|id| {
-                        sub.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
+                        sub.value_source(id.as_str())
+                            == Some(clap::parser::ValueSource::CommandLine)
                     })
                     .map(|id| id.as_str().to_string())
                     .collect();

@@ -54,9 +54,8 @@ pub fn check_dir_writable(dir: &Path) -> Result<(), String> {
 /// and the cause (exit 2).
 pub fn check_all(outputs: &[Output]) -> Result<(), CliError> {
     for (i, o) in outputs.iter().enumerate() {
-        let bad = |cause: String| {
-            CliError::input(format!("{} {}: {cause}", o.flag, o.path.display()))
-        };
+        let bad =
+            |cause: String| CliError::input(format!("{} {}: {cause}", o.flag, o.path.display()));
         if o.path.file_name().is_none() {
             return Err(bad("not a file name".into()));
         }

@@ -7,14 +7,15 @@ use std::time::Instant;
 use serde_json::json;
 use tessera_sdk::abi::Capabilities;
 
-use super::outputs::{self, Output, Rescued};
+use super::outputs::{self, Rescued};
+use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
 use crate::chain::services::SharedBuffers;
-use crate::chain::watchdog::{Hang, StageTimeout};
+use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
-use crate::film::{output, Framebuffer};
+use crate::film::Framebuffer;
 use crate::scene;
 
 /// Set by the SIGINT/SIGTERM handler.
@@ -185,170 +186,13 @@ pub fn snapshot(outcome: &chain::RenderOutcome) -> crate::film::aov::Snapshot<'_
     }
 }
 
-/// The output files of a render, with the flags that named them: EXR, PNG, stats, AOVs.
-/// Without any of `--out`, `--png`, `--stats`, `render.exr` and `render.png` are written.
-fn output_plan(args: &RenderArgs) -> Vec<Output> {
-    let mut plan = Vec::new();
-    let mut add = |flag, path: &Option<PathBuf>| {
-        if let Some(p) = path {
-            plan.push(Output {
-                flag,
-                path: p.clone(),
-            });
-        }
-    };
-    if args.out.is_none() && args.png.is_none() && args.stats.is_none() {
-        add("--out", &Some(PathBuf::from("render.exr")));
-        add("--png", &Some(PathBuf::from("render.png")));
-    } else {
-        add("--out", &args.out);
-        add("--png", &args.png);
-        add("--stats", &args.stats);
-    }
-    add("--mask", &args.mask);
-    add("--heatmap", &args.heatmap);
-    add("--diff", &args.diff);
-    plan
-}
-
-/// What the output writers need to know about the render besides the framebuffer.
-#[derive(Clone)]
-struct StatsContext {
-    scene_name: String,
-    width: u32,
-    height: u32,
-    triangles: usize,
-    setup_seconds: f64,
-    chain: Vec<serde_json::Value>,
-    params: serde_json::Map<String, serde_json::Value>,
-    effects: Vec<String>,
-    threads: usize,
-    seed: u64,
-    emits_null: bool,
-}
-
-impl StatsContext {
-    fn json(&self, outcome: &chain::RenderOutcome) -> serde_json::Value {
-        let pixels = f64::from(self.width) * f64::from(self.height);
-        json!({
-            "scene": self.scene_name,
-            "resolution": [self.width, self.height],
-            "triangles": self.triangles,
-            "frames": outcome.frames,
-            "seconds": outcome.seconds,
-            "setup_seconds": self.setup_seconds,
-            "rays_primary": outcome.rays_primary,
-            "rays_total": outcome.rays_total,
-            "converged": outcome.converged,
-            "active_pixels": outcome.active_pixels,
-            "nan_samples": outcome.nan_samples,
-            "chain": self.chain,
-            "params": self.params,
-            "effects": self.effects,
-            "threads": self.threads,
-            "seed": self.seed,
-            "adaptive_bytes_per_pixel": if self.emits_null {
-                json!(outcome.shared_buffer_bytes as f64 / pixels)
-            } else {
-                serde_json::Value::Null
-            },
-            "resets": outcome.resets,
-            "interrupted": outcome.interrupted,
-            "complete": outcome.error.is_none() && !outcome.interrupted,
-            "error": outcome.error,
-        })
-    }
-}
-
-/// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
-/// rescued failures. An AOV the chain cannot give is a usage error.
-fn write_outputs(
-    plan: &[Output],
-    fb: &Framebuffer,
-    outcome: &chain::RenderOutcome,
-    stats: &serde_json::Value,
-) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
-    use crate::film::aov;
-    let (mut written, mut rescued) = (Vec::new(), Vec::new());
-    let stats_text = serde_json::to_string_pretty(stats).map_err(CliError::runtime)?;
-    for o in plan {
-        let snap = snapshot(outcome);
-        if o.flag == "--mask" && aov::active_mask(fb, snap).is_none() {
-            return Err(CliError::input(
-                "--mask: the chain keeps no adaptive mask (use --chain adaptive)",
-            ));
-        }
-        if o.flag == "--diff" && !outcome.buffers.iter().any(|(n, _)| n == adaptive_common::OLD_IMAGE)
-        {
-            return Err(CliError::input(
-                "--diff: the chain keeps no old image (use --chain adaptive)",
-            ));
-        }
-        let result = outputs::write_or_rescue(o, |p| match o.flag {
-            "--out" => output::write_exr(p, fb),
-            "--png" => output::write_png(p, fb),
-            "--stats" => output::write_text(p, &stats_text),
-            "--mask" => aov::write_mask(p, fb, snap).map(|_| ()),
-            "--heatmap" => aov::write_heatmap(p, fb),
-            _ => aov::write_diff(p, fb, snap).map(|_| ()),
-        });
-        match result {
-            Ok(p) => written.push(p),
-            Err(r) => {
-                if let Some(p) = &r.rescue {
-                    written.push(p.clone());
-                }
-                rescued.push(r);
-            }
-        }
-    }
-    Ok((written, rescued))
-}
-
-/// The `--stage-timeout` reaction: write the image so far (EXR, PNG, stats; with rescue), print
-/// the one-line report and exit 1. Runs on the watchdog thread while the render is blocked.
-fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang {
-    Box::new(move |hang: Hang| {
-        let outcome = chain::RenderOutcome {
-            frames: hang.frames,
-            error: Some(hang.message.clone()),
-            ..Default::default()
-        };
-        let images: Vec<Output> = plan
-            .iter()
-            .filter(|o| matches!(o.flag, "--out" | "--png" | "--stats"))
-            .cloned()
-            .collect();
-        let note = match write_outputs(&images, &hang.framebuffer, &outcome, &ctx.json(&outcome)) {
-            Ok((written, rescued)) if rescued.is_empty() => format!(
-                "image so far written to {}",
-                written
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-            Ok((_, rescued)) => rescued
-                .iter()
-                .map(Rescued::describe)
-                .collect::<Vec<_>>()
-                .join("; "),
-            Err(e) => e.message,
-        };
-        eprintln!("error: {} ({note})", hang.message);
-        std::process::exit(1);
-    })
-}
-
 /// Runs `tessera render`.
 pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let t_load = Instant::now();
     // A checkpoint to resume is read (and its checksum checked) first: its settings fill in
     // what the command line left out, before anything else is decided.
     let resumed = match &args.resume {
-        Some(p) => {
-            Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?)
-        }
+        Some(p) => Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?),
         None => None,
     };
     if let Some(c) = &resumed {
@@ -376,7 +220,9 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     }
     let stage_timeout = match args.stage_timeout {
         None => None,
-        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => Some(std::time::Duration::from_secs_f64(t)),
+        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => {
+            Some(std::time::Duration::from_secs_f64(t))
+        }
         Some(t) => {
             return Err(CliError::input(format!(
                 "--stage-timeout {t}: expected seconds > 0"
@@ -480,9 +326,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             for v in c.buffer_views() {
                 buffers.restore(&v).map_err(bad)?;
             }
-            let fb = Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(
-                || bad(format!("the framebuffer is not {width}x{height} (corrupted)")),
-            )?;
+            let fb =
+                Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(|| {
+                    bad(format!(
+                        "the framebuffer is not {width}x{height} (corrupted)"
+                    ))
+                })?;
             (fb, Some(c.progress))
         }
     };
@@ -538,7 +387,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         setup_seconds,
         chain: chain_json,
         params,
-        effects: engine.effects.names().iter().map(|n| n.to_string()).collect(),
+        effects: engine
+            .effects
+            .names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect(),
         threads,
         seed: args.seed,
         emits_null,
@@ -608,16 +462,15 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let mut checkpoint_note = String::new();
     if let Some(c) = &mut checkpointer {
         if outcome.error.is_none() {
-            let boundary = FrameBoundary {
+            c.write(&FrameBoundary {
                 progress: &outcome.progress,
                 seconds: outcome.seconds,
                 framebuffer: &fb,
                 buffers: &buffers,
                 failed: false,
-            };
-            if let Err(e) = c.write(&boundary) {
-                c.failure = Some(e);
-            }
+            });
+        } else {
+            c.finish();
         }
         checkpoint_note = match (&c.failure, c.written) {
             (Some(e), _) => format!(", checkpoint failed: {e}"),
@@ -655,10 +508,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             checkpointer.as_ref().map_or_else(String::new, |c| {
                 if c.written > 0 {
                     format!(
-                        " (checkpoints: {} x {:.1} MB, {:.3} s writing)",
+                        " (checkpoints: {} x {:.1} MB, {:.3} s writing, the render waited \
+                         {:.3} s for periodic ones)",
                         c.written,
                         c.bytes as f64 / 1e6,
-                        c.seconds
+                        c.seconds,
+                        c.blocked_seconds
                     )
                 } else {
                     String::new()

@@ -10,12 +10,13 @@
 //! the pixels.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use super::render::RenderArgs;
 use super::CliError;
 use crate::chain::hash::Hasher64;
-use crate::chain::{checkpoint, Chain, FrameBoundary};
+use crate::chain::{checkpoint, BufferView, Chain, FrameBoundary};
 use crate::engine::Engine;
 
 /// When periodic checkpoints are written.
@@ -173,7 +174,10 @@ pub fn identity(
         "engine.max_depth".into(),
         engine.settings.max_depth.to_string(),
     ));
-    id.push(("engine.rr_depth".into(), engine.settings.rr_depth.to_string()));
+    id.push((
+        "engine.rr_depth".into(),
+        engine.settings.rr_depth.to_string(),
+    ));
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),
@@ -211,7 +215,11 @@ pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
         ("chain".to_string(), args.chain.clone()),
         ("seed".to_string(), args.seed.to_string()),
     ];
-    for (k, v) in [("raygen", &args.raygen), ("trace", &args.trace), ("shade", &args.shade)] {
+    for (k, v) in [
+        ("raygen", &args.raygen),
+        ("trace", &args.trace),
+        ("shade", &args.shade),
+    ] {
         if let Some(v) = v {
             s.push((k.to_string(), v.clone()));
         }
@@ -276,20 +284,43 @@ pub fn apply_settings(args: &mut RenderArgs, saved: &[(String, String)]) -> Resu
     Ok(())
 }
 
+/// A checkpoint's state copied out of the render, so it can be written while rendering goes on.
+struct Snapshot {
+    progress: crate::chain::Progress,
+    width: u32,
+    height: u32,
+    sums: Vec<[f64; 3]>,
+    counts: Vec<u32>,
+    buffers: Vec<(String, u32, u64, Vec<u8>)>,
+}
+
+/// A background write: its thread returns (bytes, seconds) or the error.
+type Pending = std::thread::JoinHandle<Result<(u64, f64), String>>;
+
 /// Writes checkpoints at the requested interval and at the end, and remembers what it wrote.
+///
+/// Periodic checkpoints are written on a background thread from a copy of the state, so the
+/// render pays only for the copy (memory bandwidth), not for the write and fsync (disk): at
+/// 1920x1080 with the adaptive chain the copy is 88 MB. While a write is still running, a due
+/// checkpoint waits for the next frame. The final checkpoint (end of render, SIGINT, SIGTERM)
+/// is written directly, after any background write has finished.
 pub struct Checkpointer {
     /// The checkpoint file.
     pub path: PathBuf,
     every: Every,
-    identity: Vec<(String, String)>,
-    settings: Vec<(String, String)>,
+    identity: Arc<Vec<(String, String)>>,
+    settings: Arc<Vec<(String, String)>>,
     last: Instant,
-    /// Checkpoints written, their total bytes and seconds (for the summary and the stats).
+    pending: Option<Pending>,
+    /// Checkpoints written.
     pub written: u32,
     /// Bytes of the last checkpoint.
     pub bytes: u64,
-    /// Seconds spent writing checkpoints.
+    /// Seconds spent writing checkpoints (background writes included).
     pub seconds: f64,
+    /// Seconds the render waited for periodic checkpoints (copying the state): what
+    /// `--checkpoint-every` costs the render.
+    pub blocked_seconds: f64,
     /// The last write failure, if any (a periodic failure does not stop the render).
     pub failure: Option<String>,
     quiet: bool,
@@ -307,18 +338,52 @@ impl Checkpointer {
         Checkpointer {
             path,
             every,
-            identity,
-            settings,
+            identity: Arc::new(identity),
+            settings: Arc::new(settings),
             last: Instant::now(),
+            pending: None,
             written: 0,
             bytes: 0,
             seconds: 0.0,
+            blocked_seconds: 0.0,
             failure: None,
             quiet,
         }
     }
 
-    /// Called at every frame boundary: writes a checkpoint when one is due.
+    /// Records a write's result; a failed periodic write is a warning (`warn`), a failed final
+    /// one is reported by the caller in the error line.
+    fn record(&mut self, result: Result<(u64, f64), String>, warn: bool) {
+        match result {
+            Ok((bytes, seconds)) => {
+                self.written += 1;
+                self.bytes = bytes;
+                self.seconds += seconds;
+                self.failure = None;
+            }
+            Err(e) => {
+                if warn && !self.quiet {
+                    eprintln!("warning: --checkpoint {e} (the render goes on)");
+                }
+                self.failure = Some(e);
+            }
+        }
+    }
+
+    /// Waits for the background write, if any, and records its result.
+    fn finish_pending(&mut self) {
+        if let Some(p) = self.pending.take() {
+            let result = p.join().unwrap_or_else(|_| {
+                Err(format!(
+                    "{}: the writer thread panicked",
+                    self.path.display()
+                ))
+            });
+            self.record(result, true);
+        }
+    }
+
+    /// Called at every frame boundary: starts a background checkpoint when one is due.
     pub fn on_frame(&mut self, b: &FrameBoundary<'_>) {
         if b.failed {
             return;
@@ -327,20 +392,80 @@ impl Checkpointer {
             Every::Seconds(s) => self.last.elapsed() >= Duration::from_secs_f64(s),
             Every::Frames(n) => b.progress.frames.is_multiple_of(n),
         };
-        if due {
-            if let Err(e) = self.write(b) {
-                if !self.quiet {
-                    eprintln!("warning: --checkpoint {e} (the render goes on)");
-                }
-                self.failure = Some(e);
-            }
+        if !due || self.pending.as_ref().is_some_and(|p| !p.is_finished()) {
+            return;
         }
+        self.finish_pending();
+        let t = Instant::now();
+        let fb = b.framebuffer;
+        let snapshot = Snapshot {
+            progress: b.progress.clone(),
+            width: fb.width(),
+            height: fb.height(),
+            sums: fb.sums().to_vec(),
+            counts: fb.sample_counts().to_vec(),
+            buffers: b.buffers.with_all(|views| {
+                views
+                    .iter()
+                    .map(|v| (v.name.to_string(), v.elem_size, v.count, v.bytes.to_vec()))
+                    .collect()
+            }),
+        };
+        let (path, identity, settings) = (
+            self.path.clone(),
+            Arc::clone(&self.identity),
+            Arc::clone(&self.settings),
+        );
+        let spawned = std::thread::Builder::new()
+            .name("tessera-checkpoint".into())
+            .spawn(move || {
+                let t = Instant::now();
+                let views: Vec<BufferView<'_>> = snapshot
+                    .buffers
+                    .iter()
+                    .map(|(name, elem_size, count, bytes)| BufferView {
+                        name,
+                        elem_size: *elem_size,
+                        count: *count,
+                        bytes,
+                    })
+                    .collect();
+                let pixels = checkpoint::Pixels {
+                    width: snapshot.width,
+                    height: snapshot.height,
+                    sums: &snapshot.sums,
+                    counts: &snapshot.counts,
+                };
+                checkpoint::write(
+                    &path,
+                    &identity,
+                    &settings,
+                    &snapshot.progress,
+                    pixels,
+                    &views,
+                )
+                .map(|bytes| (bytes, t.elapsed().as_secs_f64()))
+                .map_err(|e| e.to_string())
+            });
+        match spawned {
+            Ok(handle) => self.pending = Some(handle),
+            Err(e) => self.record(
+                Err(format!(
+                    "{}: cannot start a writer: {e}",
+                    self.path.display()
+                )),
+                true,
+            ),
+        }
+        self.blocked_seconds += t.elapsed().as_secs_f64();
+        self.last = Instant::now();
     }
 
-    /// Writes a checkpoint of `b` now.
-    pub fn write(&mut self, b: &FrameBoundary<'_>) -> Result<(), String> {
+    /// Writes a checkpoint of `b` now, after any background write.
+    pub fn write(&mut self, b: &FrameBoundary<'_>) {
+        self.finish_pending();
         let t = Instant::now();
-        let size = b
+        let result = b
             .buffers
             .with_all(|views| {
                 checkpoint::write(
@@ -348,16 +473,19 @@ impl Checkpointer {
                     &self.identity,
                     &self.settings,
                     b.progress,
-                    b.framebuffer,
+                    checkpoint::Pixels::of(b.framebuffer),
                     views,
                 )
             })
-            .map_err(|e| e.to_string())?;
-        self.seconds += t.elapsed().as_secs_f64();
-        self.written += 1;
-        self.bytes = size;
+            .map(|bytes| (bytes, t.elapsed().as_secs_f64()))
+            .map_err(|e| e.to_string());
+        self.record(result, false);
         self.last = Instant::now();
-        Ok(())
+    }
+
+    /// Waits for a background write (the render ended on an error: no final checkpoint).
+    pub fn finish(&mut self) {
+        self.finish_pending();
     }
 }
 
@@ -407,6 +535,9 @@ mod tests {
         };
         std::fs::write(dir.path().join("m.mtl"), "newmtl b\n").unwrap();
         assert_ne!(scene_hash(scene.to_str().unwrap()).unwrap(), before);
-        assert_ne!(scene_hash("default").unwrap(), scene_hash("cornell-builtin").unwrap());
+        assert_ne!(
+            scene_hash("default").unwrap(),
+            scene_hash("cornell-builtin").unwrap()
+        );
     }
 }

@@ -310,7 +310,8 @@ mod tests {
             tile.height = 3;
             for lane in 0..4 {
                 let u = tessera_sdk::sampler::sample_1d(1, round, lane, 0);
-                tile.samples[lane as usize % 2].set(lane as usize, glam::Vec3::new(u, u * u, 3.0 * u));
+                tile.samples[lane as usize % 2]
+                    .set(lane as usize, glam::Vec3::new(u, u * u, 3.0 * u));
             }
             let shared = fb.shared();
             // SAFETY: single thread.
@@ -323,7 +324,9 @@ mod tests {
         };
         assert_eq!(bits(&back), bits(&fb));
         assert_eq!(back.sample_counts(), fb.sample_counts());
-        assert!(Framebuffer::from_sums(5, 2, fb.sums().to_vec(), fb.sample_counts().to_vec()).is_none());
+        assert!(
+            Framebuffer::from_sums(5, 2, fb.sums().to_vec(), fb.sample_counts().to_vec()).is_none()
+        );
     }
 
     #[test]

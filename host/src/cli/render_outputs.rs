@@ -1,0 +1,184 @@
+//! Provides what `tessera render` writes at the end: the plan of output files with the flags
+//! that named them, the stats JSON, writing every output with a rescue path, and the
+//! `--stage-timeout` reaction that writes the image so far from the watchdog thread.
+
+use std::path::PathBuf;
+
+use serde_json::json;
+
+use super::outputs::{self, Output, Rescued};
+use super::render::{snapshot, RenderArgs};
+use super::CliError;
+use crate::chain::{self, watchdog::Hang};
+use crate::film::{output, Framebuffer};
+
+/// The output files of a render, with the flags that named them: EXR, PNG, stats, AOVs.
+/// Without any of `--out`, `--png`, `--stats`, `render.exr` and `render.png` are written.
+pub fn output_plan(args: &RenderArgs) -> Vec<Output> {
+    let mut plan = Vec::new();
+    let mut add = |flag, path: &Option<PathBuf>| {
+        if let Some(p) = path {
+            plan.push(Output {
+                flag,
+                path: p.clone(),
+            });
+        }
+    };
+    if args.out.is_none() && args.png.is_none() && args.stats.is_none() {
+        add("--out", &Some(PathBuf::from("render.exr")));
+        add("--png", &Some(PathBuf::from("render.png")));
+    } else {
+        add("--out", &args.out);
+        add("--png", &args.png);
+        add("--stats", &args.stats);
+    }
+    add("--mask", &args.mask);
+    add("--heatmap", &args.heatmap);
+    add("--diff", &args.diff);
+    plan
+}
+
+/// What the output writers need to know about the render besides the framebuffer.
+#[derive(Clone)]
+pub struct StatsContext {
+    /// Scene name.
+    pub scene_name: String,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Triangles in the scene.
+    pub triangles: usize,
+    /// Seconds to load the scene and the chain.
+    pub setup_seconds: f64,
+    /// The stages: stage, name, version, path.
+    pub chain: Vec<serde_json::Value>,
+    /// Every stage parameter and engine setting.
+    pub params: serde_json::Map<String, serde_json::Value>,
+    /// Active effects.
+    pub effects: Vec<String>,
+    /// Worker threads.
+    pub threads: usize,
+    /// The seed.
+    pub seed: u64,
+    /// Whether the raygen deactivates pixels (adaptive bytes per pixel are reported).
+    pub emits_null: bool,
+}
+
+impl StatsContext {
+    /// The stats JSON of `outcome`.
+    pub fn json(&self, outcome: &chain::RenderOutcome) -> serde_json::Value {
+        let pixels = f64::from(self.width) * f64::from(self.height);
+        json!({
+            "scene": self.scene_name,
+            "resolution": [self.width, self.height],
+            "triangles": self.triangles,
+            "frames": outcome.frames,
+            "seconds": outcome.seconds,
+            "setup_seconds": self.setup_seconds,
+            "rays_primary": outcome.rays_primary,
+            "rays_total": outcome.rays_total,
+            "converged": outcome.converged,
+            "active_pixels": outcome.active_pixels,
+            "nan_samples": outcome.nan_samples,
+            "chain": self.chain,
+            "params": self.params,
+            "effects": self.effects,
+            "threads": self.threads,
+            "seed": self.seed,
+            "adaptive_bytes_per_pixel": if self.emits_null {
+                json!(outcome.shared_buffer_bytes as f64 / pixels)
+            } else {
+                serde_json::Value::Null
+            },
+            "resets": outcome.resets,
+            "interrupted": outcome.interrupted,
+            "complete": outcome.error.is_none() && !outcome.interrupted,
+            "error": outcome.error,
+        })
+    }
+}
+
+/// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
+/// rescued failures. An AOV the chain cannot give is a usage error.
+pub fn write_outputs(
+    plan: &[Output],
+    fb: &Framebuffer,
+    outcome: &chain::RenderOutcome,
+    stats: &serde_json::Value,
+) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
+    use crate::film::aov;
+    let (mut written, mut rescued) = (Vec::new(), Vec::new());
+    let stats_text = serde_json::to_string_pretty(stats).map_err(CliError::runtime)?;
+    for o in plan {
+        let snap = snapshot(outcome);
+        if o.flag == "--mask" && aov::active_mask(fb, snap).is_none() {
+            return Err(CliError::input(
+                "--mask: the chain keeps no adaptive mask (use --chain adaptive)",
+            ));
+        }
+        if o.flag == "--diff"
+            && !outcome
+                .buffers
+                .iter()
+                .any(|(n, _)| n == adaptive_common::OLD_IMAGE)
+        {
+            return Err(CliError::input(
+                "--diff: the chain keeps no old image (use --chain adaptive)",
+            ));
+        }
+        let result = outputs::write_or_rescue(o, |p| match o.flag {
+            "--out" => output::write_exr(p, fb),
+            "--png" => output::write_png(p, fb),
+            "--stats" => output::write_text(p, &stats_text),
+            "--mask" => aov::write_mask(p, fb, snap).map(|_| ()),
+            "--heatmap" => aov::write_heatmap(p, fb),
+            _ => aov::write_diff(p, fb, snap).map(|_| ()),
+        });
+        match result {
+            Ok(p) => written.push(p),
+            Err(r) => {
+                if let Some(p) = &r.rescue {
+                    written.push(p.clone());
+                }
+                rescued.push(r);
+            }
+        }
+    }
+    Ok((written, rescued))
+}
+
+/// The `--stage-timeout` reaction: write the image so far (EXR, PNG, stats; with rescue), print
+/// the one-line report and exit 1. Runs on the watchdog thread while the render is blocked.
+pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang {
+    Box::new(move |hang: Hang| {
+        let outcome = chain::RenderOutcome {
+            frames: hang.frames,
+            error: Some(hang.message.clone()),
+            ..Default::default()
+        };
+        let images: Vec<Output> = plan
+            .iter()
+            .filter(|o| matches!(o.flag, "--out" | "--png" | "--stats"))
+            .cloned()
+            .collect();
+        let note = match write_outputs(&images, &hang.framebuffer, &outcome, &ctx.json(&outcome)) {
+            Ok((written, rescued)) if rescued.is_empty() => format!(
+                "image so far written to {}",
+                written
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Ok((_, rescued)) => rescued
+                .iter()
+                .map(Rescued::describe)
+                .collect::<Vec<_>>()
+                .join("; "),
+            Err(e) => e.message,
+        };
+        eprintln!("error: {} ({note})", hang.message);
+        std::process::exit(1);
+    })
+}
