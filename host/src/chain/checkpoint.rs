@@ -19,12 +19,13 @@
 //! | 24 | L | payload |
 //! | 24 + L | 8 | [`hash64`](super::hash) of bytes 0 .. 24 + L |
 //!
-//! Payload: identity and settings (each u32 n, n x (key, value) strings; a string is u32 length
-//! + UTF-8), progress
-//! (u32 frames, epoch, epoch_frames; u64 rays_primary, rays_secondary, nan_samples; u32 resets;
-//! u8 converged; u64 n + n x u64 active pixels per frame), framebuffer (u32 width, height;
-//! width x height x 3 f64 sums; width x height u32 counts), buffers (u32 n, n x (name string,
-//! u32 element size, u64 count, count x element size bytes)).
+//! Payload, in order:
+//! - identity and settings: each a u32 count of (key, value) strings, a string being a u32
+//!   length and UTF-8 bytes;
+//! - progress: u32 frames, epoch, epoch_frames; u64 rays_primary, rays_secondary,
+//!   nan_samples; u32 resets; u8 converged; u64 count and that many u64 active pixels;
+//! - framebuffer: u32 width, height; width x height x 3 f64 sums; width x height u32 counts;
+//! - buffers: u32 count, each a name string, u32 element size, u64 element count and the bytes.
 //!
 //! The file is written to a temporary file beside the target, fsynced, renamed over the target,
 //! and the directory is fsynced: a crash or `kill -9` at any moment leaves either the previous
