@@ -632,6 +632,8 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     );
     let runs_needed = times || errors_on || aovs;
     let needs_reference = errors_on || equal_rays || sweep_on;
+    // Before the scene is built: a typo in the report path must not cost the runs.
+    super::outputs::check_report_dir("--report", &args.report)?;
     let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution.unwrap_or(scene.resolution);
     scene.camera.info(width, height).map_err(CliError::input)?;

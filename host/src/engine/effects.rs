@@ -266,7 +266,10 @@ mod tests {
             },
         );
         assert_eq!(engine.effects.names(), ["shadows"]);
-        assert_eq!(engine.settings.max_depth, 0, "no mirror, no refraction: no chain");
+        assert_eq!(
+            engine.settings.max_depth, 0,
+            "no mirror, no refraction: no chain"
+        );
         assert!(engine.flags.whitted);
         render(&engine, 24, 16, 2);
         let c = &engine.counters;
