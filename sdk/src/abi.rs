@@ -15,7 +15,7 @@ use abi_stable::{
     library::RootModule,
     package_version_strings, sabi_trait,
     sabi_types::VersionStrings,
-    std_types::{RBox, RResult, RSlice, RStr, RString, RVec},
+    std_types::{RBox, RErr, RResult, RSlice, RSliceMut, RStr, RString, RVec},
     StableAbi,
 };
 
@@ -301,6 +301,67 @@ pub struct ParamValue {
     pub value: Value,
 }
 
+/// The inclusive range a numeric parameter must lie in, declared beside its [`ParamSpec`].
+///
+/// Layout: `repr(C)`, 48 bytes, align 8. Returned by [`StageModule::param_ranges`]; the host
+/// refuses a `--set` value outside `[min, max]` with a one-line error before it calls `create`,
+/// so the plugin need not check it again. Integer parameters use the same `f64` bounds (exact
+/// up to 2^53). An infinite bound means "unbounded on that side".
+#[repr(C)]
+#[derive(StableAbi, Clone, Debug, PartialEq)]
+pub struct ParamRange {
+    /// Name of the parameter (as in its [`ParamSpec`]).
+    pub name: RString,
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+}
+
+/// What an AOV's values mean, so the host can present well-known ones without knowing the
+/// plugin that makes them. A plain `u32` code (not an enum) so that new meanings can be added
+/// compatibly: the host treats a code it does not know as [`AovMeaning::DATA`].
+///
+/// Layout: `repr(C)`, 4 bytes.
+#[repr(C)]
+#[derive(StableAbi, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AovMeaning {
+    /// The raw code.
+    pub code: u32,
+}
+
+impl AovMeaning {
+    /// Any per-pixel data; written as EXR layer channels only.
+    pub const DATA: AovMeaning = AovMeaning { code: 0 };
+    /// One channel, 1.0 for a pixel still being sampled and 0.0 for one that stopped
+    /// (`--mask` writes it as a black and white PNG).
+    pub const ACTIVE_MASK: AovMeaning = AovMeaning { code: 1 };
+    /// Three channels, the absolute per-channel change of the pixel against an earlier estimate
+    /// (`--diff` writes it scaled by 100, as in thesis Abb. 34).
+    pub const DIFFERENCE: AovMeaning = AovMeaning { code: 2 };
+}
+
+/// One per-pixel output (arbitrary output variable) a stage can fill on request.
+///
+/// Layout: `repr(C)`, align 8. Returned by [`StageModule::aovs`]. `name` is a layer name such
+/// as `adaptive.mask` (letters, digits, `_`, `-`, with `.` separating a layer prefix);
+/// `channels` is 1 to 4; the channels are named `name.0`, `name.1`, ... in this order unless
+/// `channel_names` gives one name per channel (e.g. `R`, `G`, `B`).
+#[repr(C)]
+#[derive(StableAbi, Clone, Debug, PartialEq)]
+pub struct AovSpec {
+    /// Layer name.
+    pub name: RString,
+    /// Channels per pixel (1..=4).
+    pub channels: u32,
+    /// Channel names, empty for the default `0`, `1`, ...; otherwise one per channel.
+    pub channel_names: RVec<RString>,
+    /// What the values mean.
+    pub meaning: AovMeaning,
+    /// One-sentence description for `tessera plugins` and `docs/plugins.md`.
+    pub doc: RString,
+}
+
 /// What a plugin says about itself.
 ///
 /// Layout: `repr(C)`, align 8. Returned by value from [`StageModule::manifest`]; owned by the
@@ -430,12 +491,14 @@ unsafe impl Sync for SharedBuffer {}
 /// The host's engine services (RenderGin's AUGENBLICK core), as a prefix-type vtable.
 ///
 /// New functions are appended after the last field; a plugin built against an older sdk sees the
-/// prefix it knows. Every function takes the opaque `this` from [`EngineHandle`]. All are safe on
-/// NULL rays: a zero direction is a miss, contributes nothing, never produces NaN.
+/// prefix it knows, and a function appended later reads as `None` from its accessor on a host
+/// that predates it (`missing_field(option)`), so a plugin can fall back. Every function takes
+/// the opaque `this` from [`EngineHandle`]. All are safe on NULL rays: a zero direction is a
+/// miss, contributes nothing, never produces NaN.
 #[repr(C)]
 #[derive(StableAbi)]
 #[sabi(kind(Prefix(prefix_ref = EngineServices_Ref)))]
-#[sabi(missing_field(panic))]
+#[sabi(missing_field(option))]
 pub struct EngineServices {
     /// Closest hit of the lanes in `mask`; lanes outside the mask get no hit.
     pub trace: extern "C" fn(this: *const c_void, rays: &RayPack, hits: &mut HitPack, mask: u32),
@@ -542,6 +605,25 @@ pub trait Stage: Send + Sync {
     /// Called once per frame after every tile.
     #[sabi(last_prefix_field)]
     fn end_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError>;
+    /// Fills AOV number `aov` (an index into the plugin's [`StageModule::aovs`]) for the
+    /// pixels of `tile` (its `x0`, `y0`, `width`, `height`; rays, hits and samples are
+    /// unspecified): `out[(y * width + x) * channels + c]` for pixel `(x0 + x, y0 + y)`.
+    ///
+    /// Called after the last `end_frame` of a render, with that frame's context, possibly
+    /// from several threads for distinct tiles; every pixel of the framebuffer and every
+    /// shared buffer may be read. Appended after the prefix (sdk 0.1.1): a stage from an
+    /// older plugin falls back to this default, which reports that it has no AOVs.
+    fn fill_aov(
+        &self,
+        _ctx: &FrameContext,
+        _aov: u32,
+        _tile: &Tile,
+        _out: RSliceMut<'_, f32>,
+    ) -> RResult<(), PluginError> {
+        RErr(PluginError::Failed {
+            message: "this stage declares no AOVs".into(),
+        })
+    }
 }
 
 /// An owned stage object behind the ABI.
@@ -549,11 +631,12 @@ pub type StageBox = Stage_TO<'static, RBox<()>>;
 
 /// The root module every stage plugin exports (a prefix type).
 ///
-/// Fields after `create` may be appended in later sdk versions.
+/// Fields after `create` are appended in later sdk versions and are optional: their accessors
+/// return `None` for a plugin built against an sdk that predates them (`missing_field(option)`).
 #[repr(C)]
 #[derive(StableAbi)]
 #[sabi(kind(Prefix(prefix_ref = StageModule_Ref)))]
-#[sabi(missing_field(panic))]
+#[sabi(missing_field(option))]
 pub struct StageModule {
     /// tessera ABI version the plugin was built against.
     pub abi_version: u32,
@@ -562,6 +645,12 @@ pub struct StageModule {
     /// Builds the stage object from parameter values (one per schema entry, schema order).
     #[sabi(last_prefix_field)]
     pub create: extern "C" fn(params: RSlice<'_, ParamValue>) -> RResult<StageBox, PluginError>,
+    /// Appended in sdk 0.1.1: the ranges of the numeric parameters, checked by the host
+    /// before `create`.
+    pub param_ranges: extern "C" fn() -> RVec<ParamRange>,
+    /// Appended in sdk 0.1.1: the AOVs the stage fills on request through
+    /// [`Stage::fill_aov`].
+    pub aovs: extern "C" fn() -> RVec<AovSpec>,
 }
 
 impl RootModule for StageModule_Ref {

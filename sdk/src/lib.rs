@@ -35,7 +35,7 @@
 //!     }
 //! }
 //!
-//! fn manifest() -> Manifest {
+//! fn manifest() -> PluginManifest {
 //!     ManifestBuilder::new("normal-shade", env!("CARGO_PKG_VERSION"), StageKind::Shade)
 //!         .doc("Colours hits by their shading normal.")
 //!         .capabilities(Capabilities::HANDLES_NULL_RAYS)
@@ -73,7 +73,8 @@ macro_rules! __root_module_loader_name {
 
 /// Exports a stage plugin: generates the abi_stable root module of the library.
 ///
-/// `manifest` is a `fn() -> Manifest`, `create` a `fn(&Params) -> Result<S, PluginError>` for a
+/// `manifest` is a `fn() -> PluginManifest` (what [`prelude::ManifestBuilder::build`] returns;
+/// a `fn() -> Manifest` works too), `create` a `fn(&Params) -> Result<S, PluginError>` for a
 /// [`prelude::TileStage`] `S`. Every entry point catches panics and returns
 /// [`abi::PluginError::Panicked`] instead (a panic must never cross the ABI). Use it once per
 /// library, at the crate root. The plugin needs no dependency but `tessera-sdk`.
@@ -84,7 +85,16 @@ macro_rules! export_stage {
             use $crate::abi_stable as __abi;
 
             extern "C" fn __tessera_manifest() -> $crate::abi::Manifest {
-                $crate::prelude::__manifest($manifest)
+                $crate::prelude::__manifest($manifest).manifest
+            }
+
+            extern "C" fn __tessera_param_ranges(
+            ) -> __abi::std_types::RVec<$crate::abi::ParamRange> {
+                $crate::prelude::__manifest($manifest).ranges.into()
+            }
+
+            extern "C" fn __tessera_aovs() -> __abi::std_types::RVec<$crate::abi::AovSpec> {
+                $crate::prelude::__manifest($manifest).aovs.into()
             }
 
             extern "C" fn __tessera_create(
@@ -99,6 +109,8 @@ macro_rules! export_stage {
                     abi_version: $crate::prelude::__manifest($manifest).abi_version,
                     manifest: __tessera_manifest,
                     create: __tessera_create,
+                    param_ranges: __tessera_param_ranges,
+                    aovs: __tessera_aovs,
                 }
                 .leak_into_prefix()
             }
@@ -165,6 +177,9 @@ mod tests {
         assert_eq!((size_of::<Value>(), align_of::<Value>()), (40, 8));
         assert_eq!((size_of::<ParamSpec>(), align_of::<ParamSpec>()), (104, 8));
         assert_eq!((size_of::<ParamValue>(), align_of::<ParamValue>()), (72, 8));
+        assert_eq!((size_of::<ParamRange>(), align_of::<ParamRange>()), (48, 8));
+        assert_eq!((size_of::<AovMeaning>(), align_of::<AovMeaning>()), (4, 4));
+        assert_eq!((size_of::<AovSpec>(), align_of::<AovSpec>()), (112, 8));
     }
 
     #[test]

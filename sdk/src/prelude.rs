@@ -6,18 +6,18 @@ use std::cell::RefCell;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub use crate::abi::{
-    CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo, FramebufferView, HitPack,
-    Manifest, ParamSpec, ParamValue, PluginError, RayPack, SamplePack, ShadeQuery, SharedBuffer,
+    AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo, FramebufferView, HitPack,
+    Manifest, ParamRange, ParamSpec, ParamValue, PluginError, RayPack, SamplePack, ShadeQuery, SharedBuffer,
     StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES,
     PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
 };
-pub use crate::sampler::{sample_1d, sample_2d};
+pub use crate::sampler::{sample_1d, sample_2d, stage_dimension};
 pub use glam::{Vec3, Vec3A};
 
 use crate::abi::{Stage, StageBox, Stage_TO};
 use abi_stable::{
     sabi_trait::TD_Opaque,
-    std_types::{RErr, ROk, RResult, RSlice, RStr, RString, RVec},
+    std_types::{RErr, ROk, RResult, RSlice, RSliceMut, RStr, RString, RVec},
 };
 
 /// A stage implementation in plain Rust; [`export_stage!`](crate::export_stage) puts it behind
@@ -35,6 +35,20 @@ pub trait TileStage: Send + Sync + 'static {
     /// Called once per frame after every tile.
     fn end_frame(&mut self, _ctx: &FrameContext) -> Result<(), PluginError> {
         Ok(())
+    }
+    /// Fills AOV number `aov` (the order of [`ManifestBuilder::aov`]) for the pixels of `tile`:
+    /// `out[(y * tile.width + x) * channels + c]`. Runs after the last `end_frame` of a render
+    /// (see [`crate::abi::Stage::fill_aov`]). Only stages that declare AOVs override it.
+    fn fill_aov(
+        &self,
+        _ctx: &FrameContext,
+        aov: u32,
+        _tile: &Tile,
+        _out: &mut [f32],
+    ) -> Result<(), PluginError> {
+        Err(PluginError::failed(format!(
+            "AOV {aov} is declared but this stage does not fill it"
+        )))
     }
 }
 
@@ -106,6 +120,15 @@ impl<S: TileStage> Stage for Guarded<S> {
     fn end_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError> {
         guard(|| self.0.end_frame(ctx))
     }
+    fn fill_aov(
+        &self,
+        ctx: &FrameContext,
+        aov: u32,
+        tile: &Tile,
+        mut out: RSliceMut<'_, f32>,
+    ) -> RResult<(), PluginError> {
+        guard(|| self.0.fill_aov(ctx, aov, tile, out.as_mut_slice()))
+    }
 }
 
 /// Boxes a stage behind the ABI. Used by the export macro; also handy for in-process tests.
@@ -122,11 +145,11 @@ pub fn __create<S: TileStage>(
 }
 
 #[doc(hidden)]
-pub fn __manifest(make: fn() -> Manifest) -> Manifest {
-    match guard(|| Ok(make())) {
+pub fn __manifest<M: Into<PluginManifest>>(make: fn() -> M) -> PluginManifest {
+    match guard(|| Ok(make().into())) {
         ROk(m) => m,
         // A manifest with ABI version 0 and no name is refused by the host with this message.
-        RErr(e) => Manifest {
+        RErr(e) => PluginManifest::from(Manifest {
             abi_version: 0,
             name: RString::new(),
             version: RString::new(),
@@ -134,11 +157,44 @@ pub fn __manifest(make: fn() -> Manifest) -> Manifest {
             capabilities: Capabilities::NONE,
             doc: format!("manifest() {e}").into(),
             params: RVec::new(),
-        },
+        }),
     }
 }
 
-/// Builds a [`Manifest`].
+/// Everything a plugin declares about itself: the ABI [`Manifest`] plus what later sdk
+/// versions added beside it (parameter ranges, AOVs), which the export macro hands to the host
+/// through the root module's appended fields. Built by [`ManifestBuilder`]; a plain
+/// [`Manifest`] converts into one with no ranges and no AOVs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PluginManifest {
+    /// The manifest proper.
+    pub manifest: Manifest,
+    /// Ranges of numeric parameters, checked by the host before `create`.
+    pub ranges: Vec<ParamRange>,
+    /// The AOVs the stage fills on request.
+    pub aovs: Vec<AovSpec>,
+}
+
+impl From<Manifest> for PluginManifest {
+    fn from(manifest: Manifest) -> Self {
+        PluginManifest {
+            manifest,
+            ranges: Vec::new(),
+            aovs: Vec::new(),
+        }
+    }
+}
+
+impl std::ops::Deref for PluginManifest {
+    type Target = Manifest;
+    fn deref(&self) -> &Manifest {
+        &self.manifest
+    }
+}
+
+/// Builds a [`PluginManifest`]: every parameter and AOV is declared once, here, with its
+/// type (the default's variant), range and description; the host checks ranges before
+/// `create`, and `tessera plugins` and `docs/plugins.md` print the same declarations.
 ///
 /// ```
 /// use tessera_sdk::prelude::*;
@@ -146,15 +202,18 @@ pub fn __manifest(make: fn() -> Manifest) -> Manifest {
 ///     .doc("Shades hits by their normal.")
 ///     .capabilities(Capabilities::HANDLES_NULL_RAYS)
 ///     .param("scale", Value::Float(1.0), "Multiplies the output.")
+///     .param_in("radius", Value::Float(0.5), 0.0, f64::INFINITY, "Occlusion radius.")
+///     .aov("my.normal", 3, AovMeaning::DATA, "Shading normal of the first hit.")
 ///     .build();
-/// assert_eq!(m.params.len(), 1);
+/// assert_eq!(m.params.len(), 2);
+/// assert_eq!(m.ranges.len(), 1);
 /// ```
-pub struct ManifestBuilder(Manifest);
+pub struct ManifestBuilder(PluginManifest);
 
 impl ManifestBuilder {
     /// Starts a manifest; `version` is usually `env!("CARGO_PKG_VERSION")`.
     pub fn new(name: &str, version: &str, stage: StageKind) -> Self {
-        ManifestBuilder(Manifest {
+        ManifestBuilder(PluginManifest::from(Manifest {
             abi_version: ABI_VERSION,
             name: name.into(),
             version: version.into(),
@@ -162,35 +221,66 @@ impl ManifestBuilder {
             capabilities: Capabilities::NONE,
             doc: RString::new(),
             params: RVec::new(),
-        })
+        }))
     }
     /// Sets the description.
     pub fn doc(mut self, doc: &str) -> Self {
-        self.0.doc = doc.into();
+        self.0.manifest.doc = doc.into();
         self
     }
     /// Adds capability bits.
     pub fn capabilities(mut self, caps: Capabilities) -> Self {
-        self.0.capabilities = self.0.capabilities.union(caps);
+        let m = &mut self.0.manifest;
+        m.capabilities = m.capabilities.union(caps);
         self
     }
     /// Declares a parameter; the default's variant is its type.
     pub fn param(mut self, name: &str, default: Value, doc: &str) -> Self {
-        self.0.params.push(ParamSpec {
+        self.0.manifest.params.push(ParamSpec {
             name: name.into(),
             default,
             doc: doc.into(),
         });
         self
     }
+    /// Declares a numeric parameter that must lie in `[min, max]` (use infinities for an open
+    /// side); the host refuses other values before `create`.
+    pub fn param_in(self, name: &str, default: Value, min: f64, max: f64, doc: &str) -> Self {
+        let mut b = self.param(name, default, doc);
+        b.0.ranges.push(ParamRange {
+            name: name.into(),
+            min,
+            max,
+        });
+        b
+    }
+    /// Declares an AOV of `channels` channels (1..=4), filled by
+    /// [`TileStage::fill_aov`] with its index in declaration order.
+    pub fn aov(mut self, name: &str, channels: u32, meaning: AovMeaning, doc: &str) -> Self {
+        self.0.aovs.push(AovSpec {
+            name: name.into(),
+            channels,
+            channel_names: RVec::new(),
+            meaning,
+            doc: doc.into(),
+        });
+        self
+    }
+    /// Names the channels of the AOV declared last (one name per channel, e.g. `R`, `G`, `B`).
+    pub fn aov_channels(mut self, names: &[&str]) -> Self {
+        if let Some(a) = self.0.aovs.last_mut() {
+            a.channel_names = names.iter().map(|&n| RString::from(n)).collect();
+        }
+        self
+    }
     /// Overrides the ABI version (only for testing the host's version check).
     #[doc(hidden)]
     pub fn abi_version(mut self, v: u32) -> Self {
-        self.0.abi_version = v;
+        self.0.manifest.abi_version = v;
         self
     }
-    /// The finished manifest.
-    pub fn build(self) -> Manifest {
+    /// The finished declarations.
+    pub fn build(self) -> PluginManifest {
         self.0
     }
 }
@@ -229,6 +319,16 @@ impl Params<'_> {
             Value::Int(i) => Ok(*i),
             _ => Err(Self::wrong(name, "an integer")),
         }
+    }
+    /// An integer parameter converted to `T` (e.g. `u32`), refused when it does not fit. The
+    /// declared range ([`ManifestBuilder::param_in`]) is checked by the host already; this
+    /// only guards the conversion.
+    pub fn int_as<T: TryFrom<i64>>(&self, name: &str) -> Result<T, PluginError> {
+        let v = self.int(name)?;
+        T::try_from(v).map_err(|_| PluginError::InvalidParam {
+            key: name.into(),
+            message: format!("{v} does not fit a {}", std::any::type_name::<T>()).into(),
+        })
     }
     /// A boolean parameter.
     pub fn bool(&self, name: &str) -> Result<bool, PluginError> {

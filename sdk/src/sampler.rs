@@ -1,9 +1,11 @@
 //! Provides the deterministic random numbers every stage must use.
 //!
-//! Each number is a pure function of (seed, pixel, frame, dimension) (DESIGN.md section 5), so a
-//! render is bit-identical for any thread count and any tile order. Dimensions below
-//! [`DIM_PLUGIN_BASE`] belong to the host and the stock plugins; a third-party stage should use
-//! dimensions from there on so it does not correlate with the engine's path sampling.
+//! Each number is a pure function of (seed, pixel, frame, dimension) (docs/architecture.md,
+//! "Random numbers"), so a render is bit-identical for any thread count and any tile order.
+//! Dimensions below [`DIM_PLUGIN_BASE`] belong to the host and the stock plugins. Above it, each
+//! stage slot owns a sub-range of [`DIM_STAGE_SPAN`] dimensions ([`stage_dimension`]): a
+//! RayGeneration and a Shade from different authors then never draw the same numbers for a
+//! pixel and frame, which would correlate them.
 
 /// Dimension of the horizontal pixel jitter of a primary ray.
 pub const DIM_JITTER_X: u32 = 0;
@@ -11,8 +13,23 @@ pub const DIM_JITTER_X: u32 = 0;
 pub const DIM_JITTER_Y: u32 = 1;
 /// First dimension used by the engine's path sampling (bounces, lights, roulette).
 pub const DIM_PATH_BASE: u32 = 16;
-/// First dimension free for third-party stages.
+/// First dimension free for third-party stages: the start of the RayGeneration slot's range.
 pub const DIM_PLUGIN_BASE: u32 = 1 << 20;
+/// Dimensions each stage slot owns above [`DIM_PLUGIN_BASE`].
+pub const DIM_STAGE_SPAN: u32 = 1 << 20;
+
+/// Dimension `i` (below [`DIM_STAGE_SPAN`]) of the range owned by stage slot `kind`:
+/// RayGeneration from `DIM_PLUGIN_BASE`, Trace from `DIM_PLUGIN_BASE + DIM_STAGE_SPAN`, Shade
+/// from `DIM_PLUGIN_BASE + 2 * DIM_STAGE_SPAN`.
+///
+/// # Panics
+/// In const evaluation or debug builds, if `i >= DIM_STAGE_SPAN`.
+#[inline(always)]
+#[must_use]
+pub const fn stage_dimension(kind: crate::abi::StageKind, i: u32) -> u32 {
+    debug_assert!(i < DIM_STAGE_SPAN, "dimension outside the stage's range");
+    DIM_PLUGIN_BASE + kind as u32 * DIM_STAGE_SPAN + i
+}
 
 #[inline(always)]
 fn mix64(mut z: u64) -> u64 {
@@ -51,6 +68,29 @@ pub fn sample_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::abi::StageKind;
+
+    #[test]
+    fn stage_ranges_are_disjoint_and_above_the_engine() {
+        let kinds = [StageKind::RayGeneration, StageKind::Trace, StageKind::Shade];
+        let ranges: Vec<(u32, u32)> = kinds
+            .iter()
+            .map(|&k| (stage_dimension(k, 0), stage_dimension(k, DIM_STAGE_SPAN - 1)))
+            .collect();
+        assert_eq!(ranges[0].0, DIM_PLUGIN_BASE);
+        assert!(ranges[0].0 > DIM_PATH_BASE);
+        for w in ranges.windows(2) {
+            assert!(w[0].1 < w[1].0, "ranges overlap: {ranges:?}");
+        }
+        // Different slots draw different numbers for the same pixel, frame and index.
+        let same = (0..1000u32)
+            .filter(|&p| {
+                sample_1d(3, p, 0, stage_dimension(StageKind::RayGeneration, 0))
+                    == sample_1d(3, p, 0, stage_dimension(StageKind::Shade, 0))
+            })
+            .count();
+        assert!(same < 5, "{same} of 1000 equal");
+    }
 
     #[test]
     fn samples_lie_in_unit_interval_and_are_pure() {

@@ -7,7 +7,9 @@
 use std::path::{Path, PathBuf};
 
 use abi_stable::library::{lib_header_from_path, LibraryError};
-use tessera_sdk::abi::{Manifest, StageKind, StageModule_Ref, ABI_VERSION};
+use tessera_sdk::abi::{
+    AovSpec, Manifest, ParamRange, ParamValue, StageKind, StageModule_Ref, Value, ABI_VERSION,
+};
 
 /// Why a plugin could not be found or loaded. One line naming the library.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +30,100 @@ pub struct Plugin {
     pub module: StageModule_Ref,
     /// Its manifest.
     pub manifest: Manifest,
+    /// Ranges of its numeric parameters (none from a plugin older than sdk 0.1.1).
+    pub ranges: Vec<ParamRange>,
+    /// The AOVs its stage fills (none from a plugin older than sdk 0.1.1).
+    pub aovs: Vec<AovSpec>,
+}
+
+impl Plugin {
+    /// The declared range of parameter `name`, if any.
+    pub fn range(&self, name: &str) -> Option<&ParamRange> {
+        self.ranges.iter().find(|r| r.name.as_str() == name)
+    }
+
+    /// Checks parameter values against the declared ranges, before the stage is created: one
+    /// line naming the plugin, its slot, the parameter and the range.
+    pub fn check_ranges(&self, slot: StageKind, values: &[ParamValue]) -> Result<(), String> {
+        for v in values {
+            let Some(r) = self.range(v.name.as_str()) else {
+                continue;
+            };
+            let x = match v.value {
+                Value::Float(x) => x,
+                Value::Int(i) => i as f64,
+                _ => continue,
+            };
+            if !(r.min..=r.max).contains(&x) {
+                return Err(format!(
+                    "{} ({}): parameter `{}` = {} is outside its range [{}, {}]",
+                    self.manifest.name,
+                    slot.cli_name(),
+                    v.name,
+                    v.value,
+                    r.min,
+                    r.max
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Checks what a plugin declares beside its manifest: every range names a numeric parameter
+/// whose default lies inside it, every AOV has 1..=4 channels, a valid name and, if it names
+/// its channels, one name per channel.
+fn check_declarations(
+    manifest: &Manifest,
+    ranges: &[ParamRange],
+    aovs: &[AovSpec],
+) -> Result<(), String> {
+    for r in ranges {
+        let spec = manifest
+            .params
+            .iter()
+            .find(|p| p.name == r.name)
+            .ok_or_else(|| format!("declares a range for unknown parameter `{}`", r.name))?;
+        let default = match spec.default {
+            Value::Float(v) => v,
+            Value::Int(v) => v as f64,
+            _ => return Err(format!("declares a range for non-numeric parameter `{}`", r.name)),
+        };
+        if r.min.is_nan() || r.max.is_nan() || r.min > r.max || !(r.min..=r.max).contains(&default)
+        {
+            return Err(format!(
+                "parameter `{}`: default {} is not inside its range [{}, {}]",
+                r.name, spec.default, r.min, r.max
+            ));
+        }
+    }
+    for (i, a) in aovs.iter().enumerate() {
+        let valid_name = !a.name.is_empty()
+            && a.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+        if !valid_name {
+            return Err(format!("AOV {i} has an invalid name `{}`", a.name));
+        }
+        if !(1..=4).contains(&a.channels) {
+            return Err(format!(
+                "AOV `{}` has {} channels (1 to 4 allowed)",
+                a.name, a.channels
+            ));
+        }
+        if !a.channel_names.is_empty() && a.channel_names.len() != a.channels as usize {
+            return Err(format!(
+                "AOV `{}` names {} channels but has {}",
+                a.name,
+                a.channel_names.len(),
+                a.channels
+            ));
+        }
+        if aovs[..i].iter().any(|b| b.name == a.name) {
+            return Err(format!("AOV `{}` is declared twice", a.name));
+        }
+    }
+    Ok(())
 }
 
 fn library_error(path: &Path, e: &LibraryError) -> String {
@@ -127,10 +223,16 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
             manifest.abi_version
         )));
     }
+    // Fields appended after the prefix read as `None` from a plugin built before them.
+    let ranges: Vec<ParamRange> = module.param_ranges().map_or_else(Vec::new, |f| f().into());
+    let aovs: Vec<AovSpec> = module.aovs().map_or_else(Vec::new, |f| f().into());
+    check_declarations(&manifest, &ranges, &aovs).map_err(fail)?;
     Ok(Plugin {
         path: path.to_path_buf(),
         module,
         manifest,
+        ranges,
+        aovs,
     })
 }
 

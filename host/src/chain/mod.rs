@@ -4,6 +4,7 @@
 //! One frame: `begin_frame` of each stage on one thread; then, in parallel over tiles,
 //! RayGeneration -> Trace -> Shade -> merge into the framebuffer; a barrier; `end_frame`.
 
+pub mod aovs;
 pub mod checkpoint;
 pub mod hash;
 pub mod loader;
@@ -205,6 +206,11 @@ pub fn build_chain(
         }
     }
 
+    for ((plugin, slot), params) in plugins.iter().zip(&values) {
+        plugin
+            .check_ranges(*slot, params)
+            .map_err(ChainError::Invalid)?;
+    }
     let mut built = Vec::new();
     for ((plugin, slot), params) in plugins.into_iter().zip(values) {
         let stage = (plugin.module.create())(RSlice::from_slice(&params))
@@ -310,8 +316,8 @@ pub struct RenderOutcome {
     pub interrupted: bool,
     /// Frames of the last epoch (the frame count the stages saw last, plus one).
     pub epoch_frames: u32,
-    /// The shared buffers at the end, by name.
-    pub buffers: Vec<(String, Vec<u8>)>,
+    /// The AOVs the caller asked for ([`RenderStart::aovs`]), filled after the last frame.
+    pub aovs: Vec<crate::film::aov::AovImage>,
     /// The counters at the end (what a checkpoint stores).
     pub progress: Progress,
 }
@@ -367,6 +373,8 @@ pub struct RenderStart<'a> {
     pub buffers: Option<&'a SharedBuffers>,
     /// Report a `process_tile` call that takes longer than this.
     pub stage_timeout: Option<StageTimeout>,
+    /// AOVs to have the stages fill after the last frame (into [`RenderOutcome::aovs`]).
+    pub aovs: Vec<aovs::AovRequest>,
 }
 
 /// The camera orbited by `degrees` about its look-at point around its up vector.
@@ -380,13 +388,6 @@ pub fn orbit(camera: &crate::scene::CameraDesc, degrees: f32) -> crate::scene::C
         ..*camera
     }
 }
-
-/// Names of the buffers the host reads back after a render (the adaptive AOVs).
-const SNAPSHOT_BUFFERS: &[&str] = &[
-    adaptive_common::OLD_IMAGE,
-    adaptive_common::CRITERION,
-    adaptive_common::MASK,
-];
 
 /// The [`FrameInfo`] of frame `frame` (frames completed in epoch `epoch`) of an image of
 /// `width` x `height` seen by `camera`.
@@ -439,7 +440,8 @@ struct TileFailure {
     message: String,
 }
 
-/// Runs frames of `chain` over `engine` into `fb` on a pool of `threads` threads.
+/// Runs frames of `chain` over `engine` into `fb` on a pool of `threads` threads, and has the
+/// stages fill every AOV they declare at the end (untimed).
 /// `on_frame(frames_done, render_seconds, framebuffer)` is called after every frame; the time
 /// spent inside it (e.g. measuring error) is excluded from the render time it and the outcome
 /// report.
@@ -457,7 +459,10 @@ pub fn render(
         fb,
         threads,
         limits,
-        RenderStart::default(),
+        RenderStart {
+            aovs: chain.declared_aovs().into_iter().map(|(r, _)| r).collect(),
+            ..RenderStart::default()
+        },
         |b| on_frame(b.progress.frames, b.seconds, b.framebuffer),
     )
 }
@@ -730,6 +735,19 @@ pub fn render_resumable(
         w.stop();
     }
     outcome.seconds = elapsed(paused);
+    // The AOVs describe the state after the last completed frame of the current epoch.
+    if !start_at.aovs.is_empty() && outcome.error.is_none() && progress.epoch_frames > 0 {
+        let shared = fb.shared();
+        let ctx = FrameContext {
+            info: frame_info(engine, progress.epoch_frames - 1, epoch, width, height, camera),
+            framebuffer: shared.view(),
+            engine: services.handle(),
+        };
+        match chain.collect_aovs(&ctx, &start_at.aovs) {
+            Ok(images) => outcome.aovs = images,
+            Err(e) => outcome.error = Some(e),
+        }
+    }
     outcome.frames = progress.frames;
     outcome.epoch_frames = progress.epoch_frames;
     outcome.rays_primary = progress.rays_primary;
@@ -739,10 +757,6 @@ pub fn render_resumable(
     outcome.converged = progress.converged;
     outcome.active_pixels = progress.active_pixels.clone();
     outcome.shared_buffer_bytes = buffers.total_bytes();
-    outcome.buffers = SNAPSHOT_BUFFERS
-        .iter()
-        .filter_map(|n| buffers.snapshot(n).map(|b| (n.to_string(), b)))
-        .collect();
     outcome.progress = progress;
     Ok(outcome)
 }

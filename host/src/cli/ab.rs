@@ -1078,10 +1078,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
             )?;
             rep.svg("active_time.svg", &svg, "active pixel fraction vs time")?;
             let r = adaptive_runs[adaptive_runs.len() - 1];
-            let snap = aov::Snapshot {
-                buffers: &r.outcome.buffers,
-                epoch_frames: r.outcome.epoch_frames,
-            };
+            let snap = &r.outcome.aovs;
             aov::write_heatmap(&dir.join("heatmap.png"), &r.fb).map_err(CliError::runtime)?;
             aov::write_diff(&dir.join("diff.png"), &r.fb, snap).map_err(CliError::runtime)?;
             aov::write_mask(&dir.join("mask.png"), &r.fb, snap).map_err(CliError::runtime)?;

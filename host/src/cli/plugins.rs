@@ -34,6 +34,22 @@ fn capability_names(c: Capabilities) -> String {
     }
 }
 
+/// The declared range of parameter `name` of `p`, as `[min, max]`, or `-` for none.
+fn range_text(p: &Plugin, name: &str) -> String {
+    p.range(name)
+        .map_or_else(|| "-".to_string(), |r| format!("[{}, {}]", r.min, r.max))
+}
+
+/// What an AOV's meaning code says, for listings.
+fn meaning_name(m: tessera_sdk::abi::AovMeaning) -> &'static str {
+    use tessera_sdk::abi::AovMeaning;
+    match m {
+        AovMeaning::ACTIVE_MASK => "active mask",
+        AovMeaning::DIFFERENCE => "difference",
+        _ => "data",
+    }
+}
+
 /// The Markdown reference of `plugins`.
 pub fn markdown(plugins: &[Plugin]) -> String {
     let mut out = String::from(
@@ -53,16 +69,34 @@ pub fn markdown(plugins: &[Plugin]) -> String {
         if m.params.is_empty() {
             out.push_str("- parameters: none\n");
         } else {
-            out.push_str("\n| parameter | type | default | meaning |\n|---|---|---|---|\n");
+            out.push_str(
+                "\n| parameter | type | default | range | meaning |\n|---|---|---|---|---|\n",
+            );
             for s in m.params.iter() {
                 let _ = writeln!(
                     out,
-                    "| `{}.{}` | {} | `{}` | {} |",
+                    "| `{}.{}` | {} | `{}` | {} | {} |",
                     m.stage_cli(),
                     s.name,
                     s.default.type_name(),
                     s.default,
+                    range_text(p, &s.name),
                     s.doc
+                );
+            }
+        }
+        if !p.aovs.is_empty() {
+            out.push_str(
+                "\n| AOV (`--aov`) | channels | meaning | description |\n|---|---|---|---|\n",
+            );
+            for a in &p.aovs {
+                let _ = writeln!(
+                    out,
+                    "| `{}` | {} | {} | {} |",
+                    a.name,
+                    a.channels,
+                    meaning_name(a.meaning),
+                    a.doc
                 );
             }
         }
@@ -104,13 +138,27 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
         );
         println!("    {}", m.doc);
         for s in m.params.iter() {
+            let range = p
+                .range(&s.name)
+                .map(|r| format!(" in [{}, {}]", r.min, r.max))
+                .unwrap_or_default();
             println!(
-                "    --set {}.{}={} ({}): {}",
+                "    --set {}.{}={} ({}{range}): {}",
                 m.stage.cli_name(),
                 s.name,
                 s.default,
                 s.default.type_name(),
                 s.doc
+            );
+        }
+        for a in &p.aovs {
+            println!(
+                "    --aov {} ({} channel{}, {}): {}",
+                a.name,
+                a.channels,
+                if a.channels == 1 { "" } else { "s" },
+                meaning_name(a.meaning),
+                a.doc
             );
         }
     }

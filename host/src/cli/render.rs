@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use serde_json::json;
-use tessera_sdk::abi::Capabilities;
+use tessera_sdk::abi::{AovMeaning, Capabilities};
 
 use super::outputs::{self, Rescued};
 use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
@@ -13,6 +13,7 @@ use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
+use crate::chain::aovs::AovRequest;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
@@ -100,6 +101,11 @@ pub struct RenderArgs {
     /// (thesis Abb. 34).
     #[arg(long, value_name = "FILE.png")]
     pub diff: Option<PathBuf>,
+    /// Write these AOVs of the chain's stages as layers of the EXR output (`--aov
+    /// adaptive.mask,adaptive.diff`, or `all`); `tessera plugins` lists what each stage
+    /// declares.
+    #[arg(long, value_name = "NAME[,NAME...]", value_delimiter = ',')]
+    pub aov: Vec<String>,
     /// Where else to look for plugins.
     #[command(flatten)]
     pub dirs: PluginDirs,
@@ -188,12 +194,41 @@ pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
     Ok(spec)
 }
 
-/// The AOV view of a render's buffers.
-pub fn snapshot(outcome: &chain::RenderOutcome) -> crate::film::aov::Snapshot<'_> {
-    crate::film::aov::Snapshot {
-        buffers: &outcome.buffers,
-        epoch_frames: outcome.epoch_frames,
+/// The AOVs a render must collect: the `--aov` layers, and the active mask and difference
+/// AOVs that `--mask` and `--diff` draw. Refused before any work when no stage of the chain
+/// declares what is asked for, or when `--aov` has no EXR output to go into.
+pub fn plan_aovs(
+    args: &RenderArgs,
+    chain: &chain::Chain,
+    plan: &[super::outputs::Output],
+) -> Result<Vec<AovRequest>, CliError> {
+    let mut requests = chain.resolve_aovs(&args.aov).map_err(CliError::input)?;
+    if !args.aov.is_empty() && !plan.iter().any(|o| o.flag == "--out") {
+        return Err(CliError::input(
+            "--aov: AOVs are written as layers of the EXR output; add --out FILE.exr",
+        ));
     }
+    for (flag, path, meaning, what) in [
+        ("--mask", &args.mask, AovMeaning::ACTIVE_MASK, "an active-mask"),
+        ("--diff", &args.diff, AovMeaning::DIFFERENCE, "a difference"),
+    ] {
+        if path.is_none() {
+            continue;
+        }
+        let r = chain.aov_with_meaning(meaning).ok_or_else(|| {
+            CliError::input(format!(
+                "{flag}: no stage of the chain {}/{}/{} declares {what} AOV (use --chain \
+                 adaptive)",
+                chain.raygen.name(),
+                chain.trace.name(),
+                chain.shade.name()
+            ))
+        })?;
+        if !requests.contains(&r) {
+            requests.push(r);
+        }
+    }
+    Ok(requests)
 }
 
 /// Runs `tessera render`.
@@ -272,6 +307,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let spec = chain_spec(&args)?;
     let mut chain =
         chain::build_chain(&registry, &spec, &plugin_sets, HOST_KEYS).map_err(CliError::input)?;
+    let aov_requests = plan_aovs(&args, &chain, &plan)?;
     let emits_null = chain
         .raygen
         .plugin
@@ -449,6 +485,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             limit,
             on_hang: on_hang(plan.clone(), stats_ctx.clone()),
         }),
+        aovs: aov_requests,
     };
     let outcome = chain::render_resumable(
         &engine,
@@ -494,7 +531,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
 
     // Outputs: the image so far is written even when the render stopped on an error.
     let stats = stats_ctx.json(&outcome);
-    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats)?;
+    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov)?;
     if !args.quiet {
         let secs = outcome.seconds.max(1e-9);
         eprintln!(

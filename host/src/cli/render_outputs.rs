@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use serde_json::json;
 
 use super::outputs::{self, Output, Rescued};
-use super::render::{snapshot, RenderArgs};
+use super::render::RenderArgs;
 use super::CliError;
 use crate::chain::{self, watchdog::Hang};
 use crate::film::{output, Framebuffer};
@@ -103,40 +103,43 @@ impl StatsContext {
 }
 
 /// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
-/// rescued failures. An AOV the chain cannot give is a usage error.
+/// rescued failures. `layers` names the AOVs that go into the EXR (`all` for every collected
+/// one). The AOVs were checked against the chain before the render; a PNG view whose AOV the
+/// render could not collect (it stopped on an error, or ran no frame) is skipped.
 pub fn write_outputs(
     plan: &[Output],
     fb: &Framebuffer,
     outcome: &chain::RenderOutcome,
     stats: &serde_json::Value,
+    layers: &[String],
 ) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
     use crate::film::aov;
     let (mut written, mut rescued) = (Vec::new(), Vec::new());
     let stats_text = serde_json::to_string_pretty(stats).map_err(CliError::runtime)?;
+    let all = layers.iter().any(|l| l == "all");
+    let exr_layers: Vec<aov::AovImage> = outcome
+        .aovs
+        .iter()
+        .filter(|a| all || layers.contains(&a.name))
+        .cloned()
+        .collect();
+    let aovs = &outcome.aovs;
     for o in plan {
-        let snap = snapshot(outcome);
-        if o.flag == "--mask" && aov::active_mask(fb, snap).is_none() {
-            return Err(CliError::input(
-                "--mask: the chain keeps no adaptive mask (use --chain adaptive)",
-            ));
-        }
-        if o.flag == "--diff"
-            && !outcome
-                .buffers
-                .iter()
-                .any(|(n, _)| n == adaptive_common::OLD_IMAGE)
-        {
-            return Err(CliError::input(
-                "--diff: the chain keeps no old image (use --chain adaptive)",
-            ));
+        let missing = match o.flag {
+            "--mask" => aov::find(aovs, tessera_sdk::abi::AovMeaning::ACTIVE_MASK).is_none(),
+            "--diff" => aov::find(aovs, tessera_sdk::abi::AovMeaning::DIFFERENCE).is_none(),
+            _ => false,
+        };
+        if missing {
+            continue;
         }
         let result = outputs::write_or_rescue(o, |p| match o.flag {
-            "--out" => output::write_exr(p, fb),
+            "--out" => output::write_exr_with_aovs(p, fb, &exr_layers),
             "--png" => output::write_png(p, fb),
             "--stats" => output::write_text(p, &stats_text),
-            "--mask" => aov::write_mask(p, fb, snap).map(|_| ()),
+            "--mask" => aov::write_mask(p, fb, aovs).map(|_| ()),
             "--heatmap" => aov::write_heatmap(p, fb),
-            _ => aov::write_diff(p, fb, snap).map(|_| ()),
+            _ => aov::write_diff(p, fb, aovs).map(|_| ()),
         });
         match result {
             Ok(p) => written.push(p),
@@ -165,7 +168,14 @@ pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang 
             .filter(|o| matches!(o.flag, "--out" | "--png" | "--stats"))
             .cloned()
             .collect();
-        let note = match write_outputs(&images, &hang.framebuffer, &outcome, &ctx.json(&outcome)) {
+        // No AOVs: asking a stage to fill them could block behind the hung call.
+        let note = match write_outputs(
+            &images,
+            &hang.framebuffer,
+            &outcome,
+            &ctx.json(&outcome),
+            &[],
+        ) {
             Ok((written, rescued)) if rescued.is_empty() => format!(
                 "image so far written to {}",
                 written

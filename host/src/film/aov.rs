@@ -1,29 +1,55 @@
-//! Provides the adaptive sampler's extra images: the active mask, a heatmap of the per-pixel
-//! sample count S(P), and the difference between the image and the old image scaled by 100
-//! (thesis Abb. 34). The adaptive buffers come from the render's shared-buffer snapshot; their
-//! layout is `adaptive_common`'s.
+//! Provides the images stages declare as AOVs (arbitrary output variables) and the PNG views
+//! of the well-known ones: the active mask, the difference against an earlier estimate scaled
+//! by 100 (thesis Abb. 34), and the host's own heatmap of the per-pixel sample count S(P).
+//! Which stage made an AOV and how it keeps its data is the stage's business: the host knows
+//! only what the declaration says (name, channels, meaning).
 
 use std::path::Path;
+
+use tessera_sdk::abi::AovMeaning;
 
 use super::output::{write_png_rgb, OutputError};
 use super::Framebuffer;
 
-/// The shared-buffer snapshot of a render: (name, bytes) and the frame count of the last epoch.
-#[derive(Debug, Clone, Copy)]
-pub struct Snapshot<'a> {
-    /// Buffers by name.
-    pub buffers: &'a [(String, Vec<u8>)],
-    /// Frames of the last epoch.
-    pub epoch_frames: u32,
+/// One AOV of a finished render, filled by the stage that declared it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AovImage {
+    /// Layer name, e.g. `adaptive.mask`.
+    pub name: String,
+    /// The plugin that filled it.
+    pub plugin: String,
+    /// What the values mean.
+    pub meaning: AovMeaning,
+    /// Channel names (one per channel).
+    pub channels: Vec<String>,
+    /// `width * height * channels` values, row-major, channels interleaved.
+    pub data: Vec<f32>,
 }
 
-impl Snapshot<'_> {
-    fn get(&self, name: &str) -> Option<&[u8]> {
-        self.buffers
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, b)| b.as_slice())
+impl AovImage {
+    /// Channel `c` of pixel `i`.
+    #[inline]
+    pub fn value(&self, i: usize, c: usize) -> f32 {
+        self.data[i * self.channels.len() + c]
     }
+}
+
+/// The channel names of an AOV with `channels` channels that does not name them: `Y` for one,
+/// `X`/`Y` for two, `R`/`G`/`B` for three and `R`/`G`/`B`/`A` for four, so that EXR viewers
+/// such as tev show `layer.Y` or `layer.R`... as a layer.
+pub fn default_channel_names(channels: u32) -> Vec<String> {
+    let names: &[&str] = match channels {
+        1 => &["Y"],
+        2 => &["X", "Y"],
+        3 => &["R", "G", "B"],
+        _ => &["R", "G", "B", "A"],
+    };
+    names.iter().map(|s| s.to_string()).collect()
+}
+
+/// The first AOV with `meaning`, if any.
+pub fn find(aovs: &[AovImage], meaning: AovMeaning) -> Option<&AovImage> {
+    aovs.iter().find(|a| a.meaning == meaning)
 }
 
 /// A false-colour ramp (blue, cyan, green, yellow, red) for t in [0, 1], as linear values for
@@ -50,34 +76,17 @@ pub fn write_heatmap(path: &Path, fb: &Framebuffer) -> Result<(), OutputError> {
     write_png_rgb(path, fb.width(), fb.height(), px)
 }
 
-/// The active mask of the last frame: true = still shot. `None` without adaptive buffers.
-pub fn active_mask(fb: &Framebuffer, snap: Snapshot<'_>) -> Option<Vec<bool>> {
-    let mask = snap.get(adaptive_common::MASK)?;
-    let (w, h) = (fb.width(), fb.height());
-    let tiles_x = w.div_ceil(tessera_sdk::abi::TILE_SIZE);
-    let tiles = (tiles_x * h.div_ceil(tessera_sdk::abi::TILE_SIZE)) as usize;
-    let words = adaptive_common::mask_words(tiles);
-    let copy = adaptive_common::mask_copy_written(snap.epoch_frames.saturating_sub(1));
-    let word = |i: usize| {
-        let o = (copy * words + i) * 4;
-        mask.get(o..o + 4)
-            .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    };
-    Some(
-        (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .map(|(x, y)| {
-                let (i, bit) = adaptive_common::mask_position(x, y, tiles_x);
-                word(i) >> bit & 1 == 0
-            })
-            .collect(),
-    )
+/// The active mask: true = still shot, from an [`AovMeaning::ACTIVE_MASK`] AOV.
+pub fn active_mask(aovs: &[AovImage]) -> Option<Vec<bool>> {
+    let mask = find(aovs, AovMeaning::ACTIVE_MASK)?;
+    let n = mask.data.len() / mask.channels.len().max(1);
+    Some((0..n).map(|i| mask.value(i, 0) > 0.5).collect())
 }
 
-/// Writes the active mask (white = still shot, black = converged); false without adaptive
-/// buffers.
-pub fn write_mask(path: &Path, fb: &Framebuffer, snap: Snapshot<'_>) -> Result<bool, OutputError> {
-    let Some(mask) = active_mask(fb, snap) else {
+/// Writes the active mask (white = still shot, black = converged); false without an
+/// active-mask AOV.
+pub fn write_mask(path: &Path, fb: &Framebuffer, aovs: &[AovImage]) -> Result<bool, OutputError> {
+    let Some(mask) = active_mask(aovs) else {
         return Ok(false);
     };
     let px = mask.iter().map(|&a| if a { [1.0; 3] } else { [0.0; 3] });
@@ -85,20 +94,13 @@ pub fn write_mask(path: &Path, fb: &Framebuffer, snap: Snapshot<'_>) -> Result<b
     Ok(true)
 }
 
-/// Writes |image - old image| x 100; false without adaptive buffers.
-pub fn write_diff(path: &Path, fb: &Framebuffer, snap: Snapshot<'_>) -> Result<bool, OutputError> {
-    let Some(old) = snap.get(adaptive_common::OLD_IMAGE) else {
+/// Writes a difference AOV x 100 (thesis Abb. 34); false without one.
+pub fn write_diff(path: &Path, fb: &Framebuffer, aovs: &[AovImage]) -> Result<bool, OutputError> {
+    let Some(diff) = find(aovs, AovMeaning::DIFFERENCE) else {
         return Ok(false);
     };
-    let px = fb.colors().iter().enumerate().map(|(i, c)| {
-        [0, 1, 2].map(|k| {
-            let o = (i * 3 + k) * 4;
-            let v = old
-                .get(o..o + 4)
-                .map_or(0.0, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-            (c[k] - v).abs() * 100.0
-        })
-    });
+    let c = diff.channels.len();
+    let px = (0..fb.colors().len()).map(|i| [0, 1, 2].map(|k| diff.value(i, k.min(c - 1)) * 100.0));
     write_png_rgb(path, fb.width(), fb.height(), px)?;
     Ok(true)
 }

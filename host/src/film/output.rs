@@ -1,4 +1,5 @@
-//! Provides the image outputs: OpenEXR (R, G, B and a `samples` channel) through the exr crate,
+//! Provides the image outputs: OpenEXR (R, G, B, a `samples` channel and the stages' AOVs as
+//! layers) through the exr crate,
 //! an sRGB PNG preview, and atomic writing (temporary file + rename) so a crash never leaves a
 //! truncated file behind.
 
@@ -53,17 +54,45 @@ pub fn write_atomically(
     Ok(())
 }
 
-/// Writes the framebuffer as a single-layer EXR: linear R, G, B (f32) and `samples` (u32, the
-/// per-pixel sample count S(P)).
+/// Writes the framebuffer as an EXR: linear R, G, B (f32) and `samples` (u32, the per-pixel
+/// sample count S(P)).
 pub fn write_exr(path: &Path, fb: &Framebuffer) -> Result<(), OutputError> {
+    write_exr_with_aovs(path, fb, &[])
+}
+
+/// Writes the framebuffer as an EXR with `aovs` as layers: channel `c` of AOV `name` is the
+/// channel `name.c` (`adaptive.mask.Y`, `adaptive.diff.R`, ...), the multi-layer convention
+/// that tev, Nuke and OpenEXR's tools read as a layer `name` beside R, G, B and `samples`.
+pub fn write_exr_with_aovs(
+    path: &Path,
+    fb: &Framebuffer,
+    aovs: &[super::aov::AovImage],
+) -> Result<(), OutputError> {
     let size = (fb.width() as usize, fb.height() as usize);
     let channel = |c: usize| -> Vec<f32> { fb.colors().iter().map(|p| p[c]).collect() };
-    let channels = vec![
+    let mut channels = vec![
         AnyChannel::new("R", FlatSamples::F32(channel(0))),
         AnyChannel::new("G", FlatSamples::F32(channel(1))),
         AnyChannel::new("B", FlatSamples::F32(channel(2))),
         AnyChannel::new("samples", FlatSamples::U32(fb.sample_counts().to_vec())),
     ];
+    let pixels = size.0 * size.1;
+    for a in aovs {
+        let n = a.channels.len();
+        if a.data.len() != pixels * n {
+            return Err(err(
+                path,
+                format!("AOV `{}` has {} values, expected {}", a.name, a.data.len(), pixels * n),
+            ));
+        }
+        for (c, cname) in a.channels.iter().enumerate() {
+            let values: Vec<f32> = (0..pixels).map(|i| a.data[i * n + c]).collect();
+            channels.push(AnyChannel::new(
+                format!("{}.{cname}", a.name).as_str(),
+                FlatSamples::F32(values),
+            ));
+        }
+    }
     let layer = Layer::new(
         size,
         LayerAttributes::named("tessera"),

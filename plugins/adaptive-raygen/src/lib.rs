@@ -2,11 +2,9 @@
 //! (sections 5-7): before making rays, it evaluates the convergence criterion of its tile and
 //! stops shooting pixels whose colour no longer changes; those get NULL rays (thesis 7.3).
 //!
-//! | parameter | type | default | meaning |
-//! |---|---|---|---|
-//! | `epsilon` | float | `0.0001` | largest RGB distance between framebuffer and old image that counts as unchanged |
-//! | `n` | int | `5` | minimum shots: the criterion counts only once S(P) > n |
-//! | `n_eps` | int | `50` | minimum criterion fulfilments: a pixel is a candidate once K > n_eps |
+//! Its parameters (`epsilon`, `n`, `n_eps`) and AOVs (`adaptive.mask`, `adaptive.criterion`,
+//! `adaptive.diff`) are declared once, in [`manifest`], with type, default, range and meaning;
+//! `tessera plugins adaptive-raygen` and `docs/plugins.md` print the tables generated from it.
 //!
 //! ```text
 //! tessera render assets/scenes/armadillo-phong-white.toml --chain adaptive --until-converged \
@@ -197,10 +195,20 @@ impl TileStage for AdaptiveRayGen {
         }
         Ok(())
     }
+
+    fn fill_aov(
+        &self,
+        ctx: &FrameContext,
+        aov: u32,
+        tile: &Tile,
+        out: &mut [f32],
+    ) -> Result<(), PluginError> {
+        self.fill(ctx, aov, tile, out)
+    }
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "adaptive-raygen",
         env!("CARGO_PKG_VERSION"),
@@ -211,50 +219,123 @@ pub fn manifest() -> Manifest {
              emits NULL rays for pixels whose colour no longer changes.",
     )
     .capabilities(Capabilities::EMITS_NULL_RAYS)
-    .param(
+    .param_in(
         "epsilon",
         Value::Float(1e-4),
+        0.0,
+        f64::from(f32::MAX),
         "Largest RGB distance between framebuffer and old image that counts as unchanged.",
     )
-    .param(
+    .param_in(
         "n",
         Value::Int(5),
+        0.0,
+        f64::from(u32::MAX),
         "Minimum shots: the criterion counts only once S(P) > n.",
     )
-    .param(
+    .param_in(
         "n_eps",
         Value::Int(50),
-        "Minimum criterion fulfilments: a pixel is a candidate once K > n_eps.",
+        0.0,
+        f64::from(MAX_N_EPS),
+        "Minimum criterion fulfilments: a pixel is a candidate once K > n_eps (K is stored in \
+         16 bits).",
     )
+    .aov(
+        AOV_MASK,
+        1,
+        AovMeaning::ACTIVE_MASK,
+        "The active mask after the last frame: 1 = still shot, 0 = converged (thesis: Bool-Bild).",
+    )
+    .aov(
+        AOV_CRITERION,
+        1,
+        AovMeaning::DATA,
+        "The criterion counter K(P) after the last frame.",
+    )
+    .aov(
+        AOV_DIFF,
+        3,
+        AovMeaning::DIFFERENCE,
+        "|image - old image| per channel (thesis Abb. 34 shows it scaled by 100).",
+    )
+    .aov_channels(&["R", "G", "B"])
     .build()
 }
 
-/// Builds the stage from its parameters.
-pub fn create(params: &Params<'_>) -> Result<AdaptiveRayGen, PluginError> {
-    let bad = |key: &str, message: &str| PluginError::InvalidParam {
-        key: key.into(),
-        message: message.into(),
-    };
-    let epsilon = params.float("epsilon")?;
-    if !(epsilon >= 0.0 && epsilon.is_finite()) {
-        return Err(bad("epsilon", "must be a finite number >= 0"));
+/// AOV names, in declaration order (the index `fill_aov` receives).
+const AOV_MASK: &str = "adaptive.mask";
+const AOV_CRITERION: &str = "adaptive.criterion";
+const AOV_DIFF: &str = "adaptive.diff";
+
+impl AdaptiveRayGen {
+    /// Fills the AOVs for one tile from the shared buffers (looked up again: a resumed render
+    /// that ran no frame in this process has them from its checkpoint only).
+    fn fill(
+        &self,
+        ctx: &FrameContext,
+        aov: u32,
+        tile: &Tile,
+        out: &mut [f32],
+    ) -> Result<(), PluginError> {
+        let info = &ctx.info;
+        let pixels = u64::from(info.width) * u64::from(info.height);
+        let tiles = (info.tiles_x * info.tiles_y) as usize;
+        let words = mask_words(tiles);
+        let e = &ctx.engine;
+        let (w, h) = (tile.width, tile.height);
+        let each = |out: &mut [f32], channels: usize, f: &mut dyn FnMut(u32, u32, &mut [f32])| {
+            for y in 0..h {
+                for x in 0..w {
+                    let o = (y * w + x) as usize * channels;
+                    f(tile.x0 + x, tile.y0 + y, &mut out[o..o + channels]);
+                }
+            }
+        };
+        match aov {
+            0 => {
+                let mask = e.shared_buffer(MASK, 4, 2 * words as u64)?;
+                let copy = mask_copy_written(info.frame);
+                each(out, 1, &mut |x, y, px| {
+                    let (word, bit) = mask_position(x, y, info.tiles_x);
+                    // SAFETY: after the last frame nobody writes the mask.
+                    let inactive = unsafe { mask_word(&mask, copy, words, word) } >> bit & 1;
+                    px[0] = if inactive == 0 { 1.0 } else { 0.0 };
+                });
+            }
+            1 => {
+                let k = e.shared_buffer(CRITERION, 2, pixels)?;
+                // SAFETY: i16 is valid for any bits; nobody writes after the last frame.
+                let k = unsafe { k.as_slice::<i16>() };
+                each(out, 1, &mut |x, y, px| {
+                    px[0] = f32::from(k[(y * info.width + x) as usize]);
+                });
+            }
+            2 => {
+                let old = e.shared_buffer(OLD_IMAGE, 12, pixels)?;
+                // SAFETY: as above.
+                let old = unsafe { old.as_slice::<[f32; 3]>() };
+                let fb = &ctx.framebuffer;
+                each(out, 3, &mut |x, y, px| {
+                    let c = fb.color(x, y);
+                    let o = old[(y * info.width + x) as usize];
+                    for ch in 0..3 {
+                        px[ch] = (c[ch] - o[ch]).abs();
+                    }
+                });
+            }
+            _ => return Err(PluginError::failed(format!("no AOV {aov}"))),
+        }
+        Ok(())
     }
-    let n = params.int("n")?;
-    let n_eps = params.int("n_eps")?;
-    let n = u32::try_from(n).map_err(|_| bad("n", "must be an integer >= 0"))?;
-    let n_eps = i16::try_from(n_eps)
-        .ok()
-        .filter(|&v| (0..=MAX_N_EPS).contains(&v))
-        .ok_or_else(|| {
-            bad(
-                "n_eps",
-                "must be an integer in 0..=32766 (K is stored in 16 bits)",
-            )
-        })?;
+}
+
+/// Builds the stage from its parameters (their ranges are checked by the host).
+pub fn create(params: &Params<'_>) -> Result<AdaptiveRayGen, PluginError> {
     Ok(AdaptiveRayGen::new(AdaptiveParams {
-        epsilon: epsilon.min(f64::from(f32::MAX)) as f32,
-        n,
-        n_eps,
+        epsilon: params.float("epsilon")? as f32,
+        n: params.int_as("n")?,
+        n_eps: params.int_as("n_eps")?,
     }))
 }
 

@@ -35,7 +35,7 @@ impl TileStage for AdaptiveShade {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "adaptive-shade",
         env!("CARGO_PKG_VERSION"),

@@ -30,7 +30,7 @@ impl TileStage for AdaptiveTrace {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "adaptive-trace",
         env!("CARGO_PKG_VERSION"),

@@ -1,9 +1,8 @@
 //! Provides the stock RayGeneration stage: one jittered primary ray per pixel per frame, exactly
 //! as thesis 7.1/7.2 build them (camera axes, step vectors, view-plane top-left corner).
 //!
-//! | parameter | type | default | meaning |
-//! |---|---|---|---|
-//! | `jitter` | bool | `true` | Jitter each ray uniformly inside its pixel (anti-aliasing, thesis 7.2); `false` shoots through pixel centres. |
+//! Its one parameter, `jitter`, is declared in [`manifest`]; `tessera plugins stock-raygen` and
+//! `docs/plugins.md` print the table generated from that declaration.
 //!
 //! ```text
 //! tessera render --raygen stock-raygen --set raygen.jitter=false
@@ -46,7 +45,7 @@ impl TileStage for StockRayGen {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "stock-raygen",
         env!("CARGO_PKG_VERSION"),

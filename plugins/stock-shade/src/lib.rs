@@ -30,7 +30,7 @@ impl TileStage for StockShade {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new("stock-shade", env!("CARGO_PKG_VERSION"), StageKind::Shade)
         .doc("Full path contribution of every in-image lane through the engine.")
         .build()

@@ -25,7 +25,7 @@ impl TileStage for StockTrace {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new("stock-trace", env!("CARGO_PKG_VERSION"), StageKind::Trace)
         .doc("Closest hit of every in-image lane through the engine's BVH.")
         .build()
