@@ -55,6 +55,8 @@
 #![deny(missing_docs)]
 
 pub mod abi;
+#[doc(hidden)]
+pub mod abi_v0;
 pub mod prelude;
 pub mod sampler;
 

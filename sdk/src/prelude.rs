@@ -6,10 +6,10 @@ use std::cell::RefCell;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub use crate::abi::{
-    AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo, FramebufferView, HitPack,
-    Manifest, ParamRange, ParamSpec, ParamValue, PluginError, RayPack, SamplePack, ShadeQuery, SharedBuffer,
-    StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES,
-    PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
+    AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo,
+    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError, RayPack,
+    SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION,
+    ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
 };
 pub use crate::sampler::{sample_1d, sample_2d, stage_dimension};
 pub use glam::{Vec3, Vec3A};

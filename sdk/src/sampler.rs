@@ -75,7 +75,12 @@ mod tests {
         let kinds = [StageKind::RayGeneration, StageKind::Trace, StageKind::Shade];
         let ranges: Vec<(u32, u32)> = kinds
             .iter()
-            .map(|&k| (stage_dimension(k, 0), stage_dimension(k, DIM_STAGE_SPAN - 1)))
+            .map(|&k| {
+                (
+                    stage_dimension(k, 0),
+                    stage_dimension(k, DIM_STAGE_SPAN - 1),
+                )
+            })
             .collect();
         assert_eq!(ranges[0].0, DIM_PLUGIN_BASE);
         assert!(ranges[0].0 > DIM_PATH_BASE);

@@ -76,7 +76,8 @@ impl Chain {
                 match declared.iter().find(|(_, a)| a.name.as_str() == name) {
                     Some((r, _)) => vec![*r],
                     None => {
-                        let list: Vec<&str> = declared.iter().map(|(_, a)| a.name.as_str()).collect();
+                        let list: Vec<&str> =
+                            declared.iter().map(|(_, a)| a.name.as_str()).collect();
                         return Err(format!(
                             "--aov {name}: no stage of the chain declares it (declared: {})",
                             if list.is_empty() {

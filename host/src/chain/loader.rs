@@ -87,7 +87,12 @@ fn check_declarations(
         let default = match spec.default {
             Value::Float(v) => v,
             Value::Int(v) => v as f64,
-            _ => return Err(format!("declares a range for non-numeric parameter `{}`", r.name)),
+            _ => {
+                return Err(format!(
+                    "declares a range for non-numeric parameter `{}`",
+                    r.name
+                ))
+            }
         };
         if r.min.is_nan() || r.max.is_nan() || r.min > r.max || !(r.min..=r.max).contains(&default)
         {
@@ -204,9 +209,23 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
         return Err(fail("is a directory, not a plugin library".into()));
     }
     let header = lib_header_from_path(path).map_err(|e| fail(library_error(path, &e)))?;
-    let module = header
-        .init_root_module::<StageModule_Ref>()
-        .map_err(|e| fail(library_error(path, &e)))?;
+    let module = match header.init_root_module::<StageModule_Ref>() {
+        Ok(m) => m,
+        // abi_stable refuses a plugin whose prefix types have fewer fields than this host's
+        // (it was built against an older sdk). If it matches the 0.1.0 layout exactly, read it
+        // through the current type: its own prefix metadata makes the appended fields `None`.
+        Err(e @ LibraryError::AbiInstability(_)) => {
+            header
+                .init_root_module::<tessera_sdk::abi_v0::StageModule_Ref>()
+                .map_err(|_| fail(library_error(path, &e)))?;
+            // SAFETY: the library's root module has the 0.1.0 layout, a prefix of the current
+            // one; every access to a field after that prefix goes through an accessor that
+            // checks the library's own field count.
+            unsafe { header.unchecked_layout::<StageModule_Ref>() }
+                .map_err(|e| fail(format!("root module failed to initialise: {e}")))?
+        }
+        Err(e) => return Err(fail(library_error(path, &e))),
+    };
     let abi = module.abi_version();
     if abi != ABI_VERSION {
         return Err(fail(format!(

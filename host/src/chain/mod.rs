@@ -739,7 +739,14 @@ pub fn render_resumable(
     if !start_at.aovs.is_empty() && outcome.error.is_none() && progress.epoch_frames > 0 {
         let shared = fb.shared();
         let ctx = FrameContext {
-            info: frame_info(engine, progress.epoch_frames - 1, epoch, width, height, camera),
+            info: frame_info(
+                engine,
+                progress.epoch_frames - 1,
+                epoch,
+                width,
+                height,
+                camera,
+            ),
             framebuffer: shared.view(),
             engine: services.handle(),
         };

@@ -11,9 +11,9 @@ use super::outputs::{self, Rescued};
 use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
+use crate::chain::aovs::AovRequest;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
-use crate::chain::aovs::AovRequest;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
@@ -209,7 +209,12 @@ pub fn plan_aovs(
         ));
     }
     for (flag, path, meaning, what) in [
-        ("--mask", &args.mask, AovMeaning::ACTIVE_MASK, "an active-mask"),
+        (
+            "--mask",
+            &args.mask,
+            AovMeaning::ACTIVE_MASK,
+            "an active-mask",
+        ),
         ("--diff", &args.diff, AovMeaning::DIFFERENCE, "a difference"),
     ] {
         if path.is_none() {

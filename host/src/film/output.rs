@@ -82,7 +82,12 @@ pub fn write_exr_with_aovs(
         if a.data.len() != pixels * n {
             return Err(err(
                 path,
-                format!("AOV `{}` has {} values, expected {}", a.name, a.data.len(), pixels * n),
+                format!(
+                    "AOV `{}` has {} values, expected {}",
+                    a.name,
+                    a.data.len(),
+                    pixels * n
+                ),
             ));
         }
         for (c, cname) in a.channels.iter().enumerate() {
