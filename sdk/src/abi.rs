@@ -111,7 +111,8 @@ impl Default for HitPack {
 ///
 /// Layout: `repr(C)`, 52 bytes, align 4. `color[channel][lane]` is linear RGB radiance. Only lanes
 /// with bit `l` of `has_sample` set are merged; a lane without the bit leaves its pixel untouched,
-/// bit for bit (DESIGN.md section 3). Non-finite colours are never merged; the host counts them.
+/// bit for bit (docs/architecture.md, "The framebuffer"). Non-finite colours are never merged;
+/// the host counts them.
 #[repr(C)]
 #[derive(StableAbi, Clone, Copy, Debug, Default, PartialEq)]
 pub struct SamplePack {
@@ -466,7 +467,8 @@ pub struct SurfaceInfo {
     pub prim: u32,
 }
 
-/// A host-allocated named buffer shared between stages (DESIGN.md section 4).
+/// A host-allocated named buffer shared between stages (docs/architecture.md, "Shared
+/// buffers").
 ///
 /// Layout: `repr(C)`, 24 bytes, align 8. `ptr` points to `len` bytes, zeroed at allocation, valid
 /// and fixed until the render restarts (a new [`FrameInfo::epoch`]). Writes from `process_tile`
@@ -550,7 +552,7 @@ pub struct EngineHandle {
     pub vtable: EngineServices_Ref,
 }
 
-/// Read-only view of the host's framebuffer (DESIGN.md section 3).
+/// Read-only view of the host's framebuffer (docs/architecture.md, "The framebuffer").
 ///
 /// Layout: `repr(C)`, 24 bytes, align 8. `color` holds `width*height` RGBA f32 running means,
 /// `samples` the per-pixel sample count S(P) (the thesis's Zählbild), both row-major. During

@@ -1,4 +1,5 @@
-//! The adaptive sampler held to DESIGN.md section 6 through the real plugins and the binary.
+//! The adaptive sampler held to docs/architecture.md ("The adaptive sampler") through the real
+//! plugins and the binary.
 
 use std::path::Path;
 
@@ -27,7 +28,8 @@ fn render_stats(dir: &Path, args: &[&str]) -> serde_json::Value {
 }
 
 /// The frame (frames completed) at which every pixel of a constant image is deactivated,
-/// derived independently of the plugins from the rule of DESIGN.md section 6.
+/// derived independently of the plugins from the rule of docs/architecture.md ("The adaptive
+/// sampler").
 fn predicted(n: u32, n_eps: i64, lights: u32) -> u32 {
     let gated = |f: u32| lights == 0 || f.is_multiple_of(lights);
     let (mut k, mut copied) = (0i64, false);

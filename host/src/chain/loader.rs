@@ -331,7 +331,7 @@ impl Registry {
         if spec.contains(std::path::MAIN_SEPARATOR) || spec.contains('/') || as_path.is_file() {
             return load(as_path);
         }
-        // Fast path: the file named after the plugin (stock-shade -> libstock_shade.so).
+        // Fast path: the file named after the plugin (my-shade -> libmy_shade.so).
         let file = format!(
             "{}{}{}",
             std::env::consts::DLL_PREFIX,

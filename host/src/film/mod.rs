@@ -1,4 +1,4 @@
-//! Provides the host-owned framebuffer (DESIGN.md section 3) and the image outputs.
+//! Provides the host-owned framebuffer (docs/architecture.md, "The framebuffer") and the image outputs.
 //!
 //! Each pixel holds the running mean colour (RGBA f32) and its sample count S(P), the thesis's
 //! *Zählbild*. Merging a sample s does `S += 1` and updates the mean to the sum of the samples

@@ -1,6 +1,7 @@
 //! Provides what the three adaptive stages and the host agree on: the names and layouts of the
 //! adaptive sampler's shared buffers, the state machine by frame count, and the convergence
-//! criterion with its neighbour guard as pure functions (DESIGN.md section 6, thesis 5-8).
+//! criterion with its neighbour guard as pure functions (docs/architecture.md, "The adaptive sampler", thesis
+//! 5-8).
 //!
 //! Each adaptive stage is its own cdylib with its own statics, so state is shared only through
 //! host-allocated named buffers:
