@@ -367,6 +367,103 @@ fn adaptive_aovs_are_written_on_request() {
     assert_one_line_error(&o, 2, &["--mask", "adaptive"]);
 }
 
+/// The channels of the first layer of an EXR, by name.
+fn exr_channels(path: &Path) -> Vec<(String, Vec<f32>)> {
+    use exr::prelude::*;
+    let image = read_all_flat_layers_from_file(path).expect("read EXR");
+    image.layer_data[0]
+        .channel_data
+        .list
+        .iter()
+        .map(|c| {
+            let values = c.sample_data.values_as_f32().collect();
+            (c.name.to_string(), values)
+        })
+        .collect()
+}
+
+#[test]
+fn aovs_are_exr_layers_and_the_mask_counts_the_last_frames_rays() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo_root().join("tests/scenes/noisy.toml");
+    let (w, h) = (48usize, 40usize);
+    let s = render_stats(
+        dir.path(),
+        &[
+            scene.to_str().unwrap(),
+            "--chain",
+            "adaptive",
+            "--resolution",
+            "48x40",
+            "--frames",
+            "30",
+            "--set",
+            "n_eps=3",
+            "--set",
+            "epsilon=0.002",
+            "--aov",
+            "all",
+        ],
+    );
+    let channels = exr_channels(&dir.path().join("r.exr"));
+    let names: Vec<&str> = channels.iter().map(|(n, _)| n.as_str()).collect();
+    for n in [
+        "R",
+        "G",
+        "B",
+        "samples",
+        "adaptive.mask.Y",
+        "adaptive.criterion.Y",
+        "adaptive.diff.R",
+        "adaptive.diff.G",
+        "adaptive.diff.B",
+    ] {
+        assert!(names.contains(&n), "{n} missing from {names:?}");
+    }
+    let get = |n: &str| &channels.iter().find(|(c, _)| c == n).unwrap().1;
+    let mask = get("adaptive.mask.Y");
+    assert_eq!(mask.len(), w * h);
+    assert!(mask.iter().all(|&v| v == 0.0 || v == 1.0));
+    // The mask after the last frame is the set of pixels that frame shot.
+    let active = s["active_pixels"].as_array().unwrap();
+    let last = active.last().unwrap().as_u64().unwrap();
+    let ones = mask.iter().filter(|&&v| v == 1.0).count() as u64;
+    assert_eq!(ones, last, "mask ones vs the last frame's primary rays");
+    assert!(
+        0 < last && last < (w * h) as u64,
+        "a partly converged image makes the test meaningful: {last}"
+    );
+    // Only --aov all put them there: the same render without it has the four base channels.
+    let s2 = render_stats(
+        dir.path(),
+        &[
+            scene.to_str().unwrap(),
+            "--chain",
+            "adaptive",
+            "--resolution",
+            "48x40",
+            "--frames",
+            "2",
+        ],
+    );
+    assert_eq!(s2["frames"], 2);
+    assert_eq!(exr_channels(&dir.path().join("r.exr")).len(), 4);
+    // Unknown AOVs and AOVs without an EXR are refused before any work.
+    for (args, needle) in [
+        (
+            vec!["--aov", "adaptive.nope", "--out", "x.exr"],
+            "adaptive.nope",
+        ),
+        (vec!["--aov", "adaptive.mask", "--png", "x.png"], "--out"),
+    ] {
+        let mut a = vec!["render", "--chain", "adaptive", "--quiet"];
+        a.extend(args);
+        let o = run_in(dir.path(), &a);
+        assert_one_line_error(&o, 2, &["--aov", needle]);
+        assert!(!dir.path().join("x.exr").exists() && !dir.path().join("x.png").exists());
+    }
+}
+
 /// Bias guard (thesis 9.1.1): at convergence the adaptive image differs from a long stock
 /// render by no more than the stock image's own noise at equal samples on the converged pixels,
 /// and no pixel is left far darker than its neighbours.

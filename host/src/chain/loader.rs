@@ -377,3 +377,67 @@ impl Registry {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::prelude::{AovMeaning, ManifestBuilder, PluginManifest};
+
+    fn declared() -> PluginManifest {
+        ManifestBuilder::new("p", "0", StageKind::Shade)
+            .param_in("r", Value::Float(0.5), 0.0, 1.0, "a radius")
+            .param_in("n", Value::Int(3), 1.0, 8.0, "a count")
+            .param("flag", Value::Bool(true), "a flag")
+            .aov("p.depth", 1, AovMeaning::DATA, "depth")
+            .aov("p.normal", 3, AovMeaning::DATA, "normal")
+            .aov_channels(&["X", "Y", "Z"])
+            .build()
+    }
+
+    fn check(m: &PluginManifest) -> Result<(), String> {
+        check_declarations(&m.manifest, &m.ranges, &m.aovs)
+    }
+
+    #[test]
+    fn sound_declarations_pass() {
+        assert_eq!(check(&declared()), Ok(()));
+    }
+
+    #[test]
+    fn each_broken_declaration_is_refused_naming_it() {
+        type Break = fn(&mut PluginManifest);
+        let cases: [(Break, &str); 7] = [
+            (
+                |m| m.ranges[0].name = "nope".into(),
+                "unknown parameter `nope`",
+            ),
+            (
+                |m| m.ranges[0].name = "flag".into(),
+                "non-numeric parameter `flag`",
+            ),
+            (
+                |m| m.ranges[1].min = 4.0,
+                "default 3 is not inside its range [4, 8]",
+            ),
+            (|m| m.ranges[0].max = f64::NAN, "parameter `r`"),
+            (|m| m.aovs[0].channels = 5, "`p.depth` has 5 channels"),
+            (
+                |m| m.aovs[1].channel_names.truncate(2),
+                "names 2 channels but has 3",
+            ),
+            (
+                |m| m.aovs[1].name = "p.depth".into(),
+                "`p.depth` is declared twice",
+            ),
+        ];
+        for (broken, needle) in cases {
+            let mut m = declared();
+            broken(&mut m);
+            let e = check(&m).expect_err(needle);
+            assert!(e.contains(needle), "`{e}` lacks `{needle}`");
+        }
+        let mut m = declared();
+        m.aovs[0].name = "p depth".into();
+        assert!(check(&m).unwrap_err().contains("invalid name"));
+    }
+}
