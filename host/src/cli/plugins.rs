@@ -34,10 +34,28 @@ fn capability_names(c: Capabilities) -> String {
     }
 }
 
+/// A range bound as people write it: `inf`, an integer, or scientific notation when long.
+fn bound(x: f64) -> String {
+    if x.is_infinite() {
+        if x > 0.0 { "inf" } else { "-inf" }.to_string()
+    } else if x.abs() >= 1e9 {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 /// The declared range of parameter `name` of `p`, as `[min, max]`, or `-` for none.
 fn range_text(p: &Plugin, name: &str) -> String {
-    p.range(name)
-        .map_or_else(|| "-".to_string(), |r| format!("[{}, {}]", r.min, r.max))
+    p.range(name).map_or_else(
+        || "-".to_string(),
+        |r| format!("[{}, {}]", bound(r.min), bound(r.max)),
+    )
+}
+
+/// `text` safe inside a Markdown table cell.
+fn cell(text: &str) -> String {
+    text.replace('|', "\\|")
 }
 
 /// What an AOV's meaning code says, for listings.
@@ -81,7 +99,7 @@ pub fn markdown(plugins: &[Plugin]) -> String {
                     s.default.type_name(),
                     s.default,
                     range_text(p, &s.name),
-                    s.doc
+                    cell(&s.doc)
                 );
             }
         }
@@ -96,7 +114,7 @@ pub fn markdown(plugins: &[Plugin]) -> String {
                     a.name,
                     a.channels,
                     meaning_name(a.meaning),
-                    a.doc
+                    cell(&a.doc)
                 );
             }
         }
@@ -140,7 +158,7 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
         for s in m.params.iter() {
             let range = p
                 .range(&s.name)
-                .map(|r| format!(" in [{}, {}]", r.min, r.max))
+                .map(|r| format!(" in {}", range_text(p, &s.name)))
                 .unwrap_or_default();
             println!(
                 "    --set {}.{}={} ({}{range}): {}",

@@ -257,7 +257,7 @@ pub fn manifest() -> PluginManifest {
         AOV_DIFF,
         3,
         AovMeaning::DIFFERENCE,
-        "|image - old image| per channel (thesis Abb. 34 shows it scaled by 100).",
+        "Absolute difference of image and old image per channel (thesis Abb. 34 shows it x100).",
     )
     .aov_channels(&["R", "G", "B"])
     .build()
