@@ -158,7 +158,7 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
         for s in m.params.iter() {
             let range = p
                 .range(&s.name)
-                .map(|r| format!(" in {}", range_text(p, &s.name)))
+                .map(|_| format!(" in {}", range_text(p, &s.name)))
                 .unwrap_or_default();
             println!(
                 "    --set {}.{}={} ({}{range}): {}",

@@ -223,7 +223,7 @@ pub fn manifest() -> PluginManifest {
         "epsilon",
         Value::Float(1e-4),
         0.0,
-        f64::from(f32::MAX),
+        f64::INFINITY,
         "Largest RGB distance between framebuffer and old image that counts as unchanged.",
     )
     .param_in(
