@@ -9,3 +9,5 @@ pub mod cli;
 pub mod engine;
 pub mod film;
 pub mod scene;
+#[cfg(test)]
+mod test_rng;

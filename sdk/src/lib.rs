@@ -57,6 +57,7 @@
 pub mod abi;
 pub mod prelude;
 pub mod sampler;
+pub mod warp;
 
 pub use abi_stable;
 pub use glam;

@@ -295,7 +295,7 @@ mod tests {
     #[test]
     fn glossy_and_environment_effects_switch_off_with_fallbacks() {
         let mut scene = builtin::default_scene();
-        scene.materials[2].bsdf = crate::scene::bsdf::preset("gold").unwrap();
+        scene.materials[2].bsdf = crate::scene::presets::preset("gold").unwrap();
         scene.environment = Some(Arc::new(EnvMap::from_texels(
             4,
             2,

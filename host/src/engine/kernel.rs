@@ -11,6 +11,7 @@
 
 use glam::Vec3;
 use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
+use tessera_sdk::warp;
 
 use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit};
@@ -100,28 +101,6 @@ pub struct Counters {
     pub bounces: std::sync::atomic::AtomicU64,
     /// General (non-Lambert) BSDF evaluations.
     pub general: std::sync::atomic::AtomicU64,
-}
-
-/// An orthonormal basis around unit vector `n` (Duff et al. 2017, branchless).
-#[inline]
-pub fn basis(n: Vec3) -> (Vec3, Vec3) {
-    let sign = 1f32.copysign(n.z);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
-        Vec3::new(b, sign + n.y * n.y * a, -n.y),
-    )
-}
-
-/// A cosine-distributed direction around `n` from two uniform numbers.
-#[inline]
-pub fn cosine_hemisphere(n: Vec3, u: [f32; 2]) -> Vec3 {
-    let r = u[0].sqrt();
-    let phi = 2.0 * std::f32::consts::PI * u[1];
-    let (t, b) = basis(n);
-    let z = (1.0 - u[0]).max(0.0).sqrt();
-    (t * (r * phi.cos()) + b * (r * phi.sin()) + n * z).normalize()
 }
 
 /// Radiance arriving against the primary ray direction `d` whose closest hit is `first`;
@@ -243,11 +222,13 @@ pub fn radiance<
             };
             (frame_l.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
         } else {
-            let wi = cosine_hemisphere(n, u);
+            // The same warp and frame as the Lambert lobe of the general kernel, so both
+            // kernels follow the same directions for the same random numbers.
+            let local = warp::square_to_cosine_hemisphere(u);
             (
-                wi,
+                frame_l.to_world(local),
                 material.bsdf.albedo(),
-                wi.dot(n).max(0.0) * std::f32::consts::FRAC_1_PI,
+                warp::cosine_hemisphere_pdf(local.z),
                 false,
             )
         };
@@ -299,11 +280,16 @@ mod tests {
     use crate::scene::{builtin, Material, Scene};
     use tessera_sdk::abi::HEADLIGHT;
 
+    /// A cosine-distributed world direction around unit `n`, as the kernels draw bounces.
+    fn cosine_around(n: Vec3, u: [f32; 2]) -> Vec3 {
+        ShadingFrame::new(n).to_world(warp::square_to_cosine_hemisphere(u))
+    }
+
     #[test]
     fn cosine_samples_are_unit_and_in_the_hemisphere() {
         for i in 0..1000u32 {
             let n = Vec3::new(0.3, -0.5, 0.8).normalize();
-            let w = cosine_hemisphere(n, sample_2d(1, i, 0, 0));
+            let w = cosine_around(n, sample_2d(1, i, 0, 0));
             assert!((w.length() - 1.0).abs() < 1e-5);
             assert!(w.dot(n) >= 0.0);
         }
@@ -339,7 +325,7 @@ mod tests {
             let expected: f32 = (0..=depth).map(|k| 0.5f32.powi(k as i32)).sum();
             for i in 0..200u32 {
                 let o = Vec3::new(0.1, 0.05, -0.02);
-                let d = cosine_hemisphere(Vec3::Y, sample_2d(9, i, 0, 0)) - Vec3::Y * 0.5;
+                let d = cosine_around(Vec3::Y, sample_2d(9, i, 0, 0)) - Vec3::Y * 0.5;
                 let first = engine.accel().closest(o, d, f32::INFINITY);
                 assert!(first.is_some(), "ray {i} escaped the closed sphere");
                 let (l, _) = (engine.kernel)(&engine, i, 0, HEADLIGHT, d, first);

@@ -102,12 +102,8 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
             let tri = &scene.triangles[triangles[i] as usize];
-            let (mut a, mut b) = (u[0], u[1]);
-            if a + b > 1.0 {
-                a = 1.0 - a;
-                b = 1.0 - b;
-            }
-            let q = tri[0] + (tri[1] - tri[0]) * a + (tri[2] - tri[0]) * b;
+            let bary = tessera_sdk::warp::square_to_uniform_triangle(u);
+            let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
             let n = crate::scene::face_normal(tri);
             let d = q - p;
             let dist2 = d.length_squared();
@@ -171,7 +167,7 @@ pub(super) struct ShadingFrame {
 impl ShadingFrame {
     #[inline]
     pub fn new(n: Vec3) -> Self {
-        let (t, b) = super::kernel::basis(n);
+        let (t, b) = tessera_sdk::warp::orthonormal_basis(n);
         ShadingFrame { t, b, n }
     }
 

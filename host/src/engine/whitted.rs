@@ -320,7 +320,7 @@ mod tests {
         for preset in ["gold", "phong"] {
             let material = Material {
                 name: preset.into(),
-                bsdf: crate::scene::bsdf::preset(preset).unwrap(),
+                bsdf: crate::scene::presets::preset(preset).unwrap(),
                 emission: Vec3::ZERO,
                 ambient: Vec3::ZERO,
             };

@@ -8,6 +8,7 @@
 //! untouched, bit for bit, and a non-finite sample is counted, never merged.
 
 pub mod aov;
+pub mod exr;
 pub mod metrics;
 pub mod output;
 

@@ -76,56 +76,7 @@ pub fn write_exr(path: &Path, fb: &Framebuffer) -> Result<(), OutputError> {
     })
 }
 
-/// An image read back from an EXR written by [`write_exr`].
-#[derive(Debug, Clone)]
-pub struct ExrImage {
-    /// Width.
-    pub width: usize,
-    /// Height.
-    pub height: usize,
-    /// RGB per pixel.
-    pub rgb: Vec<[f32; 3]>,
-    /// The `samples` channel, when present.
-    pub samples: Option<Vec<u32>>,
-}
-
-/// Reads the R, G, B (and, if present, `samples`) channels of the first layer of an EXR.
-pub fn read_exr(path: &Path) -> Result<ExrImage, OutputError> {
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| err(path, e))?;
-    let layer = &image.layer_data;
-    let (width, height) = (layer.size.width(), layer.size.height());
-    let find = |name: &str| {
-        layer
-            .channel_data
-            .list
-            .iter()
-            .find(|c| c.name.eq_case_insensitive(name))
-    };
-    let mut rgb = vec![[0.0f32; 3]; width * height];
-    for (k, name) in ["R", "G", "B"].iter().enumerate() {
-        let ch = find(name).ok_or_else(|| err(path, format!("no `{name}` channel")))?;
-        for (px, v) in rgb.iter_mut().zip(ch.sample_data.values_as_f32()) {
-            px[k] = v;
-        }
-    }
-    let samples = find("samples").map(|c| match &c.sample_data {
-        FlatSamples::U32(v) => v.clone(),
-        other => other.values_as_f32().map(|v| v as u32).collect(),
-    });
-    Ok(ExrImage {
-        width,
-        height,
-        rgb,
-        samples,
-    })
-}
+pub use super::exr::{read_exr, ExrImage};
 
 /// The sRGB transfer function of a linear value clamped to [0, 1], as an 8-bit code.
 pub fn srgb8(linear: f32) -> u8 {

@@ -7,9 +7,11 @@ pub mod camera;
 pub mod envmap;
 pub mod file;
 pub mod mesh;
+mod mesh_io;
 pub mod obj;
 pub mod off;
 pub mod ply;
+pub mod presets;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -439,6 +441,12 @@ pub fn mesh_scene(path: &Path, mut mesh: MeshData) -> Result<Scene, SceneError> 
     scene
         .add_mesh(&mesh, grey)
         .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
+    finish_file_scene(scene, path)
+}
+
+/// Finishes a scene made of one mesh file: refuses it without usable triangles, gives it the
+/// grey background, frames it automatically and prepares its lights.
+pub(crate) fn finish_file_scene(mut scene: Scene, path: &Path) -> Result<Scene, SceneError> {
     if scene.triangles.is_empty() {
         return Err(SceneError::Invalid(format!(
             "{}: contains no usable triangles",

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use glam::Vec3;
 
-use super::{frame_automatically, Bsdf, Material, MeshData, Scene, SceneError};
+use super::{finish_file_scene, Bsdf, Material, MeshData, Scene, SceneError};
 
 /// Meshes (each with its material index, if any) and the materials of an OBJ file.
 pub type ObjContents = (Vec<(MeshData, Option<usize>)>, Vec<Material>);
@@ -114,16 +114,7 @@ pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
             .add_mesh_grouped(mesh, m)
             .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
     }
-    if scene.triangles.is_empty() {
-        return Err(SceneError::Invalid(format!(
-            "{}: contains no usable triangles",
-            path.display()
-        )));
-    }
-    scene.background = Vec3::splat(0.6);
-    frame_automatically(&mut scene);
-    scene.finish_lights();
-    Ok(scene)
+    finish_file_scene(scene, path)
 }
 
 #[cfg(test)]

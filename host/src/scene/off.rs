@@ -13,22 +13,19 @@
 
 use std::path::Path;
 
-use super::mesh::{
-    fan_triangulate, maybe_gunzip, parse_int_token, read_file, show, MeshData, MeshError,
-};
+use super::mesh::{MeshData, MeshError};
+use super::mesh_io::{fan_triangulate, load_with, parse_int_token, parse_with, show, vertex_index};
 
 /// Reads an OFF mesh from `path`; gzip-compressed files are detected by
 /// their magic bytes and decompressed transparently.
 pub fn load_off(path: &Path) -> Result<MeshData, MeshError> {
-    let bytes = read_file(path)?;
-    parse_off(&bytes, &path.display().to_string())
+    load_with(path, parse_plain)
 }
 
 /// Parses an OFF mesh from `bytes` (plain or gzip-compressed);
 /// `path_for_errors` names the source in error messages.
 pub fn parse_off(bytes: &[u8], path_for_errors: &str) -> Result<MeshData, MeshError> {
-    let data = maybe_gunzip(bytes, path_for_errors)?;
-    parse_plain(&data).map_err(|message| MeshError::parse(path_for_errors, message))
+    parse_with(bytes, path_for_errors, parse_plain)
 }
 
 /// Lines of the input with comments stripped and blank lines skipped.
@@ -233,14 +230,7 @@ fn parse_plain(data: &[u8]) -> Result<MeshData, String> {
                     show(tok)
                 )
             })?;
-            match u32::try_from(idx) {
-                Ok(v) if u64::from(v) < nv => poly.push(v),
-                _ => {
-                    return Err(format!(
-                        "line {ln}: face {i}: vertex index {idx} out of range ({nv} vertices)"
-                    ))
-                }
-            }
+            poly.push(vertex_index(idx, i, nv).map_err(|e| format!("line {ln}: {e}"))?);
         }
         // Anything after the indices (a colour) is ignored.
         fan_triangulate(&poly, &mut mesh.triangles);

@@ -1,0 +1,167 @@
+//! Provides the energy-conserving modified Phong lobe (Lafortune & Willems
+//! 1994) with optional delta transparency: its constructor, lobe-selection
+//! probabilities, evaluation and the power-cosine warp around the mirror
+//! direction.
+
+use glam::Vec3;
+use std::f32::consts::FRAC_1_PI;
+use tessera_sdk::warp;
+
+use super::sanitize::{colour, exponent_param, unit_interval};
+use super::{pow_cos, reflect_z, Bsdf, INV_TWO_PI};
+
+impl Bsdf {
+    /// Energy-conserving Phong constructor used by the presets.
+    ///
+    /// Negative or non-finite colour channels become 0. If the largest
+    /// channel of `kd + ks` exceeds 1, both `kd` and `ks` are divided by it,
+    /// so `kd + ks <= 1` per channel and the lobe never reflects more than it
+    /// receives (the hue is kept). `shininess` is sanitised to `[0, 1e6]` and
+    /// `transparency` clamped to `[0, 1]` (NaN becomes 0).
+    pub fn phong(kd: Vec3, ks: Vec3, shininess: f32, transparency: f32) -> Self {
+        let kd = colour(kd);
+        let ks = colour(ks);
+        let max_sum = (kd + ks).max_element();
+        let (kd, ks) = if max_sum > 1.0 {
+            (kd / max_sum, ks / max_sum)
+        } else {
+            (kd, ks)
+        };
+        Bsdf::Phong {
+            kd,
+            ks,
+            shininess: exponent_param(shininess),
+            transparency: unit_interval(transparency),
+        }
+    }
+}
+
+/// Sanitised Phong parameters and lobe-selection probabilities.
+pub(super) struct PhongLobes {
+    pub(super) kd: Vec3,
+    pub(super) ks: Vec3,
+    pub(super) n: f32,
+    pub(super) t: f32,
+    /// Probability of the diffuse lobe among the two reflective lobes.
+    pub(super) p_diffuse: f32,
+    /// Whether the reflective part can scatter at all.
+    pub(super) reflective: bool,
+}
+
+impl PhongLobes {
+    pub(super) fn new(kd: Vec3, ks: Vec3, shininess: f32, transparency: f32) -> Self {
+        let kd = colour(kd);
+        let ks = colour(ks);
+        let t = unit_interval(transparency);
+        let wd = kd.max_element();
+        let ws = ks.max_element();
+        let sum = wd + ws;
+        PhongLobes {
+            kd,
+            ks,
+            n: exponent_param(shininess),
+            t,
+            p_diffuse: if sum > 0.0 { wd / sum } else { 0.0 },
+            reflective: t < 1.0 && sum > 0.0,
+        }
+    }
+
+    /// Probability of choosing the delta transmission when `wo.z > 0`.
+    pub(super) fn p_transmit(&self) -> f32 {
+        if self.reflective {
+            self.t
+        } else if self.t > 0.0 {
+            1.0
+        } else {
+            0.0
+        }
+    }
+
+    /// `(f, pdf)` for `wo.z > 0`, `wi.z > 0`.
+    pub(super) fn eval_pdf(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+        if !self.reflective {
+            return (Vec3::ZERO, 0.0);
+        }
+        // Symmetric in wo and wi (bit-exactly), hence reciprocal.
+        let lobe = pow_cos(wi.dot(reflect_z(wo)), self.n);
+        let keep = 1.0 - self.t;
+        let f = keep * (self.kd * FRAC_1_PI + self.ks * ((self.n + 2.0) * INV_TWO_PI * lobe));
+        let pdf = keep
+            * (self.p_diffuse * wi.z * FRAC_1_PI
+                + (1.0 - self.p_diffuse) * (self.n + 1.0) * INV_TWO_PI * lobe);
+        (f, pdf)
+    }
+}
+
+/// Direction around unit `axis` (with `axis.z > 0`) with pdf
+/// `(n+1)/(2pi) cos^n(angle to axis)`.
+pub(super) fn sample_power_cosine(axis: Vec3, n: f32, u: [f32; 2]) -> Vec3 {
+    let local = warp::square_to_power_cosine_hemisphere(u, n);
+    let (t, b) = warp::orthonormal_basis(axis);
+    t * local.x + b * local.y + axis * local.z
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::bsdf::tests::{dir, rel_close, vec_rel_close};
+    use crate::scene::presets::preset;
+
+    #[test]
+    fn phong_constructor_normalises_energy() {
+        let Some(Bsdf::Phong {
+            kd,
+            ks,
+            shininess,
+            transparency,
+        }) = preset("phong")
+        else {
+            panic!("phong preset");
+        };
+        assert!(((kd + ks).max_element() - 1.0).abs() < 1e-6);
+        assert!(vec_rel_close(kd, Vec3::new(0.5, 0.2, 0.7) / 1.7, 1e-6));
+        assert!(vec_rel_close(ks, Vec3::ONE / 1.7, 1e-6));
+        assert_eq!((shininess, transparency), (64.0, 0.0));
+        // Already conserving: unchanged.
+        let b = Bsdf::phong(Vec3::splat(0.2), Vec3::splat(0.3), 5.0, 0.1);
+        assert_eq!(
+            b,
+            Bsdf::Phong {
+                kd: Vec3::splat(0.2),
+                ks: Vec3::splat(0.3),
+                shininess: 5.0,
+                transparency: 0.1
+            }
+        );
+    }
+
+    /// Phong transparency: chosen with probability t, weight t/t = 1;
+    /// from behind only the transmission exists (weight t, pdf 1).
+    #[test]
+    fn phong_transparency_weighting() {
+        let b = Bsdf::phong(Vec3::splat(0.4), Vec3::splat(0.4), 20.0, 0.3);
+        let wo = dir(40.0, 0.0);
+        let s = b.sample(wo, [0.5, 0.5], 0.29).expect("transmission");
+        assert!(s.delta && s.wi == -wo && s.weight == Vec3::ONE);
+        assert!(rel_close(s.pdf, 0.3, 1e-6));
+        let s = b.sample(wo, [0.5, 0.5], 0.31).expect("reflection");
+        assert!(!s.delta && s.wi.z > 0.0);
+        let s = b.sample(-wo, [0.5, 0.5], 0.9).expect("from behind");
+        assert!(s.delta && s.wi == wo && vec_rel_close(s.weight, Vec3::splat(0.3), 1e-6));
+        assert_eq!(s.pdf, 1.0);
+        // Black lobe: always transmit, weight t.
+        let b = Bsdf::phong(Vec3::ZERO, Vec3::ZERO, 20.0, 0.3);
+        let s = b.sample(wo, [0.5, 0.5], 0.9).expect("transmission");
+        assert!(s.delta && vec_rel_close(s.weight, Vec3::splat(0.3), 1e-6));
+        assert!(b.is_pure_delta());
+        // eval carries the (1-t) scale.
+        let opaque = Bsdf::phong(Vec3::splat(0.4), Vec3::splat(0.4), 20.0, 0.0);
+        let t = Bsdf::phong(Vec3::splat(0.4), Vec3::splat(0.4), 20.0, 0.3);
+        let wi = dir(35.0, 180.0);
+        assert!(vec_rel_close(
+            t.eval(wo, wi),
+            opaque.eval(wo, wi) * 0.7,
+            1e-6
+        ));
+    }
+}

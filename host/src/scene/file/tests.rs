@@ -1,0 +1,320 @@
+//! Provides the tests of the TOML scene format: unknown keys and bad values are errors naming
+//! the key and the file, every shipped scene loads, and mutated files never panic.
+
+use super::*;
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn error_of(text: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", text);
+    match load(&p) {
+        Ok(_) => panic!("accepted: {text}"),
+        Err(e) => {
+            let e = e.to_string();
+            assert!(e.contains("s.toml"), "error does not name the file: {e}");
+            assert_eq!(e.lines().count(), 1, "{e}");
+            e
+        }
+    }
+}
+
+const CUBE: &str = "[[mesh]]\nshape = \"cube\"\n";
+
+#[test]
+fn unknown_keys_are_errors_naming_key_and_file() {
+    let e = error_of(&format!("colour = 1\n{CUBE}"));
+    assert!(e.contains("`colour`"), "{e}");
+    let e = error_of("[[mesh]]\nshape = \"cube\"\ncolour = 1\n");
+    assert!(
+        e.contains("`mesh[0].colour`") && e.contains("accepted here"),
+        "{e}"
+    );
+    let e = error_of(&format!(
+        "{CUBE}[camera]\nposition = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov_y = 3\n"
+    ));
+    assert!(e.contains("`camera.fov_y`"), "{e}");
+    let e = error_of(&format!("{CUBE}[effects]\nshadow = false\n"));
+    assert!(e.contains("`effects.shadow`"), "{e}");
+}
+
+#[test]
+fn bad_values_are_errors_naming_the_key() {
+    for (text, key) in [
+        (
+            format!("{CUBE}[[material]]\nname = \"m\"\ntype = \"velvet\"\n"),
+            "material[0].type",
+        ),
+        (
+            format!("{CUBE}[[light]]\ntype = \"spot\"\n"),
+            "light[0].type",
+        ),
+        (
+            format!("{CUBE}[[light]]\ntype = \"point\"\n"),
+            "light[0].position",
+        ),
+        (
+            format!("{CUBE}[render]\nresolution = [0, 10]\n"),
+            "render.resolution",
+        ),
+        (
+            format!("{CUBE}[render]\nresolution = [1000000, 1000000]\n"),
+            "render.resolution",
+        ),
+        (
+            "[[mesh]]\nshape = \"cube\"\nmaterial = \"nope\"\n".into(),
+            "mesh[0].material",
+        ),
+        (
+            "[[mesh]]\nshape = \"menger\"\nlevel = 9\n".into(),
+            "mesh[0].level",
+        ),
+        (
+            "[[mesh]]\nshape = \"cube\"\nscale = -1\n".into(),
+            "mesh[0].scale",
+        ),
+        (
+            format!("{CUBE}[[material]]\nname = \"g\"\ntype = \"fresnel\"\nior = -2\n"),
+            "material[0]",
+        ),
+        (
+            format!("{CUBE}[[material]]\nname = \"p\"\ntype = \"phong\"\ntransparency = 2\n"),
+            "material[0]",
+        ),
+        (
+            format!("{CUBE}[environment]\nfile = \"missing.exr\"\n"),
+            "missing.exr",
+        ),
+        ("[[mesh]]\nfile = \"missing.ply\"\n".into(), "missing.ply"),
+    ] {
+        let e = error_of(&text);
+        assert!(e.contains(key), "`{key}` not in: {e}");
+    }
+    let e = error_of("[[mesh]\nshape = 1");
+    assert!(e.contains("line 1"), "{e}");
+}
+
+#[test]
+fn materials_transforms_and_lights_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "s.toml",
+        r#"
+headlight = false
+[render]
+resolution = [64, 32]
+frames = 7
+max_depth = 2
+set = { "raygen.jitter" = false }
+[camera]
+position = [0, 0, 5]
+direction = [0, 0, -1]
+fov = 30
+[[material]]
+name = "p"
+type = "phong"
+diffuse = [0.5, 0.2, 0.7]
+[[material]]
+name = "lamp"
+type = "emissive"
+emission = [2, 2, 2]
+[[mesh]]
+shape = "cube"
+material = "p"
+translate = [1, 2, 3]
+scale = 2
+[[mesh]]
+shape = "quad"
+material = "lamp"
+translate = [0, 3, 0]
+[[mesh]]
+shape = "sphere"
+material = "gold"
+[[light]]
+type = "directional"
+direction = [0, -1, 0]
+irradiance = 3
+[effects]
+refraction = false
+"#,
+    );
+    let s = load(&p).unwrap();
+    assert_eq!(s.resolution, (64, 32));
+    assert_eq!(s.frames, 7);
+    assert_eq!(s.max_depth, 2);
+    assert!(!s.headlight);
+    assert_eq!(
+        s.render_set,
+        vec![("raygen.jitter".to_string(), "false".to_string())]
+    );
+    assert_eq!(s.effect_overrides.refraction, Some(false));
+    assert_eq!(s.camera.fov_deg, 30.0);
+    // The cube was scaled by 2 and moved to (1, 2, 3).
+    let (lo, hi) = {
+        let cube: Vec<_> = s.triangles.iter().take(12).flatten().copied().collect();
+        (
+            cube.iter().fold(Vec3::splat(f32::MAX), |a, b| a.min(*b)),
+            cube.iter().fold(Vec3::splat(f32::MIN), |a, b| a.max(*b)),
+        )
+    };
+    assert!((lo - Vec3::new(0.0, 1.0, 2.0)).length() < 1e-5, "{lo}");
+    assert!((hi - Vec3::new(2.0, 3.0, 4.0)).length() < 1e-5, "{hi}");
+    // One directional light and one area light (the emissive quad).
+    assert!(matches!(s.lights[0], Light::Directional { .. }));
+    assert!(matches!(&s.lights[1], Light::Area { triangles, .. } if triangles.len() == 2));
+    assert_eq!(s.lights.len(), 2);
+    assert!(s
+        .materials
+        .iter()
+        .any(|m| m.name == "gold" && m.bsdf.is_glossy()));
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// Random byte mutations and truncations of real scene files: an error or a valid
+    /// scene, never a panic.
+    #[test]
+    fn mutated_scene_files_never_panic(
+        which in 0usize..3,
+        edits in proptest::collection::vec((0usize..4096, proptest::prelude::any::<u8>()), 0..8),
+        cut in 0usize..4096,
+    ) {
+        let names = ["bunny-shadow.toml", "cornell.toml", "menger.toml"];
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes").join(names[which]);
+        let mut bytes = std::fs::read(&path).unwrap();
+        for (at, b) in edits {
+            if !bytes.is_empty() {
+                let i = at % bytes.len();
+                bytes[i] = b;
+            }
+        }
+        bytes.truncate(cut.max(1));
+        let text = String::from_utf8_lossy(&bytes);
+        let _ = parse(&text, &path);
+    }
+}
+
+#[test]
+fn every_shipped_scene_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            let s = load(&p).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!s.triangles.is_empty());
+            assert!(
+                s.camera.info(s.resolution.0, s.resolution.1).is_ok(),
+                "{}",
+                p.display()
+            );
+            n += 1;
+        }
+    }
+    assert_eq!(n, 10, "the thesis test set has ten scenes");
+}
+
+/// The thesis's scenes are ray traced as RenderGin was; the others are path traced. Each
+/// scan is smooth-shaded (it has a normal per triangle corner).
+#[test]
+fn thesis_scenes_are_ray_traced_and_smooth() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    for (name, integrator) in [
+        ("dragon-white", super::super::Integrator::Whitted),
+        ("dragon-env", super::super::Integrator::Whitted),
+        ("dragon-phong-env", super::super::Integrator::Whitted),
+        ("armadillo-gold-env", super::super::Integrator::Whitted),
+        ("armadillo-phong-white", super::super::Integrator::Whitted),
+        ("bunny-diffuse-env", super::super::Integrator::Whitted),
+        ("bunny-shadow", super::super::Integrator::Whitted),
+        ("cornell", super::super::Integrator::Path),
+        ("materials", super::super::Integrator::Path),
+        ("menger", super::super::Integrator::Path),
+    ] {
+        let p = dir.join(format!("{name}.toml"));
+        let text = std::fs::read_to_string(&p).unwrap();
+        let s = parse(&text, &p).unwrap();
+        assert_eq!(s.integrator, integrator, "{name}");
+        if integrator == super::super::Integrator::Whitted {
+            assert!(
+                text.contains("Abb."),
+                "{name} names the thesis figure it stands for"
+            );
+            assert_eq!(
+                s.normals.len(),
+                s.triangles.len(),
+                "{name} is smooth-shaded"
+            );
+        }
+    }
+}
+
+#[test]
+fn integrator_smooth_and_crease_keys_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write(
+        dir.path(),
+        "ico.off",
+        "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n",
+    );
+    let scene = |extra: &str, mesh_extra: &str| {
+        format!(
+            "[render]\n{extra}\n[[mesh]]\nfile = \"{}\"\n{mesh_extra}\n",
+            mesh.display()
+        )
+    };
+    let load_text = |t: String| parse(&t, &dir.path().join("s.toml"));
+    let s = load_text(scene("integrator = \"whitted\"", "")).unwrap();
+    assert_eq!(s.integrator, super::super::Integrator::Whitted);
+    // A tetrahedron's edges (109.5 degrees between face normals) stay sharp at the default
+    // 60 degrees and are smoothed at 180.
+    assert_eq!(s.normals.len(), 4);
+    let flat = |s: &Scene| {
+        s.normals.iter().zip(&s.triangles).all(|(n, t)| {
+            n.iter()
+                .all(|v| (*v - super::super::face_normal(t)).length() < 1e-5)
+        })
+    };
+    assert!(flat(&s), "sharp at the default crease angle");
+    let s = load_text(scene("", "crease_angle = 180")).unwrap();
+    assert!(!flat(&s), "smoothed at 180 degrees");
+    assert_eq!(s.integrator, super::super::Integrator::Path, "the default");
+    let s = load_text(scene("", "smooth = false\ncrease_angle = 180")).unwrap();
+    assert!(s.normals.is_empty(), "smooth = false renders facets");
+    let e = error_of(&format!("[render]\nintegrator = \"photons\"\n{CUBE}"));
+    assert!(
+        e.contains("`render.integrator`") && e.contains("whitted, path"),
+        "{e}"
+    );
+    let e = error_of(&format!("{CUBE}crease_angle = 200\n"));
+    assert!(e.contains("crease_angle"), "{e}");
+}
+
+#[test]
+fn cornell_box_obj_keeps_its_objects_and_maps_its_materials() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes/cornell.toml");
+    let s = load(&p).unwrap();
+    let area: Vec<_> = s
+        .lights
+        .iter()
+        .filter_map(|l| match l {
+            Light::Area { emission, cdf, .. } => Some((*emission, *cdf.last().unwrap())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(area.len(), 1, "one area light");
+    assert_eq!(area[0].0, Vec3::new(18.4, 14.0, 6.8));
+    // The light quad is 130 x 105.
+    assert!((area[0].1 - 130.0 * 105.0).abs() < 1.0, "{}", area[0].1);
+    let red = s
+        .materials
+        .iter()
+        .find(|m| m.name == "cornell-red")
+        .unwrap();
+    assert_eq!(red.albedo(), Vec3::new(0.63, 0.065, 0.05));
+}
