@@ -400,4 +400,68 @@ mod tests {
             }
         }
     }
+
+    /// The kernel specialised for a Lambert scene and the all-effects kernel draw their
+    /// bounces with the same cosine warp in the same shading frame, so for the same random
+    /// numbers they follow the same paths: every sample agrees (not only the image mean) and
+    /// both trace the same number of rays.
+    #[test]
+    fn specialised_and_general_kernels_agree_sample_by_sample() {
+        let mut scene = Scene::empty("box");
+        let white = scene.add_material(Material::lambert("white", Vec3::splat(0.7)));
+        let red = scene.add_material(Material::lambert("red", Vec3::new(0.7, 0.1, 0.1)));
+        let mut lamp = Material::lambert("lamp", Vec3::ZERO);
+        lamp.emission = Vec3::splat(8.0);
+        let lamp = scene.add_material(lamp);
+        for (o, a, b, m) in [
+            ([-1.0, 0.0, -1.0], [2.0, 0.0, 0.0], [0.0, 0.0, 2.0], white),
+            ([-1.0, 0.0, -1.0], [0.0, 2.0, 0.0], [2.0, 0.0, 0.0], white),
+            ([-1.0, 0.0, -1.0], [0.0, 0.0, 2.0], [0.0, 2.0, 0.0], red),
+            ([1.0, 0.0, -1.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0], white),
+        ] {
+            scene.add_mesh_grouped(&builtin::quad(o, a, b), m).unwrap();
+        }
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-0.3, 1.9, -0.3], [0.6, 0.0, 0.0], [0.0, 0.0, 0.6]),
+                lamp,
+            )
+            .unwrap();
+        scene.background = Vec3::splat(0.2);
+        scene.camera.position = Vec3::new(0.0, 1.0, 3.5);
+        scene.camera.look_at = Vec3::new(0.0, 0.8, 0.0);
+        scene.finish_lights();
+        let settings = EngineSettings {
+            seed: 5,
+            max_depth: 4,
+            // No roulette: its decision would amplify rounding differences of the weights.
+            rr_depth: 100,
+            integrator: crate::scene::Integrator::Path,
+        };
+        let engine = Engine::new(scene, settings);
+        assert!(!engine.flags.general && engine.flags.indirect);
+        let general = select(KernelFlags {
+            general: true,
+            ..engine.flags
+        });
+        let (w, h) = (16u32, 16u32);
+        let cam = engine.scene.camera.info(w, h).unwrap();
+        let mut worst = 0.0f32;
+        for frame in 0..4 {
+            let light = engine.light_for_frame(frame);
+            for y in 0..h {
+                for x in 0..w {
+                    let (o, d) = cam.primary_ray(x as f32 + 0.5, y as f32 + 0.5);
+                    let hit = engine.accel().closest(o, d, f32::INFINITY);
+                    let pixel = y * w + x;
+                    let (a, rays_a) = (engine.kernel)(&engine, pixel, frame, light, d, hit);
+                    let (b, rays_b) = general(&engine, pixel, frame, light, d, hit);
+                    assert_eq!(rays_a, rays_b, "pixel {pixel} frame {frame}: {a} vs {b}");
+                    let diff = (a - b).abs().max_element() / a.max_element().max(1.0);
+                    worst = worst.max(diff);
+                }
+            }
+        }
+        assert!(worst <= 1e-5, "worst relative difference {worst:e}");
+    }
 }
