@@ -211,6 +211,9 @@ mod tests {
         points.into_iter()
     }
 
+    /// A direction density under test.
+    type DirectionPdf = Box<dyn Fn(Vec3) -> f32>;
+
     /// The integral over the sphere of a direction density, by midpoint quadrature in
     /// `(cos theta, phi)` (which is area preserving: each cell has solid angle `4 pi / n²`).
     fn sphere_integral(pdf: impl Fn(Vec3) -> f32, n: usize) -> f64 {
@@ -297,7 +300,7 @@ mod tests {
     #[test]
     fn direction_pdfs_integrate_to_one() {
         let n = 512;
-        let cases: [(&str, Box<dyn Fn(Vec3) -> f32>); 6] = [
+        let cases: [(&str, DirectionPdf); 6] = [
             ("cosine", Box::new(|w: Vec3| cosine_hemisphere_pdf(w.z))),
             (
                 "power 1",
