@@ -15,159 +15,11 @@ use super::{
     builtin, frame_automatically, CameraDesc, EffectOverrides, Light, Material, MeshData, Scene,
     SceneError,
 };
+use table::Table;
 
-/// A TOML table whose keys are tracked, so unknown ones can be reported.
-struct Table<'a> {
-    file: &'a str,
-    path: String,
-    table: &'a toml::Table,
-    used: Vec<&'static str>,
-}
+mod table;
 
-impl<'a> Table<'a> {
-    fn new(file: &'a str, path: String, table: &'a toml::Table) -> Self {
-        Table {
-            file,
-            path,
-            table,
-            used: Vec::new(),
-        }
-    }
-
-    fn key(&self, k: &str) -> String {
-        if self.path.is_empty() {
-            k.to_string()
-        } else {
-            format!("{}.{k}", self.path)
-        }
-    }
-
-    fn err(&self, k: &str, msg: impl std::fmt::Display) -> SceneError {
-        SceneError::Invalid(format!("{}: `{}`: {msg}", self.file, self.key(k)))
-    }
-
-    fn get(&mut self, k: &'static str) -> Option<&'a Value> {
-        self.used.push(k);
-        self.table.get(k)
-    }
-
-    fn f32(&mut self, k: &'static str) -> Result<Option<f32>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(v) => {
-                let f = match v {
-                    Value::Float(f) => *f,
-                    Value::Integer(i) => *i as f64,
-                    _ => return Err(self.err(k, "expected a number")),
-                };
-                if !f.is_finite() || f.abs() > 1e30 {
-                    return Err(self.err(k, "expected a finite number"));
-                }
-                Ok(Some(f as f32))
-            }
-        }
-    }
-
-    fn f32_or(&mut self, k: &'static str, d: f32) -> Result<f32, SceneError> {
-        Ok(self.f32(k)?.unwrap_or(d))
-    }
-
-    fn u32(&mut self, k: &'static str) -> Result<Option<u32>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(Value::Integer(i)) if *i >= 0 && *i <= i64::from(u32::MAX) => Ok(Some(*i as u32)),
-            Some(_) => Err(self.err(k, "expected a non-negative integer")),
-        }
-    }
-
-    fn bool(&mut self, k: &'static str) -> Result<Option<bool>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(Value::Boolean(b)) => Ok(Some(*b)),
-            Some(_) => Err(self.err(k, "expected true or false")),
-        }
-    }
-
-    fn str(&mut self, k: &'static str) -> Result<Option<&'a str>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(Value::String(s)) => Ok(Some(s.as_str())),
-            Some(_) => Err(self.err(k, "expected a string")),
-        }
-    }
-
-    /// A 3-vector; a single number is splatted (`color = 0.8`).
-    fn vec3(&mut self, k: &'static str) -> Result<Option<Vec3>, SceneError> {
-        let Some(v) = self.get(k) else {
-            return Ok(None);
-        };
-        let num = |v: &Value| match v {
-            Value::Float(f) if f.is_finite() && f.abs() <= 1e30 => Some(*f as f32),
-            Value::Integer(i) => Some(*i as f32),
-            _ => None,
-        };
-        match v {
-            Value::Array(a) if a.len() == 3 => {
-                let c: Option<Vec<f32>> = a.iter().map(num).collect();
-                c.map(|c| Some(Vec3::new(c[0], c[1], c[2])))
-                    .ok_or_else(|| self.err(k, "expected three finite numbers"))
-            }
-            other => num(other)
-                .map(|f| Some(Vec3::splat(f)))
-                .ok_or_else(|| self.err(k, "expected [x, y, z] or a number")),
-        }
-    }
-
-    fn vec3_or(&mut self, k: &'static str, d: Vec3) -> Result<Vec3, SceneError> {
-        Ok(self.vec3(k)?.unwrap_or(d))
-    }
-
-    fn sub(&mut self, k: &'static str) -> Result<Option<Table<'a>>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(Value::Table(t)) => Ok(Some(Table::new(self.file, self.key(k), t))),
-            Some(_) => Err(self.err(k, "expected a table")),
-        }
-    }
-
-    fn array_of_tables(&mut self, k: &'static str) -> Result<Vec<Table<'a>>, SceneError> {
-        match self.get(k) {
-            None => Ok(Vec::new()),
-            Some(Value::Array(a)) => a
-                .iter()
-                .enumerate()
-                .map(|(i, v)| match v {
-                    Value::Table(t) => {
-                        Ok(Table::new(self.file, format!("{}[{i}]", self.key(k)), t))
-                    }
-                    _ => Err(self.err(k, "expected an array of tables ([[...]])")),
-                })
-                .collect(),
-            Some(_) => Err(self.err(k, "expected an array of tables ([[...]])")),
-        }
-    }
-
-    /// Errors on the first key nobody read.
-    fn finish(self) -> Result<(), SceneError> {
-        let mut keys: Vec<&String> = self.table.keys().collect();
-        keys.sort();
-        for k in keys {
-            if !self.used.contains(&k.as_str()) {
-                let mut accepted = self.used.clone();
-                accepted.sort();
-                accepted.dedup();
-                return Err(SceneError::Invalid(format!(
-                    "{}: unknown key `{}` (accepted here: {})",
-                    self.file,
-                    self.key(k),
-                    accepted.join(", ")
-                )));
-            }
-        }
-        Ok(())
-    }
-}
-
+/// One `[[material]]` table named `name`: a `preset`, or a `type` with its parameters.
 fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError> {
     let kind = t.str("type")?;
     let preset = t.str("preset")?;
@@ -271,6 +123,7 @@ fn rotation(deg: Vec3) -> Mat3 {
     Mat3::from_rotation_z(r.z) * Mat3::from_rotation_y(r.y) * Mat3::from_rotation_x(r.x)
 }
 
+/// Applies the mesh table's `fit`, `scale`, `rotate` and `translate` to its meshes.
 fn transform_meshes(meshes: &mut [MeshData], t: &mut Table<'_>) -> Result<(), SceneError> {
     // `fit`: centre the bounding box at the origin and scale its largest side to `fit`.
     if let Some(fit) = t.f32("fit")? {
@@ -321,6 +174,7 @@ fn transform_meshes(meshes: &mut [MeshData], t: &mut Table<'_>) -> Result<(), Sc
     Ok(())
 }
 
+/// `file` relative to the scene file's directory `base`, unless it is absolute.
 fn resolve(base: &Path, file: &str) -> PathBuf {
     let p = Path::new(file);
     if p.is_absolute() {

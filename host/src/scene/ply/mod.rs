@@ -41,31 +41,9 @@ fn parse_plain(data: &[u8]) -> Result<MeshData, String> {
     let header = parse_header(data)?;
     let body = data.get(header.body_start..).unwrap_or_default();
     match header.format {
-        Format::Ascii => parse_body(
-            &mut Ascii {
-                data: body,
-                pos: 0,
-                line: header.body_line,
-                tok_line: header.body_line,
-            },
-            &header,
-        ),
-        Format::BinaryLe => parse_body(
-            &mut Binary::<false> {
-                data: body,
-                pos: 0,
-                base: header.body_start,
-            },
-            &header,
-        ),
-        Format::BinaryBe => parse_body(
-            &mut Binary::<true> {
-                data: body,
-                pos: 0,
-                base: header.body_start,
-            },
-            &header,
-        ),
+        Format::Ascii => parse_body(&mut Ascii::new(body, header.body_line), &header),
+        Format::BinaryLe => parse_body(&mut Binary::<false>::new(body, header.body_start), &header),
+        Format::BinaryBe => parse_body(&mut Binary::<true>::new(body, header.body_start), &header),
     }
 }
 

@@ -38,15 +38,25 @@ fn is_ws(b: u8) -> bool {
 
 /// Whitespace-separated tokens over the ascii body, with line tracking.
 pub(super) struct Ascii<'a> {
-    pub(super) data: &'a [u8],
-    pub(super) pos: usize,
+    data: &'a [u8],
+    pos: usize,
     /// Line at the scan position.
-    pub(super) line: usize,
+    line: usize,
     /// Line of the last token returned (what messages report).
-    pub(super) tok_line: usize,
+    tok_line: usize,
 }
 
 impl<'a> Ascii<'a> {
+    /// A source over the body `data`, whose first line is line `line` of the file.
+    pub(super) fn new(data: &'a [u8], line: usize) -> Self {
+        Ascii {
+            data,
+            pos: 0,
+            line,
+            tok_line: line,
+        }
+    }
+
     fn token(&mut self) -> Option<&'a [u8]> {
         let data = self.data;
         let mut p = self.pos;
@@ -121,13 +131,18 @@ impl Source for Ascii<'_> {
 
 /// Binary body; `BE` selects big-endian.
 pub(super) struct Binary<'a, const BE: bool> {
-    pub(super) data: &'a [u8],
-    pub(super) pos: usize,
+    data: &'a [u8],
+    pos: usize,
     /// Offset of the body within the file, for messages.
-    pub(super) base: usize,
+    base: usize,
 }
 
-impl<const BE: bool> Binary<'_, BE> {
+impl<'a, const BE: bool> Binary<'a, BE> {
+    /// A source over the body `data`, which starts at byte `base` of the file.
+    pub(super) fn new(data: &'a [u8], base: usize) -> Self {
+        Binary { data, pos: 0, base }
+    }
+
     fn take<const N: usize>(&mut self) -> Result<[u8; N], ReadErr> {
         let end = self.pos.checked_add(N).ok_or(ReadErr::Eof)?;
         let bytes = self.data.get(self.pos..end).ok_or(ReadErr::Eof)?;
