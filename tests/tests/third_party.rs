@@ -97,7 +97,7 @@ fn plugin_against_sdk_version(version: &str) -> PathBuf {
     let root = ext_target().join(format!("drift-{version}"));
     let sdk = root.join("sdk");
     std::fs::create_dir_all(sdk.join("src")).unwrap();
-    for f in ["lib.rs", "abi.rs", "prelude.rs", "sampler.rs"] {
+    for f in ["lib.rs", "abi.rs", "prelude.rs", "sampler.rs", "warp.rs"] {
         std::fs::copy(repo_root().join("sdk/src").join(f), sdk.join("src").join(f)).unwrap();
     }
     std::fs::write(
