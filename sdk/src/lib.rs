@@ -59,6 +59,7 @@ pub mod abi;
 pub mod abi_v0;
 pub mod prelude;
 pub mod sampler;
+pub mod warp;
 
 pub use abi_stable;
 pub use glam;
