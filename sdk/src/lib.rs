@@ -57,6 +57,7 @@
 pub mod abi;
 pub mod prelude;
 pub mod sampler;
+pub mod value;
 
 pub use abi_stable;
 pub use glam;

@@ -12,6 +12,7 @@ pub use crate::abi::{
     PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
 };
 pub use crate::sampler::{sample_1d, sample_2d};
+pub use crate::value::parse_bool;
 pub use glam::{Vec3, Vec3A};
 
 use crate::abi::{Stage, StageBox, Stage_TO};
@@ -251,29 +252,6 @@ impl PluginError {
     pub fn failed(message: impl Into<String>) -> Self {
         PluginError::Failed {
             message: RString::from(message.into()),
-        }
-    }
-}
-
-impl Value {
-    /// The type name used in docs and error messages.
-    pub fn type_name(&self) -> &'static str {
-        match self {
-            Value::Float(_) => "float",
-            Value::Int(_) => "int",
-            Value::Bool(_) => "bool",
-            Value::Text(_) => "string",
-        }
-    }
-}
-
-impl std::fmt::Display for Value {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Value::Float(v) => write!(f, "{v}"),
-            Value::Int(v) => write!(f, "{v}"),
-            Value::Bool(v) => write!(f, "{v}"),
-            Value::Text(v) => write!(f, "{v}"),
         }
     }
 }

@@ -209,6 +209,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         resume::apply_settings(&mut args, &c.settings)?;
     }
     let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
+    chain::check_repeats(&args.set).map_err(CliError::input)?;
 
     // Every output is checked before the scene is built: a typo must not cost a render.
     let plan = output_plan(&args);
@@ -254,14 +255,9 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
     let mut settings = EngineSettings::for_scene(&scene, args.seed);
     // The scene's [render.set] defaults first, then the command line's.
-    let sets: Vec<(String, String)> = scene
-        .render_set
-        .iter()
-        .chain(args.set.iter())
-        .cloned()
-        .collect();
     let mut overrides = scene.effect_overrides;
-    let plugin_sets = apply_host_keys(&sets, &mut settings, &mut overrides)?;
+    let scene_sets = apply_host_keys(&scene.render_set, &mut settings, &mut overrides)?;
+    let plugin_sets = apply_host_keys(&args.set, &mut settings, &mut overrides)?;
     scene.effect_overrides = overrides;
     let threads = args.threads.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -271,7 +267,8 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let registry = Registry::new(&args.dirs.plugin_dir);
     let spec = chain_spec(&args)?;
     let mut chain =
-        chain::build_chain(&registry, &spec, &plugin_sets, HOST_KEYS).map_err(CliError::input)?;
+        chain::build_chain_layered(&registry, &spec, &[&scene_sets, &plugin_sets], HOST_KEYS)
+            .map_err(CliError::input)?;
     let emits_null = chain
         .raygen
         .plugin

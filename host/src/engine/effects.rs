@@ -119,11 +119,8 @@ pub fn parse_override(key: &str, value: &str, o: &mut EffectOverrides) -> Result
     let Some(name) = key.strip_prefix("effects.") else {
         return Ok(false);
     };
-    let v = match value {
-        "true" | "1" | "on" | "yes" => true,
-        "false" | "0" | "off" | "no" => false,
-        _ => return Err(format!("--set {key}={value}: expected true or false")),
-    };
+    let v = tessera_sdk::value::parse_bool(value)
+        .ok_or_else(|| format!("--set {key}={value}: expected true or false"))?;
     let slot = match name {
         "shadows" => &mut o.shadows,
         "glossy" => &mut o.glossy,

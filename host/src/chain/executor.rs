@@ -1,0 +1,428 @@
+//! Provides the executor: runs frames of a chain over the tile thread pool until a limit is
+//! reached, and reports what the render did.
+//!
+//! One frame: `begin_frame` of each stage on one thread; then, in parallel over tiles,
+//! RayGeneration -> Trace -> Shade -> merge into the framebuffer; a barrier; `end_frame`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use tessera_sdk::abi::{CameraInfo, FrameContext, FrameInfo, PluginError};
+
+use super::services::{HostServices, SharedBuffers};
+use super::tiles::{TileGrid, TileRun};
+use super::watchdog::{StageTimeout, Watch, Watchdog};
+use super::{Chain, ChainError};
+use crate::engine::Engine;
+use crate::film::Framebuffer;
+use crate::scene::CameraDesc;
+
+/// How long a render runs.
+#[derive(Debug, Clone, Copy)]
+pub struct RenderLimits {
+    /// Stop after this many frames.
+    pub frames: u32,
+    /// Stop once a frame has no active pixel.
+    pub until_converged: bool,
+    /// Stop once this much wall time has passed (checked between frames).
+    pub time_limit: Option<f64>,
+    /// After this many frames, move the camera (orbit 10 degrees about the look-at point) and
+    /// restart the render: framebuffer, shared buffers and frame count reset (a new epoch).
+    pub camera_change_at: Option<u32>,
+    /// Stop once this many primary rays were traced (checked between frames).
+    pub ray_limit: Option<u64>,
+    /// Stop when this flag is set (Ctrl-C), after the current frame.
+    pub stop: Option<&'static AtomicBool>,
+}
+
+impl RenderLimits {
+    /// Exactly `frames` frames.
+    pub fn frames(frames: u32) -> Self {
+        RenderLimits {
+            frames,
+            until_converged: false,
+            time_limit: None,
+            camera_change_at: None,
+            ray_limit: None,
+            stop: None,
+        }
+    }
+}
+
+/// What a render did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RenderOutcome {
+    /// Frames completed.
+    pub frames: u32,
+    /// Wall time of the frames, seconds.
+    pub seconds: f64,
+    /// Primary rays traced (live lanes made by the RayGeneration).
+    pub rays_primary: u64,
+    /// Primary plus secondary rays.
+    pub rays_total: u64,
+    /// Whether a frame had no active pixel.
+    pub converged: bool,
+    /// Active pixels (live primary rays) per frame.
+    pub active_pixels: Vec<u64>,
+    /// Non-finite samples refused by the merge.
+    pub nan_samples: u64,
+    /// Bytes of shared buffers the stages allocated.
+    pub shared_buffer_bytes: u64,
+    /// The error that stopped the render, if any (the image so far is still valid).
+    pub error: Option<String>,
+    /// Render restarts (camera changes).
+    pub resets: u32,
+    /// Whether the stop flag ended the render.
+    pub interrupted: bool,
+    /// Frames of the last epoch (the frame count the stages saw last, plus one).
+    pub epoch_frames: u32,
+    /// The shared buffers at the end, by name.
+    pub buffers: Vec<(String, Vec<u8>)>,
+    /// The counters at the end (what a checkpoint stores).
+    pub progress: Progress,
+}
+
+/// Progress of a render at a frame boundary: with the framebuffer and the shared buffers, all
+/// a resume needs (the rest is a function of the frame counters).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Frames completed over all epochs.
+    pub frames: u32,
+    /// Camera changes so far (the current epoch's number).
+    pub epoch: u32,
+    /// Frames completed in the current epoch (the frame number the stages see next).
+    pub epoch_frames: u32,
+    /// Primary rays traced.
+    pub rays_primary: u64,
+    /// Secondary rays traced.
+    pub rays_secondary: u64,
+    /// Non-finite samples refused.
+    pub nan_samples: u64,
+    /// Render restarts (camera changes).
+    pub resets: u32,
+    /// Whether a frame had no active pixel.
+    pub converged: bool,
+    /// Active pixels per completed frame.
+    pub active_pixels: Vec<u64>,
+}
+
+/// The render state after a completed frame, handed to the `on_frame` callback of
+/// [`render_resumable`] (e.g. to write a checkpoint).
+pub struct FrameBoundary<'a> {
+    /// Counters.
+    pub progress: &'a Progress,
+    /// Render time so far, seconds (time spent in the callback excluded).
+    pub seconds: f64,
+    /// The framebuffer.
+    pub framebuffer: &'a Framebuffer,
+    /// The stages' shared buffers.
+    pub buffers: &'a SharedBuffers,
+    /// A stage's `end_frame` failed: the render stops here and this state is not one to
+    /// resume from.
+    pub failed: bool,
+}
+
+/// Where a render starts and what watches it.
+#[derive(Default)]
+pub struct RenderStart<'a> {
+    /// Continue from this state: counters and epoch. The caller has put the checkpoint's
+    /// pixels into the framebuffer and its shared buffers into `buffers`.
+    pub resume: Option<&'a Progress>,
+    /// The shared buffers to use (the caller's, so it can checkpoint them after the render);
+    /// a fresh set when `None`.
+    pub buffers: Option<&'a SharedBuffers>,
+    /// Report a `process_tile` call that takes longer than this.
+    pub stage_timeout: Option<StageTimeout>,
+}
+
+/// The camera orbited by `degrees` about its look-at point around its up vector.
+pub fn orbit(camera: &CameraDesc, degrees: f32) -> CameraDesc {
+    let rot = glam::Mat3::from_axis_angle(
+        camera.up.try_normalize().unwrap_or(glam::Vec3::Y),
+        degrees.to_radians(),
+    );
+    CameraDesc {
+        position: camera.look_at + rot * (camera.position - camera.look_at),
+        ..*camera
+    }
+}
+
+/// Names of the buffers the host reads back after a render (the adaptive AOVs).
+const SNAPSHOT_BUFFERS: &[&str] = &[
+    adaptive_common::OLD_IMAGE,
+    adaptive_common::CRITERION,
+    adaptive_common::MASK,
+];
+
+/// The [`FrameInfo`] of frame `frame` (frames completed in epoch `epoch`) of an image of
+/// `width` x `height` seen by `camera`.
+pub fn frame_info(
+    engine: &Engine,
+    frame: u32,
+    epoch: u32,
+    width: u32,
+    height: u32,
+    camera: CameraInfo,
+) -> FrameInfo {
+    let grid = TileGrid::new(width, height);
+    FrameInfo {
+        frame,
+        epoch,
+        seed: engine.settings.seed,
+        width,
+        height,
+        tiles_x: grid.tiles_x,
+        tiles_y: grid.tiles_y,
+        light_count: engine.light_count(),
+        light: engine.light_for_frame(frame),
+        camera,
+    }
+}
+
+/// Runs frames of `chain` over `engine` into `fb` on a pool of `threads` threads.
+/// `on_frame(frames_done, render_seconds, framebuffer)` is called after every frame; the time
+/// spent inside it (e.g. measuring error) is excluded from the render time it and the outcome
+/// report.
+pub fn render(
+    engine: &Engine,
+    chain: &mut Chain,
+    fb: &mut Framebuffer,
+    threads: usize,
+    limits: RenderLimits,
+    mut on_frame: impl FnMut(u32, f64, &Framebuffer),
+) -> Result<RenderOutcome, ChainError> {
+    render_resumable(
+        engine,
+        chain,
+        fb,
+        threads,
+        limits,
+        RenderStart::default(),
+        |b| on_frame(b.progress.frames, b.seconds, b.framebuffer),
+    )
+}
+
+/// The camera of an epoch, aimed and with the headlight moved to it.
+fn aim(engine: &Engine, desc: &CameraDesc, width: u32, height: u32) -> Result<CameraInfo, ChainError> {
+    let camera = desc
+        .info(width, height)
+        .map_err(|e| ChainError::Invalid(e.to_string()))?;
+    engine.set_headlight_position(desc.position);
+    Ok(camera)
+}
+
+/// Calls `begin_frame` or `end_frame` (`phase`) of each stage in chain order; the message of
+/// the first failure names the stage and the frame.
+fn each_stage(
+    chain: &mut Chain,
+    phase: &str,
+    frame: u32,
+    mut call: impl FnMut(&mut tessera_sdk::abi::StageBox) -> Result<(), PluginError>,
+) -> Result<(), String> {
+    for (slot, kind) in chain.slots_mut() {
+        call(&mut slot.stage).map_err(|e| {
+            format!(
+                "{} ({}) {phase} of frame {frame}: {e}",
+                slot.name(),
+                kind.cli_name()
+            )
+        })?;
+    }
+    Ok(())
+}
+
+/// What one frame's tiles did.
+struct FrameTiles {
+    primary: u64,
+    nan: u64,
+    failure: Option<String>,
+}
+
+/// Runs the tiles of one frame on `pool`. If the watchdog fired, this thread parks for good:
+/// the watchdog ends the process, and an incomplete frame must not be followed by another
+/// frame or an output.
+fn run_frame_tiles(
+    pool: &rayon::ThreadPool,
+    grid: TileGrid,
+    run: TileRun<'_>,
+) -> FrameTiles {
+    let _ = grid.run(pool, |tile| run.run(tile));
+    if run.watch.is_some_and(|w| w.aborted()) {
+        loop {
+            std::thread::park();
+        }
+    }
+    FrameTiles {
+        primary: run.primary.load(Ordering::Relaxed),
+        nan: run.nan.load(Ordering::Relaxed),
+        failure: run.failure.into_inner(),
+    }
+}
+
+/// [`render`] from a checkpoint's state and with a stage watchdog; `on_frame` sees the whole
+/// state at every frame boundary.
+pub fn render_resumable(
+    engine: &Engine,
+    chain: &mut Chain,
+    fb: &mut Framebuffer,
+    threads: usize,
+    limits: RenderLimits,
+    start_at: RenderStart<'_>,
+    mut on_frame: impl FnMut(&FrameBoundary<'_>),
+) -> Result<RenderOutcome, ChainError> {
+    let (width, height) = (fb.width(), fb.height());
+    let grid = TileGrid::new(width, height);
+    let own_buffers = SharedBuffers::default();
+    let buffers = start_at.buffers.unwrap_or(&own_buffers);
+    let mut progress = start_at.resume.cloned().unwrap_or_default();
+    // The camera of the current epoch: the scene's, orbited once per camera change, exactly
+    // as the uninterrupted render moved it.
+    let mut camera_desc = engine.scene.camera;
+    for _ in 0..progress.epoch {
+        camera_desc = orbit(&camera_desc, 10.0);
+    }
+    let mut camera = aim(engine, &camera_desc, width, height)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))?;
+    let services = HostServices::new(engine, buffers);
+    let watchdog = match start_at.stage_timeout {
+        Some(t) => Some(
+            Watchdog::start(
+                t,
+                threads,
+                [chain.raygen.name(), chain.trace.name(), chain.shade.name()].map(str::to_string),
+            )
+            .map_err(ChainError::Invalid)?,
+        ),
+        None => None,
+    };
+    let watch: Option<&Watch> = watchdog.as_ref().map(|w| &*w.watch);
+    // The engine's counter is cumulative over the process; a frame adds its difference.
+    let mut secondary_mark = engine.secondary_rays();
+    let mut outcome = RenderOutcome::default();
+    let start = Instant::now();
+    // Time spent in `on_frame`, excluded from the render time.
+    let mut paused = 0.0f64;
+    let elapsed = |paused: f64| start.elapsed().as_secs_f64() - paused;
+
+    let mut epoch = progress.epoch;
+    let mut frame = progress.epoch_frames;
+    // A resumed --until-converged render that had converged is done.
+    let done_already = limits.until_converged && progress.converged;
+    for total in progress.frames..limits.frames {
+        if done_already {
+            break;
+        }
+        if limits.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            outcome.interrupted = true;
+            break;
+        }
+        if limits.time_limit.is_some_and(|t| elapsed(paused) >= t)
+            || limits.ray_limit.is_some_and(|r| progress.rays_primary >= r)
+        {
+            break;
+        }
+        if limits.camera_change_at == Some(total) && total > 0 {
+            // A new epoch: every piece of render state starts over (thesis 5).
+            camera_desc = orbit(&camera_desc, 10.0);
+            camera = aim(engine, &camera_desc, width, height)?;
+            fb.clear();
+            buffers.clear();
+            epoch += 1;
+            frame = 0;
+            progress.resets += 1;
+            progress.converged = false;
+        }
+        let shared = fb.shared();
+        if let Some(w) = watch {
+            w.set_framebuffer(shared.raw());
+        }
+        let ctx = FrameContext {
+            info: frame_info(engine, frame, epoch, width, height, camera),
+            framebuffer: shared.view(),
+            engine: services.handle(),
+        };
+        if let Err(e) = each_stage(chain, "begin_frame", frame, |s| {
+            s.begin_frame(&ctx).into_result()
+        }) {
+            outcome.error = Some(e);
+            break;
+        }
+
+        services.in_tiles.store(true, Ordering::Release);
+        let run = TileRun::new(&ctx, chain, &shared, watch, frame);
+        let tiles = run_frame_tiles(&pool, grid, run);
+        services.in_tiles.store(false, Ordering::Release);
+
+        progress.rays_primary += tiles.primary;
+        progress.nan_samples += tiles.nan;
+        if let Some(f) = tiles.failure {
+            outcome.error = Some(f);
+            break;
+        }
+        if let Some(fault) = services.fault.lock().take() {
+            outcome.error = Some(format!("frame {frame}: {fault}"));
+            break;
+        }
+        if let Err(e) = each_stage(chain, "end_frame", frame, |s| s.end_frame(&ctx).into_result())
+        {
+            outcome.error = Some(e);
+        }
+        frame += 1;
+        progress.frames = total + 1;
+        progress.epoch = epoch;
+        progress.epoch_frames = frame;
+        progress.active_pixels.push(tiles.primary);
+        let secondary_now = engine.secondary_rays();
+        progress.rays_secondary += secondary_now - secondary_mark;
+        secondary_mark = secondary_now;
+        if tiles.primary == 0 {
+            progress.converged = true;
+        }
+        if let Some(w) = watch {
+            w.frame_done(progress.frames);
+        }
+        let before = Instant::now();
+        on_frame(&FrameBoundary {
+            progress: &progress,
+            seconds: elapsed(paused),
+            framebuffer: fb,
+            buffers,
+            failed: outcome.error.is_some(),
+        });
+        paused += before.elapsed().as_secs_f64();
+        if outcome.error.is_some() {
+            break;
+        }
+        if tiles.primary == 0 && limits.until_converged {
+            break;
+        }
+    }
+    if let Some(w) = watchdog {
+        w.stop();
+    }
+    outcome.seconds = elapsed(paused);
+    Ok(finish(outcome, progress, buffers))
+}
+
+/// The outcome of a render that ended with `progress`, its counters copied out and the
+/// adaptive buffers read back.
+fn finish(mut outcome: RenderOutcome, progress: Progress, buffers: &SharedBuffers) -> RenderOutcome {
+    outcome.frames = progress.frames;
+    outcome.epoch_frames = progress.epoch_frames;
+    outcome.rays_primary = progress.rays_primary;
+    outcome.rays_total = progress.rays_primary + progress.rays_secondary;
+    outcome.nan_samples = progress.nan_samples;
+    outcome.resets = progress.resets;
+    outcome.converged = progress.converged;
+    outcome.active_pixels = progress.active_pixels.clone();
+    outcome.shared_buffer_bytes = buffers.total_bytes();
+    outcome.buffers = SNAPSHOT_BUFFERS
+        .iter()
+        .filter_map(|n| buffers.snapshot(n).map(|b| (n.to_string(), b)))
+        .collect();
+    outcome.progress = progress;
+    outcome
+}
