@@ -192,6 +192,63 @@ fn unknown_set_key_names_the_key_and_the_accepted_ones() {
     assert_one_line_error(&o, 2, &["raygen.jitter=maybe", "true or false"]);
 }
 
+/// A `--set` key given twice, or two spellings of one stage parameter, is refused before any
+/// work: render, ab and bench alike.
+#[test]
+fn repeated_set_key_is_refused_before_any_work() {
+    let d = tmp();
+    for (sets, needles) in [
+        (
+            ["raygen.jitter=false", "raygen.jitter=true"],
+            &["raygen.jitter", "given twice"][..],
+        ),
+        (
+            ["jitter=false", "stock-raygen.jitter=true"],
+            &["stock-raygen.jitter", "raygen.jitter", "--set jitter"][..],
+        ),
+        (
+            ["integrator=whitted", "integrator=path"],
+            &["integrator", "given twice"][..],
+        ),
+    ] {
+        let mut a = small();
+        a.extend(["--out", "x.exr", "--set", sets[0], "--set", sets[1]]);
+        let o = run_in(d.path(), &a);
+        assert_one_line_error(&o, 2, needles);
+        assert!(!d.path().join("x.exr").exists(), "nothing is rendered");
+    }
+    let report = d.path().join("report");
+    let o = run_in(
+        d.path(),
+        &[
+            "ab",
+            "default",
+            "--quick",
+            "--report",
+            report.to_str().unwrap(),
+            "--set",
+            "epsilon=0.1",
+            "--set",
+            "raygen.epsilon=0.2",
+        ],
+    );
+    assert_one_line_error(&o, 2, &["raygen.epsilon", "--set epsilon"]);
+    assert!(!report.exists(), "no report for a repeated key");
+    let o = run_in(
+        d.path(),
+        &[
+            "bench",
+            "--adaptive",
+            "1",
+            "--set",
+            "n=3",
+            "--set",
+            "n=4",
+        ],
+    );
+    assert_one_line_error(&o, 2, &["--set n", "given twice"]);
+}
+
 #[test]
 fn bad_cli_values() {
     let d = tmp();

@@ -4,14 +4,18 @@
 
 use std::time::Instant;
 
-use rayon::prelude::*;
 use tessera_sdk::abi::{
-    FrameContext, FrameInfo, RayPack, ShadeQuery, Tile, LANES, PACKS_PER_TILE, TILE_SIZE,
+    CameraInfo, FrameContext, FrameInfo, FramebufferView, RayPack, Tile, LANES, PACKS_PER_TILE,
 };
 use tessera_sdk::prelude::lane_pixel;
 
 use super::{parse_resolution, CliError, PluginDirs};
-use crate::chain::{self, services, ChainSpec, Registry};
+use crate::chain::services::{HostServices, SharedBuffers};
+use super::render::HOST_KEYS;
+use crate::chain::{
+    self, check_repeats, route_sets, Chain, ChainSpec, LoadedChain, Registry, RenderOutcome,
+    TileGrid,
+};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
 use crate::scene;
@@ -56,7 +60,8 @@ pub struct BenchArgs {
     pub dirs: PluginDirs,
 }
 
-/// Runs `f` on every tile of every frame on a pool of `threads` threads; returns seconds.
+/// Runs `f` on every tile of every frame on a pool of `threads` threads, over the executor's
+/// tile grid and scratch tiles; returns seconds.
 fn time_tiles(
     threads: usize,
     width: u32,
@@ -68,24 +73,55 @@ fn time_tiles(
         .num_threads(threads)
         .build()
         .map_err(CliError::runtime)?;
-    let tiles_x = width.div_ceil(TILE_SIZE);
-    let count = tiles_x * height.div_ceil(TILE_SIZE);
+    let grid = TileGrid::new(width, height);
     let start = Instant::now();
     for frame in 0..frames {
-        pool.install(|| {
-            (0..count).into_par_iter().with_max_len(1).for_each(|i| {
-                crate::chain::with_scratch_tile(|tile| {
-                    tile.index = i;
-                    tile.x0 = (i % tiles_x) * TILE_SIZE;
-                    tile.y0 = (i / tiles_x) * TILE_SIZE;
-                    tile.width = (width - tile.x0).min(TILE_SIZE);
-                    tile.height = (height - tile.y0).min(TILE_SIZE);
-                    f(tile, frame);
-                })
-            })
+        let done: Result<(), std::convert::Infallible> = grid.run(&pool, |tile| {
+            f(tile, frame);
+            Ok(())
         });
+        let Ok(()) = done;
     }
     Ok(start.elapsed().as_secs_f64())
+}
+
+/// What stages and the direct code see outside a render: frame contexts over the engine's
+/// services and a framebuffer view, at one image size and camera.
+struct Frames<'a> {
+    engine: &'a Engine,
+    host: HostServices<'a>,
+    view: FramebufferView,
+    width: u32,
+    height: u32,
+    camera: CameraInfo,
+}
+
+impl<'a> Frames<'a> {
+    /// Contexts over `engine` and `buffers`, reading the framebuffer `view`, seen by `camera`.
+    fn new(
+        engine: &'a Engine,
+        buffers: &'a SharedBuffers,
+        view: FramebufferView,
+        camera: CameraInfo,
+    ) -> Self {
+        Frames {
+            engine,
+            host: HostServices::new(engine, buffers),
+            view,
+            width: view.width,
+            height: view.height,
+            camera,
+        }
+    }
+
+    /// The context of frame `frame` (epoch 0).
+    fn ctx(&self, frame: u32) -> FrameContext {
+        FrameContext {
+            info: chain::frame_info(self.engine, frame, 0, self.width, self.height, self.camera),
+            framebuffer: self.view,
+            engine: self.host.handle(),
+        }
+    }
 }
 
 /// The stock raygen's rays, made by host code (the "direct" reference).
@@ -106,30 +142,15 @@ fn direct_rays(info: &FrameInfo, tile: &mut Tile) {
 }
 
 /// Direct engine path samples (no plugins) of `frames` frames; returns seconds.
-fn direct_paths(
-    engine: &Engine,
-    threads: usize,
-    width: u32,
-    height: u32,
-    frames: u32,
-    camera: tessera_sdk::abi::CameraInfo,
-) -> Result<f64, CliError> {
-    time_tiles(threads, width, height, frames, |tile, frame| {
-        let fi = chain::frame_info(engine, frame, 0, width, height, camera);
-        direct_rays(&fi, tile);
+fn direct_paths(frames: &Frames<'_>, threads: usize, count: u32) -> Result<f64, CliError> {
+    let engine = frames.engine;
+    time_tiles(threads, frames.width, frames.height, count, |tile, frame| {
+        let ctx = frames.ctx(frame);
+        direct_rays(&ctx.info, tile);
         for p in 0..PACKS_PER_TILE {
             let mask = tile.inside_mask(p);
             engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
-            let mut pixel = [0u32; 4];
-            for (lane, px) in pixel.iter_mut().enumerate() {
-                let (x, y) = tile.pixel(p, lane);
-                *px = y.wrapping_mul(width).wrapping_add(x);
-            }
-            let q = ShadeQuery {
-                frame,
-                light: fi.light,
-                pixel,
-            };
+            let q = ctx.shade_query(tile, p);
             let (rays, hits) = (tile.rays[p], tile.hits[p]);
             engine.shade_pack(&q, &rays, &hits, &mut tile.samples[p], mask);
         }
@@ -171,9 +192,14 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
         "", "Msamples/s", "Msamples/s", ""
     );
     let samples = f64::from(width) * f64::from(height) * f64::from(args.frames);
+    let mut fb = Framebuffer::new(width, height);
+    let view = fb.shared().view();
+    let buffers = SharedBuffers::default();
+    let special = Frames::new(&special, &buffers, view, camera);
+    let all = Frames::new(&all, &buffers, view, camera);
     for &threads in &args.threads {
-        let a = direct_paths(&special, threads, width, height, args.frames, camera)?;
-        let b = direct_paths(&all, threads, width, height, args.frames, camera)?;
+        let a = direct_paths(&special, threads, args.frames)?;
+        let b = direct_paths(&all, threads, args.frames)?;
         println!(
             "{threads:>7} | {:>18.3} {:>18.3} {:>7.1}%",
             samples / a / 1e6,
@@ -184,64 +210,73 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// The chain preset `name` (`stock` or `adaptive`), loaded and checked.
+fn load_preset(registry: &Registry, name: &str) -> Result<LoadedChain, CliError> {
+    let spec = ChainSpec::preset(name)
+        .ok_or_else(|| CliError::input(format!("{name}: unknown chain (known: stock, adaptive)")))?;
+    LoadedChain::load(registry, &spec).map_err(CliError::input)
+}
+
+/// Renders `frames` frames of `chain` on `threads` threads into a fresh framebuffer, calling
+/// `on_frame(frames_done, render_seconds)` after each.
+fn render_frames(
+    engine: &Engine,
+    chain: &mut Chain,
+    (width, height): (u32, u32),
+    threads: usize,
+    frames: u32,
+    mut on_frame: impl FnMut(u32, f64),
+) -> Result<RenderOutcome, CliError> {
+    let mut fb = Framebuffer::new(width, height);
+    let limits = chain::RenderLimits::frames(frames);
+    chain::render(engine, chain, &mut fb, threads, limits, |done, secs, _| {
+        on_frame(done, secs)
+    })
+    .map_err(CliError::runtime)
+}
+
 /// `--adaptive LIST`: stock vs adaptive chain, wall time to each frame count, and the cost of
 /// the adaptive evaluation itself.
 fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError> {
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let (width, height) = args.resolution;
-    let mut scene = scene;
-    let mut settings = EngineSettings::for_scene(&scene, 0);
-    // Host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of both chains;
-    // the rest are the adaptive chain's parameters.
-    let mut overrides = scene.effect_overrides;
-    let stage_sets = super::render::apply_host_keys(&args.set, &mut settings, &mut overrides)?;
-    scene.effect_overrides = overrides;
-    let engine = Engine::new(scene, settings);
-    let registry = Registry::new(&args.dirs.plugin_dir);
     let last = checkpoints.iter().copied().max().unwrap_or(0);
     if last == 0 {
         return Err(CliError::input("--adaptive: give frame counts > 0"));
     }
+    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
+    let size = args.resolution;
+    let mut settings = EngineSettings::for_scene(&scene, 0);
+    // Host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of both chains;
+    // the rest are the adaptive chain's parameters, routed before any work.
+    let mut overrides = scene.effect_overrides;
+    let stage_sets = super::render::apply_host_keys(&args.set, &mut settings, &mut overrides)?;
+    scene.effect_overrides = overrides;
+    let registry = Registry::new(&args.dirs.plugin_dir);
+    let stock = load_preset(&registry, "stock")?;
+    let adaptive = load_preset(&registry, "adaptive")?;
+    let adaptive_sets =
+        route_sets(&[&adaptive], &stage_sets, HOST_KEYS).map_err(CliError::input)?;
+    let engine = Engine::new(scene, settings);
     println!(
-        "scene {} {width}x{height}, integrator {}; --set {:?}; times in seconds to reach each \
+        "scene {} {}x{}, integrator {}; --set {:?}; times in seconds to reach each \
          frame count",
         args.scene,
+        size.0,
+        size.1,
         engine.settings.integrator.name(),
         args.set
     );
     for &threads in &args.threads {
         let mut times = Vec::new();
-        for chain_name in ["stock", "adaptive"] {
-            let sets = if chain_name == "adaptive" {
-                stage_sets.clone()
-            } else {
-                Vec::new()
-            };
-            let mut chain = chain::build_chain(
-                &registry,
-                &ChainSpec::preset(chain_name).expect("preset"),
-                &sets,
-                &[],
-            )
-            .map_err(CliError::input)?;
-            let mut fb = Framebuffer::new(width, height);
+        for (loaded, sets) in [(&stock, &[][..]), (&adaptive, &adaptive_sets[..])] {
+            let mut chain = loaded.create(0, sets).map_err(CliError::input)?;
             let mut at = vec![f64::NAN; checkpoints.len()];
-            let limits = chain::RenderLimits::frames(last);
-            let outcome = chain::render(
-                &engine,
-                &mut chain,
-                &mut fb,
-                threads,
-                limits,
-                |done, secs, _fb| {
-                    for (i, &c) in checkpoints.iter().enumerate() {
-                        if done == c {
-                            at[i] = secs;
-                        }
+            let outcome = render_frames(&engine, &mut chain, size, threads, last, |done, secs| {
+                for (i, &c) in checkpoints.iter().enumerate() {
+                    if done == c {
+                        at[i] = secs;
                     }
-                },
-            )
-            .map_err(CliError::runtime)?;
+                }
+            })?;
             let active_last = outcome.active_pixels.last().copied().unwrap_or(0);
             times.push((at, outcome.rays_primary, active_last));
         }
@@ -262,48 +297,36 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
             times[1].2
         );
     }
+    let mut stock = stock.create(0, &[]).map_err(CliError::input)?;
+    let mut adaptive = adaptive.create(0, &adaptive_sets).map_err(CliError::input)?;
+    evaluation_cost(&engine, size, &mut stock, &mut adaptive)
+}
 
-    // Evaluation cost: adaptive RayGeneration (every pixel active and evaluated, the worst
-    // case) minus stock RayGeneration, per frame, relative to a stock frame.
-    let mut stock = chain::build_chain(
-        &registry,
-        &ChainSpec::preset("stock").expect("preset"),
-        &[],
-        &[],
-    )
-    .map_err(CliError::input)?;
-    let mut fb = Framebuffer::new(width, height);
+/// The cost of the adaptive evaluation: adaptive RayGeneration (every pixel active and
+/// evaluated, the worst case) minus stock RayGeneration, per frame, relative to a stock frame.
+fn evaluation_cost(
+    engine: &Engine,
+    (width, height): (u32, u32),
+    stock: &mut Chain,
+    adaptive: &mut Chain,
+) -> Result<(), CliError> {
     let frames = 8u32;
-    let limits = chain::RenderLimits::frames(frames);
-    let outcome = chain::render(&engine, &mut stock, &mut fb, 1, limits, |_, _, _| {})
-        .map_err(CliError::runtime)?;
+    let outcome = render_frames(engine, stock, (width, height), 1, frames, |_, _| {})?;
     let stock_frame = outcome.seconds / f64::from(frames);
-    let mut adaptive = chain::build_chain(
-        &registry,
-        &ChainSpec::preset("adaptive").expect("preset"),
-        &args.set,
-        &[],
-    )
-    .map_err(CliError::input)?;
-    let buffers = services::SharedBuffers::default();
-    let host = services::HostServices::new(&engine, &buffers);
+    let buffers = SharedBuffers::default();
     let camera = engine
         .scene
         .camera
         .info(width, height)
         .map_err(CliError::input)?;
-    let view = fb.shared().view();
+    let mut fb = Framebuffer::new(width, height);
+    let env = Frames::new(engine, &buffers, fb.shared().view(), camera);
     let raygen_time = |slot: &mut chain::StageSlot| -> Result<f64, CliError> {
         let reps = 16u32;
         let mut total = 0.0;
         for r in 0..reps {
             // Frames 2, 4, ...: evaluating frames for any light count up to 2.
-            let frame = 2 + 2 * r;
-            let ctx = FrameContext {
-                info: chain::frame_info(&engine, frame, 0, width, height, camera),
-                framebuffer: view,
-                engine: host.handle(),
-            };
+            let ctx = env.ctx(2 + 2 * r);
             slot.stage
                 .begin_frame(&ctx)
                 .into_result()
@@ -334,12 +357,24 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     if args.threads.contains(&0) {
         return Err(CliError::input("--threads: 0 is not a thread count"));
     }
-    if args.kernels {
-        return bench_kernels(&args);
-    }
+    check_repeats(&args.set).map_err(CliError::input)?;
     if let Some(list) = &args.adaptive {
         return bench_adaptive(&args, list);
     }
+    // Throughput and --kernels measure the scene as it is: no value to set.
+    if let Some((key, _)) = args.set.first() {
+        return Err(CliError::input(format!(
+            "--set {key}: bench takes --set only with --adaptive"
+        )));
+    }
+    if args.kernels {
+        return bench_kernels(&args);
+    }
+    bench_throughput(&args)
+}
+
+/// Primary-ray and full-path throughput, through the stock chain and direct.
+fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let t0 = Instant::now();
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
     let (width, height) = args.resolution;
@@ -353,17 +388,12 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
         t0.elapsed().as_secs_f64()
     );
     let registry = Registry::new(&args.dirs.plugin_dir);
-    let mut chain = chain::build_chain(
-        &registry,
-        &ChainSpec::preset("stock").expect("stock preset"),
-        &[],
-        &[],
-    )
-    .map_err(CliError::input)?;
-    let buffers = services::SharedBuffers::default();
-    let host = services::HostServices::new(&engine, &buffers);
+    let mut chain = load_preset(&registry, "stock")?
+        .create(0, &[])
+        .map_err(CliError::input)?;
+    let buffers = SharedBuffers::default();
     let mut fb = Framebuffer::new(width, height);
-    let info = |frame: u32| chain::frame_info(&engine, frame, 0, width, height, camera);
+    let env = Frames::new(&engine, &buffers, fb.shared().view(), camera);
     let rays = f64::from(width) * f64::from(height) * f64::from(args.frames);
     println!(
         "{:>7} | {:>14} {:>14} {:>8} | {:>16} {:>16} {:>8}",
@@ -381,33 +411,22 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     );
     let mut base: Option<(f64, f64)> = None;
     for &threads in &args.threads {
-        if threads == 0 {
-            return Err(CliError::input("--threads: 0 is not a thread count"));
-        }
-        let view = fb.shared().view();
-        let ctx_for = |frame| FrameContext {
-            info: info(frame),
-            framebuffer: view,
-            engine: host.handle(),
-        };
         let (raygen, trace) = (&chain.raygen.stage, &chain.trace.stage);
         let plugin_primary = time_tiles(threads, width, height, args.frames, |tile, frame| {
-            let ctx = ctx_for(frame);
+            let ctx = env.ctx(frame);
             let _ = raygen.process_tile(&ctx, tile);
             let _ = trace.process_tile(&ctx, tile);
         })?;
         let direct_primary = time_tiles(threads, width, height, args.frames, |tile, frame| {
-            direct_rays(&info(frame), tile);
+            direct_rays(&env.ctx(frame).info, tile);
             for p in 0..PACKS_PER_TILE {
                 let mask = tile.inside_mask(p);
                 engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
             }
         })?;
-        let direct_paths = direct_paths(&engine, threads, width, height, args.frames, camera)?;
-        fb.clear();
-        let limits = chain::RenderLimits::frames(args.frames);
-        let outcome = chain::render(&engine, &mut chain, &mut fb, threads, limits, |_, _, _| {})
-            .map_err(CliError::runtime)?;
+        let direct_paths = direct_paths(&env, threads, args.frames)?;
+        let outcome =
+            render_frames(&engine, &mut chain, (width, height), threads, args.frames, |_, _| {})?;
         let chain_paths = outcome.seconds;
         let mp = |s: f64| rays / s / 1e6;
         println!(

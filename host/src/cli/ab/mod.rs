@@ -1,0 +1,313 @@
+//! Provides `tessera ab`: runs two chains on the same scene, seed and threads and writes a report
+//! (report.html, report.md, CSV, SVG plots, PNG images) of what each unit of accuracy costs in
+//! time — the thesis's section 9 and more: frames vs time, error vs time against a reference,
+//! equal primary rays, the adaptive parameter sweep, and the adaptive AOVs.
+//!
+//! The reference is a stock render with many samples, cached by a hash of the scene file,
+//! resolution, samples, seed, depth, integrator and effects (or a user EXR via `--reference`);
+//! never an adaptive one.
+
+mod experiment;
+mod plot;
+mod reference;
+mod report;
+mod sections;
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use super::{parse_resolution, parse_set, CliError, PluginDirs};
+use crate::chain::{check_repeats, Registry, RenderLimits};
+use crate::engine::{Engine, EngineSettings};
+use crate::film::metrics::RELMSE_EPSILON;
+use crate::scene;
+use experiment::{error_frames, Chains, Ctx, Run};
+use report::Report;
+use sections::Page;
+
+/// Arguments of `tessera ab`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct AbArgs {
+    /// Scene (built-in name, scene file or mesh).
+    #[arg(value_name = "SCENE")]
+    pub scene: String,
+    /// Chain A (a preset: stock or adaptive).
+    #[arg(long, default_value = "stock")]
+    pub a: String,
+    /// Chain B.
+    #[arg(long, default_value = "adaptive")]
+    pub b: String,
+    /// Frame counts to time (the largest is the length of each run).
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "100,300,1000"
+    )]
+    pub frames: Vec<u32>,
+    /// Thread counts.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "1,2"
+    )]
+    pub threads: Vec<usize>,
+    /// Report directory (created).
+    #[arg(long, value_name = "DIR", default_value = "ab-report")]
+    pub report: PathBuf,
+    /// Image size (default: the scene's).
+    #[arg(long, value_name = "WxH", value_parser = parse_resolution)]
+    pub resolution: Option<(u32, u32)>,
+    /// Reference EXR instead of a cached stock render.
+    #[arg(long, value_name = "FILE.exr")]
+    pub reference: Option<PathBuf>,
+    /// Samples per pixel of the stock reference.
+    #[arg(long, value_name = "N", default_value_t = 4096)]
+    pub reference_spp: u32,
+    /// Primary rays of the equal-rays comparison (default: 20 million scaled to the image size
+    /// as at 512x512).
+    #[arg(long, value_name = "N")]
+    pub equal_rays: Option<u64>,
+    /// Adaptive parameter sets `epsilon:n:n_eps`, separated by commas.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "0.1:3:1,0.001:5:5,0.0001:5:50"
+    )]
+    pub sweep: Vec<String>,
+    /// Seed of both chains (the reference uses seed + 1).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// `--set` values: host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of
+    /// both chains; a stage parameter goes to each chain that declares it. A key that neither
+    /// the host nor either chain knows is an error.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+    pub set: Vec<(String, String)>,
+    /// Report sections to run: `times` (frames vs time, 1), `errors` (accuracy vs time, 2),
+    /// `equal-rays` (3), `sweep` (4), `aovs` (5). Without `errors`, `equal-rays` and `sweep`
+    /// no reference is needed.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "times,errors,equal-rays,sweep,aovs"
+    )]
+    pub sections: Vec<String>,
+    /// Small and fast: 48x48, frames 8,16, one thread, a 256-spp reference.
+    #[arg(long)]
+    pub quick: bool,
+    /// Where else to look for plugins.
+    #[command(flatten)]
+    pub dirs: PluginDirs,
+}
+
+/// The report sections.
+const SECTIONS: &[&str] = &["times", "errors", "equal-rays", "sweep", "aovs"];
+
+/// Which sections to write.
+#[derive(Debug, Clone, Copy)]
+struct Sections {
+    times: bool,
+    errors: bool,
+    equal_rays: bool,
+    sweep: bool,
+    aovs: bool,
+}
+
+impl Sections {
+    /// The sections `--sections` names.
+    fn parse(names: &[String]) -> Result<Sections, CliError> {
+        if let Some(bad) = names.iter().find(|s| !SECTIONS.contains(&s.as_str())) {
+            return Err(CliError::input(format!(
+                "--sections {bad}: unknown section (known: {})",
+                SECTIONS.join(", ")
+            )));
+        }
+        let on = |name: &str| names.iter().any(|s| s == name);
+        Ok(Sections {
+            times: on("times"),
+            errors: on("errors"),
+            equal_rays: on("equal-rays"),
+            sweep: on("sweep"),
+            aovs: on("aovs"),
+        })
+    }
+
+    /// Whether the timed runs of chains A and B are needed.
+    fn runs(&self) -> bool {
+        self.times || self.errors || self.aovs
+    }
+
+    /// Whether a reference image is needed.
+    fn reference(&self) -> bool {
+        self.errors || self.equal_rays || self.sweep
+    }
+}
+
+/// Parses `--sweep` entries `epsilon:n:n_eps`.
+fn parse_sweep(list: &[String]) -> Result<Vec<(f64, i64, i64)>, CliError> {
+    list.iter()
+        .map(|s| {
+            let parse = |s: &str| -> Option<(f64, i64, i64)> {
+                let p: Vec<&str> = s.split(':').collect();
+                match p.as_slice() {
+                    [e, n, k] => Some((e.parse().ok()?, n.parse().ok()?, k.parse().ok()?)),
+                    _ => None,
+                }
+            };
+            parse(s)
+                .ok_or_else(|| CliError::input(format!("--sweep {s}: expected epsilon:n:n_eps")))
+        })
+        .collect()
+}
+
+/// Applies `--quick` and checks the frame and thread lists; returns the largest frame count.
+fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
+    if args.quick {
+        args.resolution.get_or_insert((48, 48));
+        args.frames = vec![8, 16];
+        args.threads = vec![1];
+        args.reference_spp = args.reference_spp.min(256);
+    }
+    if args.threads.is_empty() || args.threads.contains(&0) {
+        return Err(CliError::input("--threads: give thread counts >= 1"));
+    }
+    args.frames.retain(|&f| f > 0);
+    args.frames.sort_unstable();
+    args.frames.dedup();
+    args.frames
+        .last()
+        .copied()
+        .ok_or_else(|| CliError::input("--frames: give frame counts >= 1"))
+}
+
+/// The timed runs of sections 1, 2 and 5: chain A then chain B for each thread count, their
+/// images written to the report.
+fn timed_runs(
+    args: &AbArgs,
+    ctx: &Ctx<'_>,
+    rep: &Report,
+    last: u32,
+    measure: &[u32],
+) -> Result<Vec<Run>, CliError> {
+    let mut runs = Vec::new();
+    for &threads in &args.threads {
+        for name in [&args.a, &args.b] {
+            eprintln!("ab: {name} chain, {threads} threads, {last} frames");
+            let r = ctx.run(
+                name,
+                &[],
+                threads,
+                RenderLimits::frames(last),
+                &args.frames,
+                measure,
+            )?;
+            rep.write_png(&format!("frames_{}_{}t.png", r.chain, r.threads), &r.fb)?;
+            runs.push(r);
+        }
+    }
+    Ok(runs)
+}
+
+/// Runs `tessera ab`.
+pub fn run(mut args: AbArgs) -> Result<(), CliError> {
+    let last = normalise(&mut args)?;
+    let sweep = parse_sweep(&args.sweep)?;
+    let sections = Sections::parse(&args.sections)?;
+    check_repeats(&args.set).map_err(CliError::input)?;
+    // Before the scene is built: a typo in the report path must not cost the runs.
+    super::outputs::check_report_dir("--report", &args.report)?;
+    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
+    let (width, height) = args.resolution.unwrap_or(scene.resolution);
+    scene.camera.info(width, height).map_err(CliError::input)?;
+    let registry = Registry::new(&args.dirs.plugin_dir);
+    // The scene's [render.set] first, then the command line's, as in `render`: host keys
+    // apply to the scene of both chains, stage keys go to each chain that declares them.
+    let mut settings = EngineSettings::for_scene(&scene, args.seed);
+    let mut overrides = scene.effect_overrides;
+    let apply = super::render::apply_host_keys;
+    let scene_sets = apply(&scene.render_set, &mut settings, &mut overrides)?;
+    let cli_sets = apply(&args.set, &mut settings, &mut overrides)?;
+    scene.effect_overrides = overrides;
+    let mut names = vec![args.a.as_str(), args.b.as_str()];
+    if sections.sweep {
+        names.push("adaptive");
+    }
+    let chains = Chains::load(&registry, &names, &[&scene_sets, &cli_sets])?;
+    std::fs::create_dir_all(&args.report)
+        .map_err(|e| CliError::input(format!("{}: {e}", args.report.display())))?;
+    let mut log = String::new();
+    let scene_name = scene.name.clone();
+    let reference = if sections.reference() {
+        // The reference uses another seed than the compared runs, so their noise is
+        // independent.
+        let ref_settings = EngineSettings {
+            seed: args.seed.wrapping_add(1),
+            ..settings
+        };
+        let ref_engine = Engine::new(scene.clone(), ref_settings);
+        let (spp, log) = (args.reference_spp, &mut log);
+        reference::reference(&args, &ref_engine, &registry, width, height, spp, log)?
+    } else {
+        let _ = writeln!(log, "no reference (sections without error figures)");
+        vec![[0.0; 3]; (width * height) as usize]
+    };
+    let engine = Engine::new(scene, settings);
+    let ctx = Ctx {
+        engine: &engine,
+        chains,
+        reference,
+        width,
+        height,
+    };
+    let title = format!("tessera A/B: {} vs {} on {scene_name}", args.a, args.b);
+    let mut rep = Report::new(args.report.clone(), &title);
+    let measure = if sections.errors {
+        error_frames(last, &args.frames)
+    } else {
+        Vec::new()
+    };
+    let runs = if sections.runs() {
+        timed_runs(&args, &ctx, &rep, last, &measure)?
+    } else {
+        Vec::new()
+    };
+    rep.para(&format!(
+        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}, effects: {}. {} Error \
+         metrics against the reference: MRSE = mean over pixels and channels of \
+         (v-r)^2/(r+0.01)^2 (pbrt-v4), RMSE, relMSE = mean of (v-r)^2/(r^2+{RELMSE_EPSILON}). \
+         Time spent measuring error is excluded from render time.",
+        args.scene,
+        args.seed,
+        engine.settings.integrator.name(),
+        engine.settings.max_depth,
+        engine.effects.names().join(", "),
+        log.trim()
+    ));
+    let page = Page {
+        args: &args,
+        ctx: &ctx,
+        runs: &runs,
+        last,
+    };
+    if sections.times {
+        sections::times(&mut rep, &page)?;
+    }
+    if sections.errors {
+        sections::errors(&mut rep, &page)?;
+    }
+    if sections.equal_rays {
+        sections::equal_rays(&mut rep, &page)?;
+    }
+    if sections.sweep {
+        sections::sweep(&mut rep, &page, &sweep)?;
+    }
+    if sections.aovs {
+        sections::aovs(&mut rep, &page)?;
+    }
+    let html = rep.finish()?;
+    eprintln!("ab: report written to {}", html.display());
+    Ok(())
+}

@@ -1,0 +1,410 @@
+//! Provides the report's sections, one function each: frames vs time (1), accuracy vs time
+//! (2), equal primary rays (3), the adaptive parameter sweep (4) and the adaptive AOVs (5).
+
+use super::experiment::{time_to_error, Ctx, Run};
+use super::plot::line_plot;
+use super::report::{Report, Rows};
+use super::AbArgs;
+use crate::chain::RenderLimits;
+use crate::cli::CliError;
+use crate::film::metrics::Errors;
+use crate::film::{aov, output};
+
+/// What every section reads: the arguments, the shared run context, and the runs of sections
+/// 1, 2 and 5 (chain A then chain B for each thread count).
+pub(super) struct Page<'a> {
+    /// The arguments.
+    pub args: &'a AbArgs,
+    /// Engine, chains and reference.
+    pub ctx: &'a Ctx<'a>,
+    /// The timed runs.
+    pub runs: &'a [Run],
+    /// The largest frame count.
+    pub last: u32,
+}
+
+impl Page<'_> {
+    /// The timed runs by thread count: (chain A's run, chain B's run).
+    fn pairs(&self) -> impl Iterator<Item = (&Run, &Run)> {
+        self.runs.chunks_exact(2).map(|p| (&p[0], &p[1]))
+    }
+
+    /// The thread count of sections 3 and 4: the largest measured.
+    fn threads(&self) -> usize {
+        *self.args.threads.iter().max().unwrap_or(&1)
+    }
+
+    /// Runs chain `name` with `extra` stage values to `limits`, writes its image as `file`
+    /// and measures its error.
+    fn final_image(
+        &self,
+        rep: &Report,
+        name: &str,
+        extra: &[(String, String)],
+        limits: RenderLimits,
+        file: &str,
+    ) -> Result<(Run, Errors), CliError> {
+        let r = self.ctx.run(name, extra, self.threads(), limits, &[], &[])?;
+        let e = self.ctx.errors_of(&r.fb);
+        rep.write_png(file, &r.fb)?;
+        Ok((r, e))
+    }
+}
+
+/// One series per run: its label and the points `points` reads off it.
+fn series(
+    runs: &[&Run],
+    points: impl Fn(&Run) -> Vec<(f64, f64)>,
+) -> Vec<(String, Vec<(f64, f64)>)> {
+    runs.iter().map(|r| (r.label(), points(r))).collect()
+}
+
+/// Section 1: render time to each frame count, per thread count.
+pub(super) fn times(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
+    let args = page.args;
+    rep.heading("1. Frames vs time");
+    let mut rows = Rows::default();
+    for (a, b) in page.pairs() {
+        let threads = a.threads;
+        for &f in &args.frames {
+            let t = |r: &Run| {
+                r.frame_times
+                    .iter()
+                    .find(|(g, _)| *g == f)
+                    .map_or(f64::NAN, |x| x.1)
+            };
+            let (ta, tb) = (t(a), t(b));
+            rows.table.push(vec![
+                threads.to_string(),
+                f.to_string(),
+                format!("{ta:.2}"),
+                format!("{tb:.2}"),
+                format!("{:.2}x", ta / tb),
+            ]);
+            rows.csv.push(format!("{threads},{f},{ta:.4},{tb:.4}"));
+        }
+    }
+    rep.table(
+        &[
+            "threads",
+            "frames",
+            &format!("{} (s)", args.a),
+            &format!("{} (s)", args.b),
+            "speed-up B",
+        ],
+        &rows.table,
+    );
+    rep.csv(
+        "frames_time.csv",
+        &format!("threads,frames,{}_s,{}_s", args.a, args.b),
+        &rows.csv,
+    )?;
+    let all: Vec<&Run> = page.runs.iter().collect();
+    let points = series(&all, |r| {
+        r.frame_times
+            .iter()
+            .map(|&(f, t)| (f64::from(f), t))
+            .collect()
+    });
+    let svg = line_plot(
+        "Render time vs frames (thesis Abb. 18/29)",
+        "frames",
+        "wall time (s)",
+        &points,
+        false,
+    )?;
+    rep.svg("frames_time.svg", &svg, "render time vs frames")
+}
+
+/// Section 2: error against the reference over render time, and the time each chain takes to
+/// reach four error levels.
+pub(super) fn errors(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
+    let args = page.args;
+    rep.heading("2. Accuracy vs time");
+    let mut csv_rows = Vec::new();
+    for r in page.runs {
+        for c in &r.checkpoints {
+            csv_rows.push(format!(
+                "{},{},{},{:.6},{},{:.6e},{:.6e},{:.6e}",
+                r.chain,
+                r.threads,
+                c.frames,
+                c.seconds,
+                c.rays,
+                c.errors.mrse,
+                c.errors.rmse,
+                c.errors.relmse
+            ));
+        }
+    }
+    rep.csv(
+        "error_time.csv",
+        "chain,threads,frames,seconds,primary_rays,mrse,rmse,relmse",
+        &csv_rows,
+    )?;
+    let all: Vec<&Run> = page.runs.iter().collect();
+    let points = series(&all, |r| {
+        r.checkpoints
+            .iter()
+            .map(|c| (c.seconds, c.errors.mrse))
+            .collect()
+    });
+    let svg = line_plot(
+        "MRSE vs render time (log-log)",
+        "wall time (s)",
+        "MRSE",
+        &points,
+        true,
+    )?;
+    rep.svg("error_time.svg", &svg, "error vs time")?;
+    let mut rows = Vec::new();
+    for (a, b) in page.pairs() {
+        rows.extend(equal_error_rows(a, b));
+        let (last_a, last_b) = (a.last_errors(), b.last_errors());
+        rep.para(&format!(
+            "{} thread(s), after {} frames: {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}; \
+             {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}.",
+            a.threads,
+            page.last,
+            args.a,
+            last_a.mrse,
+            last_a.rmse,
+            last_a.relmse,
+            args.b,
+            last_b.mrse,
+            last_b.rmse,
+            last_b.relmse
+        ));
+    }
+    rep.table(
+        &[
+            "threads",
+            "MRSE level",
+            &format!("{} time (s)", args.a),
+            &format!("{} time (s)", args.b),
+            "speed-up at equal error",
+        ],
+        &rows,
+    );
+    Ok(())
+}
+
+/// Four error levels between chain A's first and last error (A reaches all of them), with
+/// the time each run takes to reach them.
+fn equal_error_rows(a: &Run, b: &Run) -> Vec<Vec<String>> {
+    let worst = a.checkpoints.first().map_or(1.0, |c| c.errors.mrse);
+    let best = a.checkpoints.last().map_or(1.0, |c| c.errors.mrse);
+    (1..=4)
+        .map(|k| {
+            let level = (worst.ln() + (best.ln() - worst.ln()) * f64::from(k) / 5.0).exp();
+            let (ta, tb) = (time_to_error(a, level), time_to_error(b, level));
+            let f = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.3}"));
+            let speed = match (ta, tb) {
+                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}x", x / y),
+                _ => "-".into(),
+            };
+            vec![
+                a.threads.to_string(),
+                format!("{level:.3e}"),
+                f(ta),
+                f(tb),
+                speed,
+            ]
+        })
+        .collect()
+}
+
+/// Section 3: both chains until the same number of primary rays (thesis 9.2.2).
+pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
+    let (args, ctx, threads) = (page.args, page.ctx, page.threads());
+    rep.heading("3. Equal primary rays (thesis 9.2.2)");
+    let pixels = u64::from(ctx.width) * u64::from(ctx.height);
+    let target = args
+        .equal_rays
+        .unwrap_or(20_000_000 * pixels / (512 * 512))
+        .max(pixels);
+    let mut rows = Rows::default();
+    for name in [&args.a, &args.b] {
+        let limits = RenderLimits {
+            frames: 1_000_000,
+            until_converged: true,
+            ray_limit: Some(target),
+            ..RenderLimits::frames(0)
+        };
+        let file = format!("equal_rays_{name}.png");
+        let (r, e) = page.final_image(rep, name, &[], limits, &file)?;
+        let o = &r.outcome;
+        rows.images.push((
+            file,
+            format!(
+                "{name}: {} frames, {:.2} s, MRSE {:.3e}",
+                o.frames, o.seconds, e.mrse
+            ),
+        ));
+        rows.table.push(vec![
+            name.to_string(),
+            o.rays_primary.to_string(),
+            o.frames.to_string(),
+            format!("{:.2}", o.seconds),
+            format!("{:.3e}", e.mrse),
+            format!("{:.3e}", e.rmse),
+            format!("{:.3e}", e.relmse),
+        ]);
+        rows.csv.push(format!(
+            "{name},{threads},{},{},{:.4},{:.6e},{:.6e},{:.6e}",
+            o.rays_primary, o.frames, o.seconds, e.mrse, e.rmse, e.relmse
+        ));
+    }
+    let reference_png = "reference.png".to_string();
+    output::write_png_rgb(
+        &rep.dir.join(&reference_png),
+        ctx.width,
+        ctx.height,
+        ctx.reference.iter().copied(),
+    )
+    .map_err(CliError::runtime)?;
+    rows.images.push((
+        reference_png,
+        format!("reference ({} spp stock)", args.reference_spp),
+    ));
+    rep.rows(
+        &format!("Both chains until {target} primary rays (or convergence), {threads} thread(s)."),
+        &[
+            "chain",
+            "primary rays",
+            "frames",
+            "time (s)",
+            "MRSE",
+            "RMSE",
+            "relMSE",
+        ],
+        (
+            "equal_rays.csv",
+            "chain,threads,primary_rays,frames,seconds,mrse,rmse,relmse",
+        ),
+        &rows,
+    )
+}
+
+/// Section 4: the adaptive chain for each parameter set of `--sweep` (thesis 9.1).
+pub(super) fn sweep(
+    rep: &mut Report,
+    page: &Page<'_>,
+    sets: &[(f64, i64, i64)],
+) -> Result<(), CliError> {
+    rep.heading("4. Adaptive parameter sweep (thesis 9.1)");
+    let mut rows = Rows::default();
+    for (i, (eps, n, neps)) in sets.iter().enumerate() {
+        let extra = vec![
+            ("epsilon".to_string(), eps.to_string()),
+            ("n".to_string(), n.to_string()),
+            ("n_eps".to_string(), neps.to_string()),
+        ];
+        let limits = RenderLimits {
+            until_converged: true,
+            ..RenderLimits::frames(page.last)
+        };
+        let file = format!("sweep_{i}.png");
+        let (r, e) = page.final_image(rep, "adaptive", &extra, limits, &file)?;
+        let o = &r.outcome;
+        let conv = if o.converged { "yes" } else { "no" };
+        rows.images.push((
+            file,
+            format!(
+                "eps {eps}, n {n}, n_eps {neps}: MRSE {:.3e}, {:.2} s, converged {conv}",
+                e.mrse, o.seconds
+            ),
+        ));
+        rows.table.push(vec![
+            eps.to_string(),
+            n.to_string(),
+            neps.to_string(),
+            o.frames.to_string(),
+            format!("{:.2}", o.seconds),
+            o.rays_primary.to_string(),
+            format!("{:.3e}", e.mrse),
+            conv.to_string(),
+        ]);
+        rows.csv.push(format!(
+            "{eps},{n},{neps},{},{:.4},{},{:.6e},{:.6e},{:.6e},{}",
+            o.frames, o.seconds, o.rays_primary, e.mrse, e.rmse, e.relmse, o.converged
+        ));
+    }
+    rep.rows(
+        &format!(
+            "Adaptive chain until convergence or {} frames, {} thread(s).",
+            page.last,
+            page.threads()
+        ),
+        &[
+            "epsilon",
+            "n",
+            "n_eps",
+            "frames",
+            "time (s)",
+            "primary rays",
+            "MRSE",
+            "converged",
+        ],
+        (
+            "sweep.csv",
+            "epsilon,n,n_eps,frames,seconds,primary_rays,mrse,rmse,relmse,converged",
+        ),
+        &rows,
+    )
+}
+
+/// Section 5: per adaptive run, the active fraction over time; for the last one, the
+/// heatmap, the active mask and the difference x100.
+pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
+    rep.heading("5. Adaptive runs: active pixels, samples, difference");
+    let adaptive: Vec<&Run> = page.runs.iter().filter(|r| r.chain == "adaptive").collect();
+    let Some(r) = adaptive.last() else {
+        rep.para("Neither chain is adaptive.");
+        return Ok(());
+    };
+    let points = series(&adaptive, |r| r.active.clone());
+    let svg = line_plot(
+        "Active pixel fraction vs time",
+        "wall time (s)",
+        "active fraction",
+        &points,
+        false,
+    )?;
+    rep.svg("active_time.svg", &svg, "active pixel fraction vs time")?;
+    let snap = aov::Snapshot {
+        buffers: &r.outcome.buffers,
+        epoch_frames: r.outcome.epoch_frames,
+    };
+    let dir = &rep.dir;
+    aov::write_heatmap(&dir.join("heatmap.png"), &r.fb).map_err(CliError::runtime)?;
+    aov::write_diff(&dir.join("diff.png"), &r.fb, snap).map_err(CliError::runtime)?;
+    aov::write_mask(&dir.join("mask.png"), &r.fb, snap).map_err(CliError::runtime)?;
+    rep.write_png("adaptive.png", &r.fb)?;
+    rep.pngs(&[
+        (
+            "adaptive.png".into(),
+            format!("adaptive image after {} frames", r.outcome.frames),
+        ),
+        (
+            "heatmap.png".into(),
+            "samples per pixel (blue few, red most)".into(),
+        ),
+        ("mask.png".into(), "active mask (white = still shot)".into()),
+        (
+            "diff.png".into(),
+            "|image - old image| x 100 (thesis Abb. 34)".into(),
+        ),
+    ])?;
+    let mut csv_rows = Vec::new();
+    for r in &adaptive {
+        for (i, (t, a)) in r.active.iter().enumerate() {
+            csv_rows.push(format!("{},{},{t:.6},{a:.6}", r.threads, i + 1));
+        }
+    }
+    rep.csv(
+        "active.csv",
+        "threads,frames,seconds,active_fraction",
+        &csv_rows,
+    )
+}
