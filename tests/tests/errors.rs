@@ -236,15 +236,7 @@ fn repeated_set_key_is_refused_before_any_work() {
     assert!(!report.exists(), "no report for a repeated key");
     let o = run_in(
         d.path(),
-        &[
-            "bench",
-            "--adaptive",
-            "1",
-            "--set",
-            "n=3",
-            "--set",
-            "n=4",
-        ],
+        &["bench", "--adaptive", "1", "--set", "n=3", "--set", "n=4"],
     );
     assert_one_line_error(&o, 2, &["--set n", "given twice"]);
 }

@@ -203,7 +203,12 @@ pub fn render(
 }
 
 /// The camera of an epoch, aimed and with the headlight moved to it.
-fn aim(engine: &Engine, desc: &CameraDesc, width: u32, height: u32) -> Result<CameraInfo, ChainError> {
+fn aim(
+    engine: &Engine,
+    desc: &CameraDesc,
+    width: u32,
+    height: u32,
+) -> Result<CameraInfo, ChainError> {
     let camera = desc
         .info(width, height)
         .map_err(|e| ChainError::Invalid(e.to_string()))?;
@@ -231,10 +236,53 @@ fn each_stage(
     Ok(())
 }
 
+impl Progress {
+    /// Counts a completed frame: `frames` over all epochs, `epoch_frames` in epoch `epoch`,
+    /// with `primary` live primary rays (none: converged).
+    fn frame_done(&mut self, frames: u32, epoch: u32, epoch_frames: u32, primary: u64) {
+        self.frames = frames;
+        self.epoch = epoch;
+        self.epoch_frames = epoch_frames;
+        self.active_pixels.push(primary);
+        if primary == 0 {
+            self.converged = true;
+        }
+    }
+}
+
+/// Whether a limit stops the render before its next frame, `seconds` into it: `Some(true)`
+/// for the stop flag (an interruption), `Some(false)` for the time or ray limit.
+fn limit_reached(limits: &RenderLimits, progress: &Progress, seconds: f64) -> Option<bool> {
+    if limits.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+        return Some(true);
+    }
+    let out_of_time = limits.time_limit.is_some_and(|t| seconds >= t);
+    let out_of_rays = limits.ray_limit.is_some_and(|r| progress.rays_primary >= r);
+    (out_of_time || out_of_rays).then_some(false)
+}
+
+/// The stage watchdog of a render, if a timeout is set.
+fn start_watchdog(
+    timeout: Option<StageTimeout>,
+    threads: usize,
+    chain: &Chain,
+) -> Result<Option<Watchdog>, ChainError> {
+    let Some(t) = timeout else {
+        return Ok(None);
+    };
+    let names = [chain.raygen.name(), chain.trace.name(), chain.shade.name()].map(str::to_string);
+    Watchdog::start(t, threads, names)
+        .map(Some)
+        .map_err(ChainError::Invalid)
+}
+
 /// What one frame's tiles did.
 struct FrameTiles {
+    /// Live primary rays.
     primary: u64,
+    /// Non-finite samples refused.
     nan: u64,
+    /// The message of what stopped the frame, if anything did.
     failure: Option<String>,
 }
 
@@ -244,18 +292,26 @@ struct FrameTiles {
 fn run_frame_tiles(
     pool: &rayon::ThreadPool,
     grid: TileGrid,
+    services: &HostServices<'_>,
     run: TileRun<'_>,
 ) -> FrameTiles {
+    services.in_tiles.store(true, Ordering::Release);
     let _ = grid.run(pool, |tile| run.run(tile));
     if run.watch.is_some_and(|w| w.aborted()) {
         loop {
             std::thread::park();
         }
     }
+    services.in_tiles.store(false, Ordering::Release);
+    // A stage failure first; else a fault inside an engine service called by a stage.
+    let failure = run.failure.into_inner().or_else(|| {
+        let fault = services.fault.lock().take();
+        fault.map(|f| format!("frame {}: {f}", run.frame))
+    });
     FrameTiles {
         primary: run.primary.load(Ordering::Relaxed),
         nan: run.nan.load(Ordering::Relaxed),
-        failure: run.failure.into_inner(),
+        failure,
     }
 }
 
@@ -277,27 +333,14 @@ pub fn render_resumable(
     let mut progress = start_at.resume.cloned().unwrap_or_default();
     // The camera of the current epoch: the scene's, orbited once per camera change, exactly
     // as the uninterrupted render moved it.
-    let mut camera_desc = engine.scene.camera;
-    for _ in 0..progress.epoch {
-        camera_desc = orbit(&camera_desc, 10.0);
-    }
+    let mut camera_desc = (0..progress.epoch).fold(engine.scene.camera, |c, _| orbit(&c, 10.0));
     let mut camera = aim(engine, &camera_desc, width, height)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))?;
     let services = HostServices::new(engine, buffers);
-    let watchdog = match start_at.stage_timeout {
-        Some(t) => Some(
-            Watchdog::start(
-                t,
-                threads,
-                [chain.raygen.name(), chain.trace.name(), chain.shade.name()].map(str::to_string),
-            )
-            .map_err(ChainError::Invalid)?,
-        ),
-        None => None,
-    };
+    let watchdog = start_watchdog(start_at.stage_timeout, threads, chain)?;
     let watch: Option<&Watch> = watchdog.as_ref().map(|w| &*w.watch);
     // The engine's counter is cumulative over the process; a frame adds its difference.
     let mut secondary_mark = engine.secondary_rays();
@@ -315,13 +358,8 @@ pub fn render_resumable(
         if done_already {
             break;
         }
-        if limits.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            outcome.interrupted = true;
-            break;
-        }
-        if limits.time_limit.is_some_and(|t| elapsed(paused) >= t)
-            || limits.ray_limit.is_some_and(|r| progress.rays_primary >= r)
-        {
+        if let Some(interrupted) = limit_reached(&limits, &progress, elapsed(paused)) {
+            outcome.interrupted = interrupted;
             break;
         }
         if limits.camera_change_at == Some(total) && total > 0 {
@@ -351,36 +389,24 @@ pub fn render_resumable(
             break;
         }
 
-        services.in_tiles.store(true, Ordering::Release);
         let run = TileRun::new(&ctx, chain, &shared, watch, frame);
-        let tiles = run_frame_tiles(&pool, grid, run);
-        services.in_tiles.store(false, Ordering::Release);
-
+        let tiles = run_frame_tiles(&pool, grid, &services, run);
         progress.rays_primary += tiles.primary;
         progress.nan_samples += tiles.nan;
-        if let Some(f) = tiles.failure {
-            outcome.error = Some(f);
+        if tiles.failure.is_some() {
+            outcome.error = tiles.failure;
             break;
         }
-        if let Some(fault) = services.fault.lock().take() {
-            outcome.error = Some(format!("frame {frame}: {fault}"));
-            break;
-        }
-        if let Err(e) = each_stage(chain, "end_frame", frame, |s| s.end_frame(&ctx).into_result())
-        {
+        if let Err(e) = each_stage(chain, "end_frame", frame, |s| {
+            s.end_frame(&ctx).into_result()
+        }) {
             outcome.error = Some(e);
         }
         frame += 1;
-        progress.frames = total + 1;
-        progress.epoch = epoch;
-        progress.epoch_frames = frame;
-        progress.active_pixels.push(tiles.primary);
         let secondary_now = engine.secondary_rays();
+        progress.frame_done(total + 1, epoch, frame, tiles.primary);
         progress.rays_secondary += secondary_now - secondary_mark;
         secondary_mark = secondary_now;
-        if tiles.primary == 0 {
-            progress.converged = true;
-        }
         if let Some(w) = watch {
             w.frame_done(progress.frames);
         }
@@ -409,7 +435,11 @@ pub fn render_resumable(
 
 /// The outcome of a render that ended with `progress`, its counters copied out and the
 /// adaptive buffers read back.
-fn finish(mut outcome: RenderOutcome, progress: Progress, buffers: &SharedBuffers) -> RenderOutcome {
+fn finish(
+    mut outcome: RenderOutcome,
+    progress: Progress,
+    buffers: &SharedBuffers,
+) -> RenderOutcome {
     outcome.frames = progress.frames;
     outcome.epoch_frames = progress.epoch_frames;
     outcome.rays_primary = progress.rays_primary;

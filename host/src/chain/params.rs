@@ -162,7 +162,9 @@ mod tests {
     use super::*;
 
     fn sets(keys: &[&str]) -> Vec<(String, String)> {
-        keys.iter().map(|k| (k.to_string(), "1".to_string())).collect()
+        keys.iter()
+            .map(|k| (k.to_string(), "1".to_string()))
+            .collect()
     }
 
     #[test]
@@ -179,6 +181,9 @@ mod tests {
             Value::Int(3)
         );
         let e = parse_value("raygen.jitter", "maybe", &Value::Bool(true)).unwrap_err();
-        assert_eq!(e.to_string(), "--set raygen.jitter=maybe: expected true or false");
+        assert_eq!(
+            e.to_string(),
+            "--set raygen.jitter=maybe: expected true or false"
+        );
     }
 }

@@ -215,8 +215,14 @@ mod tests {
         assert_eq!((grid.tiles_x, grid.tiles_y, grid.count()), (3, 2, 6));
         let mut tile = Tile::empty();
         grid.place(&mut tile, 2);
-        assert_eq!((tile.x0, tile.y0, tile.width, tile.height), (2 * TILE_SIZE, 0, 5, TILE_SIZE));
+        assert_eq!(
+            (tile.x0, tile.y0, tile.width, tile.height),
+            (2 * TILE_SIZE, 0, 5, TILE_SIZE)
+        );
         grid.place(&mut tile, 4);
-        assert_eq!((tile.x0, tile.y0, tile.width, tile.height), (TILE_SIZE, TILE_SIZE, TILE_SIZE, 1));
+        assert_eq!(
+            (tile.x0, tile.y0, tile.width, tile.height),
+            (TILE_SIZE, TILE_SIZE, TILE_SIZE, 1)
+        );
     }
 }

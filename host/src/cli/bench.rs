@@ -9,9 +9,9 @@ use tessera_sdk::abi::{
 };
 use tessera_sdk::prelude::lane_pixel;
 
+use super::render::HOST_KEYS;
 use super::{parse_resolution, CliError, PluginDirs};
 use crate::chain::services::{HostServices, SharedBuffers};
-use super::render::HOST_KEYS;
 use crate::chain::{
     self, check_repeats, route_sets, Chain, ChainSpec, LoadedChain, Registry, RenderOutcome,
     TileGrid,
@@ -51,8 +51,8 @@ pub struct BenchArgs {
     /// these frame counts (comma-separated), per thread count, plus the evaluation cost.
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub adaptive: Option<Vec<u32>>,
-    /// `--set` values: host keys (`integrator=path`, `effects.*`) for the scene, the rest for
-    /// the adaptive chain (e.g. `epsilon=0.001`).
+    /// `--set` values, with `--adaptive` only: host keys (`integrator=path`, `effects.*`) for
+    /// the scene, the rest for the adaptive chain (e.g. `epsilon=0.001`).
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = super::parse_set)]
     pub set: Vec<(String, String)>,
     /// Where else to look for plugins.
@@ -144,17 +144,23 @@ fn direct_rays(info: &FrameInfo, tile: &mut Tile) {
 /// Direct engine path samples (no plugins) of `frames` frames; returns seconds.
 fn direct_paths(frames: &Frames<'_>, threads: usize, count: u32) -> Result<f64, CliError> {
     let engine = frames.engine;
-    time_tiles(threads, frames.width, frames.height, count, |tile, frame| {
-        let ctx = frames.ctx(frame);
-        direct_rays(&ctx.info, tile);
-        for p in 0..PACKS_PER_TILE {
-            let mask = tile.inside_mask(p);
-            engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
-            let q = ctx.shade_query(tile, p);
-            let (rays, hits) = (tile.rays[p], tile.hits[p]);
-            engine.shade_pack(&q, &rays, &hits, &mut tile.samples[p], mask);
-        }
-    })
+    time_tiles(
+        threads,
+        frames.width,
+        frames.height,
+        count,
+        |tile, frame| {
+            let ctx = frames.ctx(frame);
+            direct_rays(&ctx.info, tile);
+            for p in 0..PACKS_PER_TILE {
+                let mask = tile.inside_mask(p);
+                engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
+                let q = ctx.shade_query(tile, p);
+                let (rays, hits) = (tile.rays[p], tile.hits[p]);
+                engine.shade_pack(&q, &rays, &hits, &mut tile.samples[p], mask);
+            }
+        },
+    )
 }
 
 /// `--kernels`: the specialised kernel against the all-effects kernel.
@@ -212,8 +218,9 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
 
 /// The chain preset `name` (`stock` or `adaptive`), loaded and checked.
 fn load_preset(registry: &Registry, name: &str) -> Result<LoadedChain, CliError> {
-    let spec = ChainSpec::preset(name)
-        .ok_or_else(|| CliError::input(format!("{name}: unknown chain (known: stock, adaptive)")))?;
+    let spec = ChainSpec::preset(name).ok_or_else(|| {
+        CliError::input(format!("{name}: unknown chain (known: stock, adaptive)"))
+    })?;
     LoadedChain::load(registry, &spec).map_err(CliError::input)
 }
 
@@ -298,7 +305,9 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
         );
     }
     let mut stock = stock.create(0, &[]).map_err(CliError::input)?;
-    let mut adaptive = adaptive.create(0, &adaptive_sets).map_err(CliError::input)?;
+    let mut adaptive = adaptive
+        .create(0, &adaptive_sets)
+        .map_err(CliError::input)?;
     evaluation_cost(&engine, size, &mut stock, &mut adaptive)
 }
 
@@ -425,8 +434,14 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
             }
         })?;
         let direct_paths = direct_paths(&env, threads, args.frames)?;
-        let outcome =
-            render_frames(&engine, &mut chain, (width, height), threads, args.frames, |_, _| {})?;
+        let outcome = render_frames(
+            &engine,
+            &mut chain,
+            (width, height),
+            threads,
+            args.frames,
+            |_, _| {},
+        )?;
         let chain_paths = outcome.seconds;
         let mp = |s: f64| rays / s / 1e6;
         println!(

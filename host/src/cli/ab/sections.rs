@@ -44,7 +44,9 @@ impl Page<'_> {
         limits: RenderLimits,
         file: &str,
     ) -> Result<(Run, Errors), CliError> {
-        let r = self.ctx.run(name, extra, self.threads(), limits, &[], &[])?;
+        let r = self
+            .ctx
+            .run(name, extra, self.threads(), limits, &[], &[])?;
         let e = self.ctx.errors_of(&r.fb);
         rep.write_png(file, &r.fb)?;
         Ok((r, e))
