@@ -97,8 +97,12 @@ fn plugin_against_sdk_version(version: &str) -> PathBuf {
     let root = ext_target().join(format!("drift-{version}"));
     let sdk = root.join("sdk");
     std::fs::create_dir_all(sdk.join("src")).unwrap();
-    for f in ["lib.rs", "abi.rs", "prelude.rs", "sampler.rs"] {
-        std::fs::copy(repo_root().join("sdk/src").join(f), sdk.join("src").join(f)).unwrap();
+    // Every source file of the sdk, so a new module needs no change here.
+    for entry in std::fs::read_dir(repo_root().join("sdk/src")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "rs") {
+            std::fs::copy(&path, sdk.join("src").join(path.file_name().unwrap())).unwrap();
+        }
     }
     std::fs::write(
         sdk.join("Cargo.toml"),
