@@ -221,7 +221,9 @@ fn load_preset(registry: &Registry, name: &str) -> Result<LoadedChain, CliError>
     let spec = ChainSpec::preset(name).ok_or_else(|| {
         CliError::input(format!("{name}: unknown chain (known: stock, adaptive)"))
     })?;
-    LoadedChain::load(registry, &spec).map_err(CliError::input)
+    Ok(LoadedChain::load(registry, &spec)
+        .map_err(CliError::input)?
+        .labelled(name))
 }
 
 /// Renders `frames` frames of `chain` on `threads` threads into a fresh framebuffer, calling
