@@ -60,6 +60,7 @@ pub mod abi_v0;
 pub mod prelude;
 pub mod sampler;
 pub mod warp;
+pub mod value;
 
 pub use abi_stable;
 pub use glam;

@@ -21,15 +21,6 @@ pub struct AovRequest {
 }
 
 impl Chain {
-    /// The slots in chain order with their kinds.
-    pub fn slots(&self) -> [(&StageSlot, StageKind); 3] {
-        [
-            (&self.raygen, StageKind::RayGeneration),
-            (&self.trace, StageKind::Trace),
-            (&self.shade, StageKind::Shade),
-        ]
-    }
-
     fn slot(&self, kind: StageKind) -> &StageSlot {
         match kind {
             StageKind::RayGeneration => &self.raygen,
