@@ -1,6 +1,7 @@
 //! Provides everything needed to write a tessera stage plugin: the stable ABI ([`abi`]), the
-//! deterministic sampler ([`sampler`]), conveniences ([`prelude`]) and the
-//! [`export_stage!`] macro.
+//! deterministic sampler ([`sampler`]), ray-origin offsetting ([`geometry`]), conveniences
+//! ([`prelude`]) and the [`export_stage!`] macro. With the cargo feature `testing`, `testing`
+//! adds a fake engine and a frame runner for a plugin's unit tests.
 //!
 //! tessera mirrors RenderGin's execution chain: every frame, each 32x32 [`abi::Tile`] runs
 //! through a **RayGeneration**, a **Trace** and a **Shade** stage. Each stage is a `cdylib`
@@ -55,8 +56,11 @@
 #![deny(missing_docs)]
 
 pub mod abi;
+pub mod geometry;
 pub mod prelude;
 pub mod sampler;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use abi_stable;
 pub use glam;

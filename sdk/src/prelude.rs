@@ -11,6 +11,7 @@ pub use crate::abi::{
     StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES,
     PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
 };
+pub use crate::geometry::offset_ray_origin;
 pub use crate::sampler::{sample_1d, sample_2d};
 pub use glam::{Vec3, Vec3A};
 
@@ -250,6 +251,14 @@ impl PluginError {
     /// A [`PluginError::Failed`] with this message.
     pub fn failed(message: impl Into<String>) -> Self {
         PluginError::Failed {
+            message: RString::from(message.into()),
+        }
+    }
+
+    /// A [`PluginError::InvalidParam`] for parameter `key` with this message.
+    pub fn invalid(key: &str, message: impl Into<String>) -> Self {
+        PluginError::InvalidParam {
+            key: key.into(),
             message: RString::from(message.into()),
         }
     }
