@@ -10,7 +10,8 @@
 //! tessera-sdk = { path = "../tessera/sdk", features = ["testing"] }
 //! ```
 //!
-//! A Shade stage under a floor at y = 0, seen from above:
+//! A Shade stage that makes hits white, over a floor at y = 0 seen from height 1, looking at
+//! the horizon:
 //!
 //! ```
 //! use tessera_sdk::prelude::*;
@@ -35,7 +36,7 @@
 //!     .normal(|_, _| Vec3::Y);
 //! let framebuffer = TestFramebuffer::new(40, 30);
 //! let ctx = FrameBuilder::new(40, 30)
-//!     .look_at(Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, 0.0, -1.0), 60.0)
+//!     .look_at(Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, 1.0, -1.0), 60.0)
 //!     .context(&engine, &framebuffer);
 //! let samples = run_frame(&mut White, StageKind::Shade, &ctx).unwrap();
 //! assert_eq!(samples.sample(20, 29), Some(Vec3::ONE)); // the bottom row sees the floor
