@@ -4,8 +4,9 @@
 //! For every live lane that hit something, the stage asks the engine for the surface there
 //! (`EngineHandle::surface`) and shoots `samples` cosine-distributed rays over the hemisphere of
 //! the shading normal, from the hit point moved off the surface along the geometric normal by
-//! `1e-4 * max(1, |position|_max)`. Each ray is unit length and is blocked if the engine's
-//! `occluded` query finds geometry before distance `radius`. The sample is the unblocked
+//! the sdk's `offset_ray_origin` (the offset the engine's own bounces use). Each ray is unit
+//! length and is blocked if the engine's `occluded` query finds geometry before distance
+//! `radius`. The sample is the unblocked
 //! fraction, as grey: 1 for an open surface, 0 for a fully enclosed one. The AO rays of the four
 //! lanes of a pack go to the engine together, one pack per sample.
 //!
@@ -77,13 +78,6 @@ pub fn cosine_hemisphere(n: Vec3, u: [f32; 2]) -> Vec3 {
     (t * (r * phi.cos()) + b * (r * phi.sin()) + n * z).normalize()
 }
 
-/// `p` moved off its surface along the unit geometric normal `ng`, by an amount that grows with
-/// the magnitude of `p` so the offset stays above f32 rounding of the hit point.
-#[must_use]
-pub fn offset_origin(p: Vec3, ng: Vec3) -> Vec3 {
-    p + ng * (1e-4 * p.abs().max_element().max(1.0))
-}
-
 impl AoShade {
     /// Unoccluded fraction per lane for the surfaces in `surfaces` (0 for lanes without one).
     fn unoccluded(
@@ -98,7 +92,7 @@ impl AoShade {
         for (lane, s) in surfaces.iter().enumerate() {
             if let Some(s) = s {
                 mask |= 1 << lane;
-                origins[lane] = offset_origin(s.position.into(), s.geometric_normal.into());
+                origins[lane] = offset_ray_origin(s.position.into(), s.geometric_normal.into());
                 normals[lane] = s.normal.into();
             }
         }
@@ -195,20 +189,16 @@ pub fn manifest() -> Manifest {
 /// Builds the stage from its parameters; refuses `samples` outside 1..=1024, a `radius` that
 /// is not a positive finite number and a `mode` other than `ao` or `normals`.
 pub fn create(params: &Params<'_>) -> Result<AoShade, PluginError> {
-    let invalid = |key: &str, message: String| PluginError::InvalidParam {
-        key: key.into(),
-        message: message.into(),
-    };
     let samples = params.int("samples")?;
     if !(1..=MAX_SAMPLES).contains(&samples) {
-        return Err(invalid(
+        return Err(PluginError::invalid(
             "samples",
             format!("{samples} is outside 1..={MAX_SAMPLES}"),
         ));
     }
     let radius = params.float("radius")?;
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(invalid(
+        return Err(PluginError::invalid(
             "radius",
             format!("{radius} is not a positive finite distance"),
         ));
@@ -217,7 +207,7 @@ pub fn create(params: &Params<'_>) -> Result<AoShade, PluginError> {
         "ao" => Mode::Ao,
         "normals" => Mode::Normals,
         other => {
-            return Err(invalid(
+            return Err(PluginError::invalid(
                 "mode",
                 format!("`{other}` is not one of ao, normals"),
             ))
@@ -235,11 +225,8 @@ tessera_sdk::export_stage!(manifest: manifest, create: create);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::ffi::c_void;
-    use tessera_sdk::abi::{EngineServices, EngineServices_Ref};
-    use tessera_sdk::abi_stable::prefix_type::WithMetadata;
-    use tessera_sdk::abi_stable::std_types::{RErr, RResult, RStr};
     use tessera_sdk::sampler::sample_2d;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
 
     #[test]
     fn cosine_directions_are_unit_and_in_the_hemisphere() {
@@ -274,19 +261,6 @@ mod tests {
         let p = f64::from(above) / f64::from(count);
         assert!((mean - 2.0 / 3.0).abs() < 0.005, "E[cos] = {mean}");
         assert!((p - 0.75).abs() < 0.005, "P(cos > 0.5) = {p}");
-    }
-
-    #[test]
-    fn origin_offset_leaves_the_surface_at_every_scale() {
-        let ng = Vec3::new(0.0, 0.6, 0.8);
-        for p in [Vec3::ZERO, Vec3::splat(0.5), Vec3::new(-3e4, 2.0, 1.0)] {
-            let q = offset_origin(p, ng);
-            let expect = 1e-4 * p.abs().max_element().max(1.0);
-            assert!(
-                ((q - p).dot(ng) - expect).abs() <= expect * 1e-3,
-                "{p} -> {q}"
-            );
-        }
     }
 
     fn params(samples: i64, radius: f64, mode: &str) -> Vec<ParamValue> {
@@ -364,130 +338,26 @@ mod tests {
 
     // --- A fake engine: a floor y = 0 facing up and, optionally, a ceiling y = h facing down. ---
 
-    struct FakeScene {
-        ceiling: f32,
-    }
-
-    /// Distance along (o, d) to the closest of the floor and the ceiling, if any.
-    fn fake_hit(scene: &FakeScene, o: Vec3, d: Vec3) -> Option<f32> {
+    /// Distance along (o, d) to the closest of the floor and the ceiling at `ceiling`, if any.
+    fn fake_hit(ceiling: f32, o: Vec3, d: Vec3) -> Option<f32> {
         let floor = (d.y < 0.0 && o.y > 0.0).then(|| -o.y / d.y);
-        let ceiling = (d.y > 0.0 && o.y < scene.ceiling && scene.ceiling.is_finite())
-            .then(|| (scene.ceiling - o.y) / d.y);
+        let ceiling = (d.y > 0.0 && o.y < ceiling && ceiling.is_finite())
+            .then(|| (ceiling - o.y) / d.y);
         match (floor, ceiling) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         }
     }
 
-    fn scene<'a>(this: *const c_void) -> &'a FakeScene {
-        // SAFETY: the tests pass a pointer to a FakeScene that outlives the context.
-        unsafe { &*(this as *const FakeScene) }
+    /// The floor and a ceiling at height `ceiling` (infinite: none); normals face the ray.
+    fn scene(ceiling: f32) -> FakeEngine {
+        FakeEngine::new()
+            .hit(move |o, d| fake_hit(ceiling, o, d))
+            .normal(|_, _| Vec3::Y)
     }
 
-    extern "C" fn fake_trace(this: *const c_void, rays: &RayPack, hits: &mut HitPack, mask: u32) {
-        *hits = HitPack::default();
-        for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
-            if let Some(t) = fake_hit(scene(this), rays.origin(lane), rays.direction(lane)) {
-                hits.t[lane] = t;
-                hits.prim[lane] = 0;
-                hits.valid |= 1 << lane;
-            }
-        }
-    }
-    extern "C" fn fake_occluded(
-        this: *const c_void,
-        rays: &RayPack,
-        t_max: &[f32; 4],
-        mask: u32,
-    ) -> u32 {
-        (0..LANES)
-            .filter(|&l| {
-                mask & (1 << l) != 0
-                    && fake_hit(scene(this), rays.origin(l), rays.direction(l))
-                        .is_some_and(|t| t < t_max[l])
-            })
-            .fold(0, |m, l| m | 1 << l)
-    }
-    extern "C" fn fake_shade(
-        _: *const c_void,
-        _: &ShadeQuery,
-        _: &RayPack,
-        _: &HitPack,
-        _: &mut SamplePack,
-        _: u32,
-    ) {
-    }
-    extern "C" fn fake_surface(
-        _: *const c_void,
-        rays: &RayPack,
-        hits: &HitPack,
-        lane: u32,
-        out: &mut SurfaceInfo,
-    ) -> bool {
-        let lane = lane as usize;
-        if hits.valid & (1 << lane) == 0 {
-            return false;
-        }
-        let d = rays.direction(lane);
-        let n = if d.y < 0.0 { Vec3::Y } else { Vec3::NEG_Y };
-        *out = SurfaceInfo {
-            position: (rays.origin(lane) + d * hits.t[lane]).into(),
-            normal: n.into(),
-            geometric_normal: n.into(),
-            albedo: Vec3::splat(0.5).into(),
-            material: 0,
-            prim: 0,
-        };
-        true
-    }
-    extern "C" fn fake_background(_: *const c_void, _: &Vec3f) -> Vec3f {
-        Vec3f::default()
-    }
-    extern "C" fn fake_shared_buffer(
-        _: *const c_void,
-        _: RStr<'_>,
-        _: u32,
-        _: u64,
-    ) -> RResult<SharedBuffer, PluginError> {
-        RErr(PluginError::failed("no shared buffers in the fake engine"))
-    }
-    const FAKE_ENGINE: EngineServices_Ref = {
-        const S: &WithMetadata<EngineServices> = &WithMetadata::new(EngineServices {
-            trace: fake_trace,
-            occluded: fake_occluded,
-            shade: fake_shade,
-            surface: fake_surface,
-            background: fake_background,
-            shared_buffer: fake_shared_buffer,
-        });
-        EngineServices_Ref(S.static_as_prefix())
-    };
-
-    fn context(scene: &FakeScene, frame: u32) -> FrameContext {
-        FrameContext {
-            info: FrameInfo {
-                frame,
-                epoch: 0,
-                seed: 11,
-                width: 64,
-                height: 64,
-                tiles_x: 2,
-                tiles_y: 2,
-                light_count: 0,
-                light: HEADLIGHT,
-                camera: CameraInfo::default(),
-            },
-            framebuffer: FramebufferView {
-                color: std::ptr::null(),
-                samples: std::ptr::null(),
-                width: 64,
-                height: 64,
-            },
-            engine: EngineHandle {
-                this: scene as *const FakeScene as *const c_void,
-                vtable: FAKE_ENGINE,
-            },
-        }
+    fn frame(frame: u32) -> FrameBuilder {
+        FrameBuilder::new(64, 64).seed(11).frame(frame)
     }
 
     /// A tile whose rays start at height 0.25 above pixel (x, y) (1/100 world unit per pixel)
@@ -522,10 +392,9 @@ mod tests {
     #[test]
     fn open_floor_is_unoccluded_and_a_low_ceiling_blocks_the_analytic_fraction() {
         let stage = create(&Params(&params(16, 1.0, "ao"))).unwrap();
-        let open = FakeScene {
-            ceiling: f32::INFINITY,
-        };
-        let ctx = context(&open, 0);
+        let framebuffer = TestFramebuffer::new(64, 64);
+        let open = scene(f32::INFINITY);
+        let ctx = frame(0).context(&open, &framebuffer);
         let mut tile = traced_tile(&ctx, 32, 32);
         stage.process_tile(&ctx, &mut tile).unwrap();
         assert!(tile.samples.iter().all(|s| s.has_sample == ALL_LANES));
@@ -534,8 +403,8 @@ mod tests {
         // Ceiling at 0.5, radius 1: a ray at angle θ to the normal reaches it within the radius
         // iff cos θ > 0.5, which for cosine-distributed rays has probability 1 - 0.5² = 0.75.
         // 1024 pixels x 16 rays: standard error 0.0034, tolerance 0.02.
-        let low = FakeScene { ceiling: 0.5 };
-        let ctx = context(&low, 0);
+        let low = scene(0.5);
+        let ctx = frame(0).context(&low, &framebuffer);
         let mut tile = traced_tile(&ctx, 32, 32);
         stage.process_tile(&ctx, &mut tile).unwrap();
         let ao = mean_grey(&tile);
@@ -553,10 +422,9 @@ mod tests {
 
     #[test]
     fn null_lanes_get_no_sample_and_misses_are_white_or_black() {
-        let open = FakeScene {
-            ceiling: f32::INFINITY,
-        };
-        let ctx = context(&open, 3);
+        let open = scene(f32::INFINITY);
+        let framebuffer = TestFramebuffer::new(64, 64);
+        let ctx = frame(3).context(&open, &framebuffer);
         // A 5x3 edge tile: lanes outside the image stay NULL from Tile::empty.
         let mut tile = traced_tile(&ctx, 5, 3);
         tile.rays[0].set_null(1);
@@ -592,15 +460,34 @@ mod tests {
 
     #[test]
     fn samples_depend_only_on_seed_pixel_frame_and_dimension() {
-        let low = FakeScene { ceiling: 0.5 };
+        let low = scene(0.5);
+        let framebuffer = TestFramebuffer::new(64, 64);
         let stage = create(&Params(&params(3, 1.0, "ao"))).unwrap();
-        let run = |frame| {
-            let ctx = context(&low, frame);
+        let run = |f| {
+            let ctx = frame(f).context(&low, &framebuffer);
             let mut tile = traced_tile(&ctx, 32, 32);
             stage.process_tile(&ctx, &mut tile).unwrap();
             tile.samples
         };
         assert_eq!(run(4), run(4));
         assert_ne!(run(4), run(5));
+    }
+
+    #[test]
+    fn a_whole_frame_under_a_low_ceiling_has_the_analytic_mean() {
+        // The camera sits between the floor and the ceiling at 0.5 and looks straight down: every
+        // pixel sees the floor, whose AO is 0.25 (see above). 4096 pixels x 16 rays: standard
+        // error 0.0024, tolerance 0.02.
+        let mut stage = create(&Params(&params(16, 1.0, "ao"))).unwrap();
+        let low = scene(0.5);
+        let framebuffer = TestFramebuffer::new(64, 64);
+        let ctx = frame(0)
+            .look_at(Vec3::new(0.0, 0.25, 0.0), Vec3::ZERO, 60.0)
+            .context(&low, &framebuffer);
+        let samples = run_frame(&mut stage, StageKind::Shade, &ctx).unwrap();
+        assert_eq!(samples.count(), 64 * 64);
+        let ao = samples.mean().unwrap();
+        assert!((ao.x - 0.25).abs() < 0.02, "mean AO {ao}, expected 0.25");
+        assert!(ao.x == ao.y && ao.y == ao.z, "not grey: {ao}");
     }
 }

@@ -276,13 +276,9 @@ pub fn manifest() -> Manifest {
 /// Builds the stage from its parameters; refuses `strata` outside 1..=64 and a negative or
 /// non-finite `aperture` or `focus_distance`.
 pub fn create(params: &Params<'_>) -> Result<StratifiedRayGen, PluginError> {
-    let invalid = |key: &str, message: String| PluginError::InvalidParam {
-        key: key.into(),
-        message: message.into(),
-    };
     let strata = params.int("strata")?;
     if !(1..=MAX_STRATA).contains(&strata) {
-        return Err(invalid(
+        return Err(PluginError::invalid(
             "strata",
             format!("{strata} is outside 1..={MAX_STRATA}"),
         ));
@@ -292,7 +288,7 @@ pub fn create(params: &Params<'_>) -> Result<StratifiedRayGen, PluginError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v as f32)
         } else {
-            Err(invalid(key, format!("{v} is negative or not finite")))
+            Err(PluginError::invalid(key, format!("{v} is negative or not finite")))
         }
     };
     let aperture = non_negative("aperture")?;
@@ -310,10 +306,7 @@ tessera_sdk::export_stage!(manifest: manifest, create: create);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::ffi::c_void;
-    use tessera_sdk::abi::{EngineServices, EngineServices_Ref};
-    use tessera_sdk::abi_stable::prefix_type::WithMetadata;
-    use tessera_sdk::abi_stable::std_types::{RErr, RResult, RStr};
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
 
     #[test]
     fn permute_is_a_bijection_for_every_size_and_key() {
@@ -494,110 +487,45 @@ mod tests {
 
     // --- A fake engine: the plane z = 0, seen by a camera at z = 5 looking down -z. ---
 
-    extern "C" fn fake_trace(_: *const c_void, rays: &RayPack, hits: &mut HitPack, mask: u32) {
-        *hits = HitPack::default();
-        for lane in 0..LANES {
-            let (o, d) = (rays.origin(lane), rays.direction(lane));
-            if mask & (1 << lane) != 0 && d.z < 0.0 && o.z > 0.0 {
-                hits.t[lane] = -o.z / d.z;
-                hits.prim[lane] = 0;
-                hits.valid |= 1 << lane;
-            }
-        }
+    fn plane() -> FakeEngine {
+        FakeEngine::new().hit(|o, d| (d.z < 0.0 && o.z > 0.0).then(|| -o.z / d.z))
     }
-    extern "C" fn fake_occluded(_: *const c_void, _: &RayPack, _: &[f32; 4], _: u32) -> u32 {
-        0
-    }
-    extern "C" fn fake_shade(
-        _: *const c_void,
-        _: &ShadeQuery,
-        _: &RayPack,
-        _: &HitPack,
-        _: &mut SamplePack,
-        _: u32,
-    ) {
-    }
-    extern "C" fn fake_surface(
-        _: *const c_void,
-        _: &RayPack,
-        _: &HitPack,
-        _: u32,
-        _: &mut SurfaceInfo,
-    ) -> bool {
-        false
-    }
-    extern "C" fn fake_background(_: *const c_void, _: &Vec3f) -> Vec3f {
-        Vec3f::default()
-    }
-    extern "C" fn fake_shared_buffer(
-        _: *const c_void,
-        _: RStr<'_>,
-        _: u32,
-        _: u64,
-    ) -> RResult<SharedBuffer, PluginError> {
-        RErr(PluginError::failed("no shared buffers in the fake engine"))
-    }
-    const FAKE_ENGINE: EngineServices_Ref = {
-        const S: &WithMetadata<EngineServices> = &WithMetadata::new(EngineServices {
-            trace: fake_trace,
-            occluded: fake_occluded,
-            shade: fake_shade,
-            surface: fake_surface,
-            background: fake_background,
-            shared_buffer: fake_shared_buffer,
-        });
-        EngineServices_Ref(S.static_as_prefix())
-    };
 
     /// A 40x36 frame (edge tiles are partly outside) from (0, 0, 5) looking down -z, 40 degrees.
-    fn context(frame: u32) -> FrameContext {
-        let (width, height) = (40u32, 36u32);
-        let half_h = 20f32.to_radians().tan();
-        let half_w = half_h * width as f32 / height as f32;
-        let position = Vec3::new(0.0, 0.0, 5.0);
-        FrameContext {
-            info: FrameInfo {
-                frame,
-                epoch: 0,
-                seed: 3,
-                width,
-                height,
-                tiles_x: 2,
-                tiles_y: 2,
-                light_count: 0,
-                light: HEADLIGHT,
-                camera: CameraInfo {
-                    position: position.into(),
-                    top_left: (position + Vec3::new(-half_w, half_h, -1.0)).into(),
-                    step_x: Vec3::new(2.0 * half_w / width as f32, 0.0, 0.0).into(),
-                    step_y: Vec3::new(0.0, -2.0 * half_h / height as f32, 0.0).into(),
-                },
-            },
-            framebuffer: FramebufferView {
-                color: std::ptr::null(),
-                samples: std::ptr::null(),
-                width,
-                height,
-            },
-            engine: EngineHandle {
-                this: std::ptr::null(),
-                vtable: FAKE_ENGINE,
-            },
-        }
+    fn frame(frame: u32) -> FrameBuilder {
+        FrameBuilder::new(40, 36)
+            .frame(frame)
+            .seed(3)
+            .look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, 40.0)
     }
 
-    fn edge_tile() -> Box<Tile> {
-        let mut tile = Tile::empty();
-        (tile.index, tile.x0, tile.y0, tile.width, tile.height) = (3, 32, 32, 8, 4);
-        tile
+    /// Asserts that the ray (o, d) of pixel (x, y) leaves the camera and passes through the
+    /// pixel's cell of this frame.
+    fn assert_in_cell(info: &FrameInfo, x: u32, y: u32, o: Vec3, d: Vec3) {
+        let (cx, cy) = stratum(info.seed, y * info.width + x, info.frame, 4);
+        assert_eq!(o, Vec3::from(info.camera.position));
+        // Back to pixel coordinates: the ray lies in pixel (x, y), cell (cx, cy).
+        let p = o + d - Vec3::from(info.camera.top_left);
+        let sx = p.x / info.camera.step_x.x;
+        let sy = p.y / info.camera.step_y.y;
+        // (Tolerance for the round trip through world space.)
+        let in_cell = |s: f32, pixel: u32, cell: u32| {
+            let c = (s - pixel as f32) * 4.0 - cell as f32;
+            (-1e-3..1.0 + 1e-3).contains(&c)
+        };
+        assert!(in_cell(sx, x, cx), "x of {x},{y}: {sx} not in cell {cx}");
+        assert!(in_cell(sy, y, cy), "y of {x},{y}: {sy} not in cell {cy}");
     }
 
     #[test]
     fn in_image_lanes_get_rays_inside_their_cell_and_the_rest_stay_null() {
         let mut stage = create(&Params(&params(4, 0.0, 0.0))).unwrap();
-        let ctx = context(5);
+        let (engine, framebuffer) = (plane(), TestFramebuffer::new(40, 36));
+        let ctx = frame(5).context(&engine, &framebuffer);
         stage.begin_frame(&ctx).unwrap();
-        let mut tile = edge_tile();
+        // The bottom-right tile: 8x4 pixels inside the image.
+        let mut tile = ctx.tile(3);
+        assert_eq!((tile.x0, tile.y0, tile.width, tile.height), (32, 32, 8, 4));
         tile.rays = [RayPack {
             origin: [[1.0; 4]; 3],
             direction: [[1.0; 4]; 3],
@@ -618,30 +546,38 @@ mod tests {
                 }
                 live += 1;
                 let (x, y) = tile.pixel(pack, lane);
-                let (cx, cy) = stratum(info.seed, y * info.width + x, info.frame, 4);
-                let (o, d) = (rays.origin(lane), rays.direction(lane));
-                assert_eq!(o, Vec3::from(info.camera.position));
-                // Back to pixel coordinates: the ray lies in pixel (x, y), cell (cx, cy).
-                let p = o + d - Vec3::from(info.camera.top_left);
-                let sx = p.x / info.camera.step_x.x;
-                let sy = p.y / info.camera.step_y.y;
-                // (Tolerance for the round trip through world space.)
-                let in_cell = |s: f32, pixel: u32, cell: u32| {
-                    let c = (s - pixel as f32) * 4.0 - cell as f32;
-                    (-1e-3..1.0 + 1e-3).contains(&c)
-                };
-                assert!(in_cell(sx, x, cx), "x of {x},{y}: {sx} not in cell {cx}");
-                assert!(in_cell(sy, y, cy), "y of {x},{y}: {sy} not in cell {cy}");
+                assert_in_cell(info, x, y, rays.origin(lane), rays.direction(lane));
             }
         }
         assert_eq!(live, 8 * 4);
     }
 
     #[test]
+    fn every_pixel_of_a_frame_gets_a_ray_in_its_cell_that_sees_the_plane() {
+        let mut stage = create(&Params(&params(4, 0.0, 0.0))).unwrap();
+        let (engine, framebuffer) = (plane(), TestFramebuffer::new(40, 36));
+        for f in [0, 7] {
+            let ctx = frame(f).context(&engine, &framebuffer);
+            let samples = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
+            for y in 0..36 {
+                for x in 0..40 {
+                    let p = samples.pixel(x, y);
+                    assert_in_cell(&ctx.info, x, y, p.origin, p.direction);
+                    // The plane is 5 units ahead; directions reach the view plane at 1.
+                    let t = p.t.expect("every ray sees the plane");
+                    assert!((t - 5.0).abs() < 1e-4, "({x}, {y}): t = {t}");
+                }
+            }
+            assert_eq!(samples.count(), 40 * 36);
+        }
+    }
+
+    #[test]
     fn autofocus_puts_the_focus_plane_through_the_centre_hit() {
         let mut stage = create(&Params(&params(4, 0.05, 0.0))).unwrap();
-        let ctx = context(0);
-        assert!(stage.process_tile(&ctx, &mut edge_tile()).is_err());
+        let (engine, framebuffer) = (plane(), TestFramebuffer::new(40, 36));
+        let ctx = frame(0).context(&engine, &framebuffer);
+        assert!(stage.process_tile(&ctx, &mut ctx.tile(3)).is_err());
         stage.begin_frame(&ctx).unwrap();
         let lens = stage.lens.expect("a lens for aperture > 0");
         assert!((lens.focus - 5.0).abs() < 1e-5, "focus {}", lens.focus);
