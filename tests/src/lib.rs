@@ -1,6 +1,7 @@
 //! Provides the helpers of tessera's end-to-end tests: the `tessera` binary and the plugin
 //! libraries, built with the same profile as the tests (`cargo test` alone never builds a cdylib
-//! for a test to load), plus small readers for the outputs.
+//! for a test to load), the fixture plugins of `tests/fixtures` (a workspace of their own, built
+//! into the out-of-tree target directory), plus small readers for the outputs.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -8,7 +9,7 @@ use std::sync::OnceLock;
 
 pub use tessera::film::output::{read_exr, ExrImage};
 
-/// Packages whose artifacts the tests load.
+/// Packages of tessera's workspace whose artifacts the tests load.
 const PACKAGES: &[&str] = &[
     "tessera",
     "stock-raygen",
@@ -17,12 +18,6 @@ const PACKAGES: &[&str] = &[
     "adaptive-raygen",
     "adaptive-trace",
     "adaptive-shade",
-    "fixture-panic-shade",
-    "fixture-error-shade",
-    "fixture-old-abi-raygen",
-    "fixture-no-root",
-    "fixture-null-raygen",
-    "fixture-hang-shade",
 ];
 
 /// `target/<profile>` of the running test binary.
@@ -33,6 +28,45 @@ pub fn profile_dir() -> PathBuf {
         .and_then(Path::parent)
         .expect("test binary lives in target/<profile>/deps")
         .to_path_buf()
+}
+
+/// Target directory of every build outside tessera's workspace (the example plugins, the
+/// fixtures, sdk-version drift plugins): `target/third-party`, so the sdk and its dependencies
+/// compile once for all of them. Their libraries land in its `debug/`.
+pub fn out_of_tree_target() -> PathBuf {
+    profile_dir()
+        .parent()
+        .expect("target dir")
+        .join("third-party")
+}
+
+/// Runs `cargo ARGS --target-dir <out_of_tree_target()>` in `manifest_dir`, which holds a
+/// workspace of its own, and returns its output (stdout and stderr captured).
+pub fn cargo_out_of_tree(manifest_dir: &Path, args: &[&str]) -> Output {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    Command::new(cargo)
+        .args(args)
+        .arg("--target-dir")
+        .arg(out_of_tree_target())
+        .current_dir(manifest_dir)
+        .env_remove("CARGO_TARGET_DIR")
+        .output()
+        .expect("run cargo")
+}
+
+/// Builds the fixture plugins of `tests/fixtures` once per test process; returns the directory
+/// of their libraries.
+fn ensure_fixtures_built() -> &'static PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let o = cargo_out_of_tree(&repo_root().join("tests/fixtures"), &["build", "--quiet"]);
+        assert!(
+            o.status.success(),
+            "cargo build of tests/fixtures failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        out_of_tree_target().join("debug")
+    })
 }
 
 /// Builds the binary and every plugin once per test process (a no-op when up to date).
@@ -77,14 +111,25 @@ pub fn tessera_bin() -> PathBuf {
     ensure_built().join(format!("tessera{}", std::env::consts::EXE_SUFFIX))
 }
 
-/// Path of the built plugin library of crate `crate_name` (e.g. `fixture-panic-shade`).
-pub fn plugin_lib(crate_name: &str) -> PathBuf {
-    ensure_built().join(format!(
+/// File name of the library cargo builds for cdylib package `crate_name`.
+pub fn lib_file_name(crate_name: &str) -> String {
+    format!(
         "{}{}{}",
         std::env::consts::DLL_PREFIX,
         crate_name.replace('-', "_"),
         std::env::consts::DLL_SUFFIX
-    ))
+    )
+}
+
+/// Path of the built plugin library of crate `crate_name` (e.g. `stock-shade`, or a fixture
+/// such as `fixture-panic-shade`, which comes from the fixtures' own build).
+pub fn plugin_lib(crate_name: &str) -> PathBuf {
+    let dir = if crate_name.starts_with("fixture-") {
+        ensure_fixtures_built()
+    } else {
+        ensure_built()
+    };
+    dir.join(lib_file_name(crate_name))
 }
 
 /// The repository root.

@@ -1,40 +1,27 @@
-//! Third-party stage development: the out-of-tree example plugins build against the sdk alone
-//! and render mixed into the stock chain; plugins built against another sdk version are refused
-//! with a clear error; `docs/plugins.md` matches the manifests.
+//! Third-party stage development: the out-of-tree example plugins build against the sdk alone,
+//! pass their own unit tests and render mixed into the stock chain; plugins built against
+//! another sdk version are refused with a clear error; `docs/plugins.md` matches the manifests;
+//! the test fixtures stay out of tessera's workspace build.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use tessera_tests::*;
 
-/// Target directory shared by every out-of-tree build (the dependencies compile once).
-fn ext_target() -> PathBuf {
-    profile_dir().parent().unwrap().join("third-party")
-}
-
 fn cargo_build(manifest_dir: &Path) {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
-        .args(["build", "--quiet", "--target-dir"])
-        .arg(ext_target())
-        .current_dir(manifest_dir)
-        .env_remove("CARGO_TARGET_DIR")
-        .status()
-        .expect("run cargo");
+    let o = cargo_out_of_tree(manifest_dir, &["build", "--quiet"]);
     assert!(
-        status.success(),
-        "cargo build in {} failed",
-        manifest_dir.display()
+        o.status.success(),
+        "cargo build in {} failed: {}",
+        manifest_dir.display(),
+        stderr(&o)
     );
 }
 
 fn ext_lib(name: &str) -> PathBuf {
-    ext_target().join("debug").join(format!(
-        "{}{}{}",
-        std::env::consts::DLL_PREFIX,
-        name.replace('-', "_"),
-        std::env::consts::DLL_SUFFIX
-    ))
+    out_of_tree_target()
+        .join("debug")
+        .join(lib_file_name(name))
 }
 
 #[test]
@@ -94,17 +81,21 @@ fn example_plugins_build_out_of_tree_and_render_in_a_mixed_chain() {
 
 /// Builds a tiny RayGeneration against a copy of the sdk whose version is `version`.
 fn plugin_against_sdk_version(version: &str) -> PathBuf {
-    let root = ext_target().join(format!("drift-{version}"));
+    let root = out_of_tree_target().join(format!("drift-{version}"));
     let sdk = root.join("sdk");
     std::fs::create_dir_all(sdk.join("src")).unwrap();
-    for f in ["lib.rs", "abi.rs", "prelude.rs", "sampler.rs"] {
-        std::fs::copy(repo_root().join("sdk/src").join(f), sdk.join("src").join(f)).unwrap();
+    for entry in std::fs::read_dir(repo_root().join("sdk/src")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "rs") {
+            std::fs::copy(&path, sdk.join("src").join(path.file_name().unwrap())).unwrap();
+        }
     }
     std::fs::write(
         sdk.join("Cargo.toml"),
         format!(
             "[package]\nname = \"tessera-sdk\"\nversion = \"{version}\"\nedition = \"2021\"\n\n\
-             [dependencies]\nabi_stable = \"=0.11.3\"\nglam = \"=0.34.3\"\n"
+             [dependencies]\nabi_stable = \"=0.11.3\"\nglam = \"=0.34.3\"\n\n\
+             [features]\ntesting = []\n"
         ),
     )
     .unwrap();
@@ -200,4 +191,74 @@ fn docs_plugins_md_is_generated_from_the_manifests() {
         "docs/plugins.md is stale; regenerate it with `tessera plugins --markdown > docs/plugins.md` \
          (from a directory with only the shipped plugins)"
     );
+}
+
+/// Sum of N over the `test result: ok. N passed` lines of cargo test's output, and how many such
+/// lines had N > 0.
+fn passed(stdout: &str) -> (u32, usize) {
+    let counts: Vec<u32> = stdout
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("test result: ok. "))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect();
+    (counts.iter().sum(), counts.iter().filter(|&&n| n > 0).count())
+}
+
+#[test]
+fn example_plugins_unit_tests_pass() {
+    // `cargo test --workspace` does not reach the example workspace; run its tests here.
+    let example = repo_root().join("examples/third-party-plugin");
+    let o = cargo_out_of_tree(&example, &["test"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "cargo test in {} failed:\n{stdout}\n{}",
+        example.display(),
+        stderr(&o)
+    );
+    let (total, binaries) = passed(&stdout);
+    // Both crates' unit tests ran.
+    assert!(
+        total > 0 && binaries >= 2,
+        "{total} tests passed in {binaries} binaries:\n{stdout}"
+    );
+}
+
+#[test]
+fn passed_counts_only_successful_result_lines() {
+    let out = "running 8 tests\ntest result: ok. 8 passed; 0 failed; 0 ignored\n\
+               test result: ok. 0 passed; 0 failed\ntest result: FAILED. 3 passed; 1 failed\n\
+               test result: ok. 10 passed; 0 failed\n";
+    assert_eq!(passed(out), (18, 2));
+}
+
+/// Names of the packages of the workspace whose root is `dir` (`cargo metadata --no-deps`).
+fn workspace_packages(dir: &Path) -> Vec<String> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let o = Command::new(cargo)
+        .args(["metadata", "--no-deps", "--offline", "--format-version", "1"])
+        .current_dir(dir)
+        .output()
+        .expect("run cargo metadata");
+    assert!(o.status.success(), "cargo metadata: {}", stderr(&o));
+    let meta: serde_json::Value = serde_json::from_slice(&o.stdout).expect("metadata JSON");
+    meta["packages"]
+        .as_array()
+        .expect("packages")
+        .iter()
+        .map(|p| p["name"].as_str().expect("name").to_string())
+        .collect()
+}
+
+#[test]
+fn the_workspace_build_contains_no_test_fixture() {
+    // `cargo build --workspace` builds exactly these packages; a fixture among them would land
+    // beside the real plugins and be listed by `tessera plugins`.
+    let root = workspace_packages(&repo_root());
+    assert!(root.iter().any(|p| p == "stock-shade"), "{root:?}");
+    let leaked: Vec<&String> = root.iter().filter(|p| p.starts_with("fixture-")).collect();
+    assert!(leaked.is_empty(), "fixtures in the root workspace: {leaked:?}");
+    let fixtures = workspace_packages(&repo_root().join("tests/fixtures"));
+    assert_eq!(fixtures.len(), 6, "{fixtures:?}");
+    assert!(fixtures.iter().all(|p| p.starts_with("fixture-")), "{fixtures:?}");
 }
