@@ -81,6 +81,29 @@ fn unknown_plugin_name_lists_the_available_ones() {
 }
 
 #[test]
+fn library_file_name_not_in_the_working_directory_says_neither_was_found() {
+    // `--shade libfoo.so` without a path: no such file here, and no plugin called that.
+    let d = tmp();
+    let mut a = small();
+    a.extend(["--shade", "libfoo.so"]);
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(
+        &o,
+        2,
+        &[
+            "libfoo.so",
+            "looked for a file and a plugin name, found neither",
+            "no such file in",
+            "no shade plugin of that name",
+        ],
+    );
+    // The file exists once we are in its directory: then it is loaded as a path.
+    std::fs::write(d.path().join("libfoo.so"), "not a library").unwrap();
+    let o = run_in(d.path(), &a);
+    assert_one_line_error(&o, 2, &["libfoo.so", "not a loadable library"]);
+}
+
+#[test]
 fn null_ray_raygen_before_a_stock_trace_is_refused_before_the_first_frame() {
     let d = tmp();
     let lib = plugin_lib("fixture-null-raygen");

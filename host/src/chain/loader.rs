@@ -228,19 +228,24 @@ impl Registry {
             }
         }
         let (found, _) = self.discover();
-        if let Some(p) = found.into_iter().find(|p| p.manifest.name.as_str() == spec) {
-            return Ok(p);
+        if let Some(p) = found.iter().find(|p| p.manifest.name.as_str() == spec) {
+            return Ok(p.clone());
         }
-        let (found, _) = self.discover();
         let names: Vec<String> = found
             .iter()
             .filter(|p| p.manifest.stage == slot)
             .map(|p| p.manifest.name.to_string())
             .collect();
+        // The argument was neither: say both, so `--shade libfoo.so` run from the wrong
+        // directory is not mistaken for a misspelt plugin name.
+        let cwd = std::env::current_dir()
+            .map(|d| d.display().to_string())
+            .unwrap_or_else(|_| ".".to_string());
         Err(LoadError {
             path: spec.to_string(),
             message: format!(
-                "no {} plugin of that name found (available: {}; searched {})",
+                "looked for a file and a plugin name, found neither: no such file in {cwd}, and \
+                 no {} plugin of that name (available: {}; searched {})",
                 slot.cli_name(),
                 if names.is_empty() {
                     "none".to_string()

@@ -1,7 +1,8 @@
-//! Provides the `tessera` command line (DESIGN.md section 8): `render`, `plugins`, `bench`.
+//! Provides the `tessera` command line: `render`, `plugins`, `bench` and `ab` (two chains
+//! compared on one scene, with a report).
 //!
-//! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input, 130 interrupted (SIGINT or
-//! SIGTERM; the image so far and a checkpoint are written). Every error is one line naming the
+//! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input, 130 interrupted (Ctrl-C, i.e.
+//! SIGINT, or SIGTERM; the image so far and a checkpoint are written). Every error is one line naming the
 //! file or key and the cause.
 
 pub mod ab;

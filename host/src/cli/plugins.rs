@@ -92,11 +92,17 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
     if plugins.is_empty() {
         println!("no plugins found");
     }
+    // Names padded to the longest, so the columns line up whatever the plugins are called.
+    let name_width = plugins
+        .iter()
+        .map(|p| p.manifest.name.chars().count())
+        .max()
+        .unwrap_or(0);
     for p in &plugins {
         let m = &p.manifest;
         println!(
-            "{:<18} {:<14} {:<8} caps: {:<18} {}",
-            m.name,
+            "{:<name_width$} {:<14} {:<8} caps: {:<18} {}",
+            m.name.as_str(),
             format!("{:?}", m.stage),
             m.version,
             capability_names(m.capabilities),
