@@ -59,7 +59,9 @@ pub mod abi;
 pub mod geometry;
 pub mod prelude;
 pub mod sampler;
-#[cfg(feature = "testing")]
+// Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without
+// turning the feature on for every crate of the workspace.
+#[cfg(any(feature = "testing", test))]
 pub mod testing;
 
 pub use abi_stable;
