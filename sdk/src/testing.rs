@@ -250,7 +250,12 @@ extern "C" fn fake_trace(this: *const c_void, rays: &RayPack, hits: &mut HitPack
     }
 }
 
-extern "C" fn fake_occluded(this: *const c_void, rays: &RayPack, t_max: &[f32; 4], mask: u32) -> u32 {
+extern "C" fn fake_occluded(
+    this: *const c_void,
+    rays: &RayPack,
+    t_max: &[f32; 4],
+    mask: u32,
+) -> u32 {
     let scene = scene(this);
     lanes(mask)
         .filter(|&l| {
@@ -275,8 +280,8 @@ extern "C" fn fake_shade(
         if direction == Vec3::ZERO {
             continue;
         }
-        let surface = (hits.valid & (1 << lane) != 0)
-            .then(|| scene.surface(origin, direction, hits.t[lane]));
+        let surface =
+            (hits.valid & (1 << lane) != 0).then(|| scene.surface(origin, direction, hits.t[lane]));
         let rgb = match &scene.shade {
             Some(shade) => shade(&ShadeLane {
                 pixel: query.pixel[lane],
@@ -421,7 +426,11 @@ impl TestFramebuffer {
     /// # Panics
     /// If the frame's size differs from the framebuffer's.
     pub fn merge(&mut self, frame: &FrameSamples) {
-        assert_eq!((frame.width, frame.height), (self.width, self.height), "frame size");
+        assert_eq!(
+            (frame.width, frame.height),
+            (self.width, self.height),
+            "frame size"
+        );
         for (i, pixel) in frame.pixels.iter().enumerate() {
             let Some(s) = pixel.sample.filter(|s| s.is_finite()) else {
                 continue;
@@ -833,7 +842,9 @@ mod tests {
         let engine = FakeEngine::new();
         let mut framebuffer = TestFramebuffer::new(8, 8);
         for f in 0..4 {
-            let ctx = FrameBuilder::new(8, 8).frame(f).context(&engine, &framebuffer);
+            let ctx = FrameBuilder::new(8, 8)
+                .frame(f)
+                .context(&engine, &framebuffer);
             let frame = run_frame(&mut Frame, StageKind::Shade, &ctx).unwrap();
             framebuffer.merge(&frame);
         }
@@ -887,7 +898,10 @@ mod tests {
                 .context(&engine, &framebuffer);
             let frame = run_frame(&mut stage, StageKind::Shade, &ctx).unwrap();
             // The value read before this frame's increment: 0 on the first frame.
-            assert!(frame.pixels.iter().all(|p| p.sample == Some(Vec3::splat(f as f32))));
+            assert!(frame
+                .pixels
+                .iter()
+                .all(|p| p.sample == Some(Vec3::splat(f as f32))));
         }
         let bytes = engine.shared_bytes("count").expect("the buffer exists");
         assert_eq!(bytes.len(), 40 * 33 * 4);
@@ -928,12 +942,18 @@ mod tests {
                 let (rays, hits) = (&tile.rays[pack], &tile.hits[pack]);
                 let mut out = SamplePack::default();
                 for lane in lanes(rays.live_mask() & hits.valid) {
-                    let s = ctx.engine.surface(rays, hits, lane).expect("a hit has a surface");
+                    let s = ctx
+                        .engine
+                        .surface(rays, hits, lane)
+                        .expect("a hit has a surface");
                     let mut up = RayPack::NULL;
                     let origin = offset_ray_origin(s.position.into(), s.geometric_normal.into());
                     up.set(lane, origin, Vec3::Y);
                     let blocked = ctx.engine.occluded(&up, &[10.0; LANES], 1 << lane);
-                    out.set(lane, Vec3::new(hits.t[lane], s.normal.y, f32::from(u8::from(blocked != 0))));
+                    out.set(
+                        lane,
+                        Vec3::new(hits.t[lane], s.normal.y, f32::from(u8::from(blocked != 0))),
+                    );
                 }
                 tile.samples[pack] = out;
             }
@@ -985,7 +1005,10 @@ mod tests {
         assert_eq!(Vec3::from(s.normal), Vec3::Y);
         assert!(handle.surface(&rays, &hits, 1).is_none());
         assert!(handle.surface(&rays, &hits, 2).is_none());
-        assert_eq!(handle.occluded(&rays, &[3.0, 3.0, 3.0, 3.0], ALL_LANES), 0b0001);
+        assert_eq!(
+            handle.occluded(&rays, &[3.0, 3.0, 3.0, 3.0], ALL_LANES),
+            0b0001
+        );
         assert_eq!(handle.occluded(&rays, &[1.0, 1.0, 1.0, 1.0], ALL_LANES), 0);
 
         // From below, the floor's normal is turned to face the ray.
@@ -996,7 +1019,10 @@ mod tests {
         let mut up = RayPack::NULL;
         up.set(0, Vec3::NEG_Y, Vec3::Y);
         below.trace(&up, &mut hits, 1);
-        assert_eq!(Vec3::from(below.surface(&up, &hits, 0).unwrap().normal), Vec3::NEG_Y);
+        assert_eq!(
+            Vec3::from(below.surface(&up, &hits, 0).unwrap().normal),
+            Vec3::NEG_Y
+        );
     }
 
     /// A RayGeneration that makes the stock primary rays in odd columns and NULL rays elsewhere.
@@ -1039,13 +1065,14 @@ mod tests {
                     continue;
                 }
                 // The horizon splits the image: the lower half sees the floor.
-                let expected = if y >= 8 { Vec3::new(0.1, 0.2, 0.3) } else { Vec3::ONE };
+                let expected = if y >= 8 {
+                    Vec3::new(0.1, 0.2, 0.3)
+                } else {
+                    Vec3::ONE
+                };
                 assert_eq!(p.sample, Some(expected), "({x}, {y})");
                 assert_eq!(p.t.is_some(), y >= 8, "({x}, {y})");
-                assert_eq!(
-                    (p.origin, p.direction),
-                    ctx.info.jittered_primary_ray(x, y)
-                );
+                assert_eq!((p.origin, p.direction), ctx.info.jittered_primary_ray(x, y));
             }
         }
     }
@@ -1060,8 +1087,14 @@ mod tests {
         let c = info.camera;
         assert_eq!(Vec3::from(c.position), Vec3::new(0.0, 0.0, 5.0));
         assert_eq!(Vec3::from(c.top_left), Vec3::new(-half_w, half_h, 4.0));
-        assert_eq!(Vec3::from(c.step_x), Vec3::new(2.0 * half_w / 40.0, 0.0, 0.0));
-        assert_eq!(Vec3::from(c.step_y), Vec3::new(0.0, -2.0 * half_h / 36.0, 0.0));
+        assert_eq!(
+            Vec3::from(c.step_x),
+            Vec3::new(2.0 * half_w / 40.0, 0.0, 0.0)
+        );
+        assert_eq!(
+            Vec3::from(c.step_y),
+            Vec3::new(0.0, -2.0 * half_h / 36.0, 0.0)
+        );
         // The centre of the image looks at the target.
         let (_, d) = c.primary_ray(20.0, 18.0);
         assert!(d.normalize().abs_diff_eq(Vec3::NEG_Z, 1e-6), "{d}");

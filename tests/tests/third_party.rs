@@ -19,9 +19,7 @@ fn cargo_build(manifest_dir: &Path) {
 }
 
 fn ext_lib(name: &str) -> PathBuf {
-    out_of_tree_target()
-        .join("debug")
-        .join(lib_file_name(name))
+    out_of_tree_target().join("debug").join(lib_file_name(name))
 }
 
 #[test]
@@ -201,7 +199,10 @@ fn passed(stdout: &str) -> (u32, usize) {
         .filter_map(|l| l.trim().strip_prefix("test result: ok. "))
         .filter_map(|rest| rest.split(' ').next()?.parse().ok())
         .collect();
-    (counts.iter().sum(), counts.iter().filter(|&&n| n > 0).count())
+    (
+        counts.iter().sum(),
+        counts.iter().filter(|&&n| n > 0).count(),
+    )
 }
 
 #[test]
@@ -236,7 +237,13 @@ fn passed_counts_only_successful_result_lines() {
 fn workspace_packages(dir: &Path) -> Vec<String> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let o = Command::new(cargo)
-        .args(["metadata", "--no-deps", "--offline", "--format-version", "1"])
+        .args([
+            "metadata",
+            "--no-deps",
+            "--offline",
+            "--format-version",
+            "1",
+        ])
         .current_dir(dir)
         .output()
         .expect("run cargo metadata");
@@ -257,8 +264,14 @@ fn the_workspace_build_contains_no_test_fixture() {
     let root = workspace_packages(&repo_root());
     assert!(root.iter().any(|p| p == "stock-shade"), "{root:?}");
     let leaked: Vec<&String> = root.iter().filter(|p| p.starts_with("fixture-")).collect();
-    assert!(leaked.is_empty(), "fixtures in the root workspace: {leaked:?}");
+    assert!(
+        leaked.is_empty(),
+        "fixtures in the root workspace: {leaked:?}"
+    );
     let fixtures = workspace_packages(&repo_root().join("tests/fixtures"));
     assert_eq!(fixtures.len(), 6, "{fixtures:?}");
-    assert!(fixtures.iter().all(|p| p.starts_with("fixture-")), "{fixtures:?}");
+    assert!(
+        fixtures.iter().all(|p| p.starts_with("fixture-")),
+        "{fixtures:?}"
+    );
 }

@@ -26,11 +26,11 @@ use glam::Vec3;
 use tessera_sdk::abi::{HitPack, RayPack, SamplePack, ShadeQuery, SurfaceInfo, HEADLIGHT, LANES};
 
 pub use crate::scene::Integrator;
-pub use tessera_sdk::geometry::offset_ray_origin;
 use crate::scene::{Light, Scene};
 pub use bvh::{Accel, Hit};
 pub use effects::Effects;
 use kernel::{KernelFlags, KernelFn};
+pub use tessera_sdk::geometry::offset_ray_origin;
 
 /// Engine settings that are not part of the scene.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -341,8 +341,8 @@ mod tests {
     /// Distance along (o, d) to the closest of the floor and the ceiling at `ceiling`, if any.
     fn fake_hit(ceiling: f32, o: Vec3, d: Vec3) -> Option<f32> {
         let floor = (d.y < 0.0 && o.y > 0.0).then(|| -o.y / d.y);
-        let ceiling = (d.y > 0.0 && o.y < ceiling && ceiling.is_finite())
-            .then(|| (ceiling - o.y) / d.y);
+        let ceiling =
+            (d.y > 0.0 && o.y < ceiling && ceiling.is_finite()).then(|| (ceiling - o.y) / d.y);
         match (floor, ceiling) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),

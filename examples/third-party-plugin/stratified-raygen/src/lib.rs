@@ -288,7 +288,10 @@ pub fn create(params: &Params<'_>) -> Result<StratifiedRayGen, PluginError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v as f32)
         } else {
-            Err(PluginError::invalid(key, format!("{v} is negative or not finite")))
+            Err(PluginError::invalid(
+                key,
+                format!("{v} is negative or not finite"),
+            ))
         }
     };
     let aperture = non_negative("aperture")?;
@@ -493,10 +496,11 @@ mod tests {
 
     /// A 40x36 frame (edge tiles are partly outside) from (0, 0, 5) looking down -z, 40 degrees.
     fn frame(frame: u32) -> FrameBuilder {
-        FrameBuilder::new(40, 36)
-            .frame(frame)
-            .seed(3)
-            .look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, 40.0)
+        FrameBuilder::new(40, 36).frame(frame).seed(3).look_at(
+            Vec3::new(0.0, 0.0, 5.0),
+            Vec3::ZERO,
+            40.0,
+        )
     }
 
     /// Asserts that the ray (o, d) of pixel (x, y) leaves the camera and passes through the
