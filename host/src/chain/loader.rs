@@ -7,7 +7,9 @@
 use std::path::{Path, PathBuf};
 
 use abi_stable::library::{lib_header_from_path, LibraryError};
-use tessera_sdk::abi::{Manifest, StageKind, StageModule_Ref, ABI_VERSION};
+use tessera_sdk::abi::{
+    AovSpec, Manifest, ParamRange, ParamValue, StageKind, StageModule_Ref, Value, ABI_VERSION,
+};
 
 /// Why a plugin could not be found or loaded. One line naming the library.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +30,105 @@ pub struct Plugin {
     pub module: StageModule_Ref,
     /// Its manifest.
     pub manifest: Manifest,
+    /// Ranges of its numeric parameters (none from a plugin older than sdk 0.1.1).
+    pub ranges: Vec<ParamRange>,
+    /// The AOVs its stage fills (none from a plugin older than sdk 0.1.1).
+    pub aovs: Vec<AovSpec>,
+}
+
+impl Plugin {
+    /// The declared range of parameter `name`, if any.
+    pub fn range(&self, name: &str) -> Option<&ParamRange> {
+        self.ranges.iter().find(|r| r.name.as_str() == name)
+    }
+
+    /// Checks parameter values against the declared ranges, before the stage is created: one
+    /// line naming the plugin, its slot, the parameter and the range.
+    pub fn check_ranges(&self, slot: StageKind, values: &[ParamValue]) -> Result<(), String> {
+        for v in values {
+            let Some(r) = self.range(v.name.as_str()) else {
+                continue;
+            };
+            let x = match v.value {
+                Value::Float(x) => x,
+                Value::Int(i) => i as f64,
+                _ => continue,
+            };
+            if !(r.min..=r.max).contains(&x) {
+                return Err(format!(
+                    "{} ({}): parameter `{}` = {} is outside its range [{}, {}]",
+                    self.manifest.name,
+                    slot.cli_name(),
+                    v.name,
+                    v.value,
+                    r.min,
+                    r.max
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Checks what a plugin declares beside its manifest: every range names a numeric parameter
+/// whose default lies inside it, every AOV has 1..=4 channels, a valid name and, if it names
+/// its channels, one name per channel.
+fn check_declarations(
+    manifest: &Manifest,
+    ranges: &[ParamRange],
+    aovs: &[AovSpec],
+) -> Result<(), String> {
+    for r in ranges {
+        let spec = manifest
+            .params
+            .iter()
+            .find(|p| p.name == r.name)
+            .ok_or_else(|| format!("declares a range for unknown parameter `{}`", r.name))?;
+        let default = match spec.default {
+            Value::Float(v) => v,
+            Value::Int(v) => v as f64,
+            _ => {
+                return Err(format!(
+                    "declares a range for non-numeric parameter `{}`",
+                    r.name
+                ))
+            }
+        };
+        if r.min.is_nan() || r.max.is_nan() || r.min > r.max || !(r.min..=r.max).contains(&default)
+        {
+            return Err(format!(
+                "parameter `{}`: default {} is not inside its range [{}, {}]",
+                r.name, spec.default, r.min, r.max
+            ));
+        }
+    }
+    for (i, a) in aovs.iter().enumerate() {
+        let valid_name = !a.name.is_empty()
+            && a.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+        if !valid_name {
+            return Err(format!("AOV {i} has an invalid name `{}`", a.name));
+        }
+        if !(1..=4).contains(&a.channels) {
+            return Err(format!(
+                "AOV `{}` has {} channels (1 to 4 allowed)",
+                a.name, a.channels
+            ));
+        }
+        if !a.channel_names.is_empty() && a.channel_names.len() != a.channels as usize {
+            return Err(format!(
+                "AOV `{}` names {} channels but has {}",
+                a.name,
+                a.channel_names.len(),
+                a.channels
+            ));
+        }
+        if aovs[..i].iter().any(|b| b.name == a.name) {
+            return Err(format!("AOV `{}` is declared twice", a.name));
+        }
+    }
+    Ok(())
 }
 
 fn library_error(path: &Path, e: &LibraryError) -> String {
@@ -108,9 +209,23 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
         return Err(fail("is a directory, not a plugin library".into()));
     }
     let header = lib_header_from_path(path).map_err(|e| fail(library_error(path, &e)))?;
-    let module = header
-        .init_root_module::<StageModule_Ref>()
-        .map_err(|e| fail(library_error(path, &e)))?;
+    let module = match header.init_root_module::<StageModule_Ref>() {
+        Ok(m) => m,
+        // abi_stable refuses a plugin whose prefix types have fewer fields than this host's
+        // (it was built against an older sdk). If it matches the 0.1.0 layout exactly, read it
+        // through the current type: its own prefix metadata makes the appended fields `None`.
+        Err(e @ LibraryError::AbiInstability(_)) => {
+            header
+                .init_root_module::<tessera_sdk::abi_v0::StageModule_Ref>()
+                .map_err(|_| fail(library_error(path, &e)))?;
+            // SAFETY: the library's root module has the 0.1.0 layout, a prefix of the current
+            // one; every access to a field after that prefix goes through an accessor that
+            // checks the library's own field count.
+            unsafe { header.unchecked_layout::<StageModule_Ref>() }
+                .map_err(|e| fail(format!("root module failed to initialise: {e}")))?
+        }
+        Err(e) => return Err(fail(library_error(path, &e))),
+    };
     let abi = module.abi_version();
     if abi != ABI_VERSION {
         return Err(fail(format!(
@@ -127,10 +242,16 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
             manifest.abi_version
         )));
     }
+    // Fields appended after the prefix read as `None` from a plugin built before them.
+    let ranges: Vec<ParamRange> = module.param_ranges().map_or_else(Vec::new, |f| f().into());
+    let aovs: Vec<AovSpec> = module.aovs().map_or_else(Vec::new, |f| f().into());
+    check_declarations(&manifest, &ranges, &aovs).map_err(fail)?;
     Ok(Plugin {
         path: path.to_path_buf(),
         module,
         manifest,
+        ranges,
+        aovs,
     })
 }
 
@@ -210,7 +331,7 @@ impl Registry {
         if spec.contains(std::path::MAIN_SEPARATOR) || spec.contains('/') || as_path.is_file() {
             return load(as_path);
         }
-        // Fast path: the file named after the plugin (stock-shade -> libstock_shade.so).
+        // Fast path: the file named after the plugin (my-shade -> libmy_shade.so).
         let file = format!(
             "{}{}{}",
             std::env::consts::DLL_PREFIX,
@@ -259,5 +380,69 @@ impl Registry {
                     .join(", ")
             ),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::prelude::{AovMeaning, ManifestBuilder, PluginManifest};
+
+    fn declared() -> PluginManifest {
+        ManifestBuilder::new("p", "0", StageKind::Shade)
+            .param_in("r", Value::Float(0.5), 0.0, 1.0, "a radius")
+            .param_in("n", Value::Int(3), 1.0, 8.0, "a count")
+            .param("flag", Value::Bool(true), "a flag")
+            .aov("p.depth", 1, AovMeaning::DATA, "depth")
+            .aov("p.normal", 3, AovMeaning::DATA, "normal")
+            .aov_channels(&["X", "Y", "Z"])
+            .build()
+    }
+
+    fn check(m: &PluginManifest) -> Result<(), String> {
+        check_declarations(&m.manifest, &m.ranges, &m.aovs)
+    }
+
+    #[test]
+    fn sound_declarations_pass() {
+        assert_eq!(check(&declared()), Ok(()));
+    }
+
+    #[test]
+    fn each_broken_declaration_is_refused_naming_it() {
+        type Break = fn(&mut PluginManifest);
+        let cases: [(Break, &str); 7] = [
+            (
+                |m| m.ranges[0].name = "nope".into(),
+                "unknown parameter `nope`",
+            ),
+            (
+                |m| m.ranges[0].name = "flag".into(),
+                "non-numeric parameter `flag`",
+            ),
+            (
+                |m| m.ranges[1].min = 4.0,
+                "default 3 is not inside its range [4, 8]",
+            ),
+            (|m| m.ranges[0].max = f64::NAN, "parameter `r`"),
+            (|m| m.aovs[0].channels = 5, "`p.depth` has 5 channels"),
+            (
+                |m| m.aovs[1].channel_names.truncate(2),
+                "names 2 channels but has 3",
+            ),
+            (
+                |m| m.aovs[1].name = "p.depth".into(),
+                "`p.depth` is declared twice",
+            ),
+        ];
+        for (broken, needle) in cases {
+            let mut m = declared();
+            broken(&mut m);
+            let e = check(&m).expect_err(needle);
+            assert!(e.contains(needle), "`{e}` lacks `{needle}`");
+        }
+        let mut m = declared();
+        m.aovs[0].name = "p depth".into();
+        assert!(check(&m).unwrap_err().contains("invalid name"));
     }
 }
