@@ -56,9 +56,9 @@
 #![deny(missing_docs)]
 
 pub mod abi;
-pub mod geometry;
 #[doc(hidden)]
 pub mod abi_v0;
+pub mod geometry;
 pub mod prelude;
 pub mod sampler;
 // Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without
