@@ -113,7 +113,7 @@ struct R;
 impl TileStage for R {
     fn process_tile(&self, _: &FrameContext, _: &mut Tile) -> Result<(), PluginError> { Ok(()) }
 }
-fn manifest() -> Manifest {
+fn manifest() -> PluginManifest {
     ManifestBuilder::new("drift-raygen", "0.1.0", StageKind::RayGeneration).build()
 }
 fn create(_: &Params<'_>) -> Result<R, PluginError> { Ok(R) }

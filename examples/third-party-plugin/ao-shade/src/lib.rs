@@ -157,7 +157,7 @@ impl TileStage for AoShade {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "example-ao-shade",
         env!("CARGO_PKG_VERSION"),

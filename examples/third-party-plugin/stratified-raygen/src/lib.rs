@@ -244,7 +244,7 @@ impl TileStage for StratifiedRayGen {
 }
 
 /// The manifest of this plugin.
-pub fn manifest() -> Manifest {
+pub fn manifest() -> PluginManifest {
     ManifestBuilder::new(
         "example-stratified-raygen",
         env!("CARGO_PKG_VERSION"),
