@@ -13,3 +13,5 @@ pub mod film;
 #[cfg(test)]
 mod layers;
 pub mod scene;
+#[cfg(test)]
+mod test_rng;

@@ -65,6 +65,7 @@ pub mod sampler;
 // turning the feature on for every crate of the workspace.
 #[cfg(any(feature = "testing", test))]
 pub mod testing;
+pub mod warp;
 
 pub use abi_stable;
 pub use glam;
