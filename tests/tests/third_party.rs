@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use tessera_sdk::abi_stable::library::RootModule;
 use tessera_tests::*;
 
 fn cargo_build(manifest_dir: &Path) {
@@ -130,7 +131,10 @@ tessera_sdk::export_stage!(manifest: manifest, create: create);
 
 #[test]
 fn plugins_built_against_an_incompatible_sdk_are_refused_in_both_directions() {
-    let host_version = env!("CARGO_PKG_VERSION");
+    // The sdk's version, which the host reports (the tests crate has its own).
+    let host_version = <tessera_sdk::abi::StageModule_Ref as RootModule>::VERSION_STRINGS
+        .version
+        .as_str();
     for version in ["0.2.0", "0.0.1"] {
         let lib = plugin_against_sdk_version(version);
         let dir = tempfile::tempdir().unwrap();
