@@ -1,6 +1,7 @@
 //! Provides everything needed to write a tessera stage plugin: the stable ABI ([`abi`]), the
-//! deterministic sampler ([`sampler`]), conveniences ([`prelude`]) and the
-//! [`export_stage!`] macro.
+//! deterministic sampler ([`sampler`]), ray-origin offsetting ([`geometry`]), conveniences
+//! ([`prelude`]) and the [`export_stage!`] macro. With the cargo feature `testing`, `testing`
+//! adds a fake engine and a frame runner for a plugin's unit tests.
 //!
 //! tessera mirrors RenderGin's execution chain: every frame, each 32x32 [`abi::Tile`] runs
 //! through a **RayGeneration**, a **Trace** and a **Shade** stage. Each stage is a `cdylib`
@@ -57,10 +58,15 @@
 pub mod abi;
 #[doc(hidden)]
 pub mod abi_v0;
+pub mod geometry;
 pub mod prelude;
 pub mod sampler;
-pub mod warp;
+// Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without
+// turning the feature on for every crate of the workspace.
+#[cfg(any(feature = "testing", test))]
+pub mod testing;
 pub mod value;
+pub mod warp;
 
 pub use abi_stable;
 pub use glam;

@@ -10,25 +10,17 @@ use std::process::Command;
 use tessera_sdk::abi_stable::std_types::{RSlice, RSliceMut};
 use tessera_tests::*;
 
-/// Shared with the third-party example build, so the dependencies compile once.
-fn target() -> PathBuf {
-    profile_dir().parent().unwrap().join("third-party")
-}
-
-/// Builds the 0.1.0 workspace once per test process.
+/// Builds the 0.1.0 workspace once per test process; returns its library directory.
 fn built() -> &'static Path {
     static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     BUILT.get_or_init(|| {
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--quiet", "--target-dir"])
-            .arg(target())
-            .current_dir(repo_root().join("tests/old-layout"))
-            .env_remove("CARGO_TARGET_DIR")
-            .status()
-            .expect("run cargo");
-        assert!(status.success(), "cargo build of tests/old-layout failed");
-        target().join("debug")
+        let o = cargo_out_of_tree(&repo_root().join("tests/old-layout"), &["build", "--quiet"]);
+        assert!(
+            o.status.success(),
+            "cargo build of tests/old-layout failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        out_of_tree_target().join("debug")
     })
 }
 
