@@ -28,14 +28,14 @@
 //!
 //! Random numbers come only from `tessera_sdk::sampler::sample_2d` with (seed, pixel index
 //! `y * width + x`, frame, dimension): AO sample `i` uses dimensions [`DIM_AO`] `+ 2i` and
-//! `+ 2i + 1`. [`DIM_AO`] is `DIM_PLUGIN_BASE + 16`, above the range the companion
-//! `example-stratified-raygen` uses, so the pixel jitter and the AO directions do not correlate.
+//! `+ 2i + 1`. [`DIM_AO`] is the first dimension of the range the sampler gives the Shade slot
+//! (`stage_dimension(StageKind::Shade, 0)`), so the AO directions never correlate with what any
+//! RayGeneration, such as the companion `example-stratified-raygen`, draws from its own range.
 
 use tessera_sdk::prelude::*;
-use tessera_sdk::sampler::DIM_PLUGIN_BASE;
 
 /// First dimension of the AO directions (two per sample).
-pub const DIM_AO: u32 = DIM_PLUGIN_BASE + 16;
+pub const DIM_AO: u32 = stage_dimension(StageKind::Shade, 0);
 /// Largest accepted `samples`.
 pub const MAX_SAMPLES: i64 = 1024;
 

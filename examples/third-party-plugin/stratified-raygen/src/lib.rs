@@ -29,22 +29,23 @@
 //!
 //! Random numbers (all from `tessera_sdk::sampler`, so a render is the same for any thread count):
 //! dimension [`DIM_STRATUM`] keys the cell permutation, [`DIM_CELL_JITTER`] (+1) jitters inside the
-//! cell, [`DIM_LENS`] (+1) picks the lens point. All lie in `DIM_PLUGIN_BASE ..
-//! DIM_PLUGIN_BASE + 16`; the companion `example-ao-shade` starts above that range so the two do
+//! cell, [`DIM_LENS`] (+1) picks the lens point. All lie in the range the sampler gives the
+//! RayGeneration slot (`stage_dimension(StageKind::RayGeneration, i)`, from `DIM_PLUGIN_BASE`);
+//! a Shade such as the companion `example-ao-shade` draws from its own range, so the two do
 //! not correlate. Lanes outside the image are NULL rays; in-image lanes always get a ray, so the
 //! plugin does not declare `EMITS_NULL_RAYS` and works with the stock Trace and Shade.
 
 use tessera_sdk::glam::Vec2;
 use tessera_sdk::prelude::*;
-use tessera_sdk::sampler::{hash4, DIM_PLUGIN_BASE};
+use tessera_sdk::sampler::hash4;
 
 /// Dimension whose hash keys the per-pixel cell permutation (with the cycle index `f / s²` in the
 /// frame slot, so each cycle of s² frames has its own order).
-pub const DIM_STRATUM: u32 = DIM_PLUGIN_BASE;
+pub const DIM_STRATUM: u32 = stage_dimension(StageKind::RayGeneration, 0);
 /// First of the two dimensions of the jitter inside the cell.
-pub const DIM_CELL_JITTER: u32 = DIM_PLUGIN_BASE + 1;
+pub const DIM_CELL_JITTER: u32 = stage_dimension(StageKind::RayGeneration, 1);
 /// First of the two dimensions of the lens sample.
-pub const DIM_LENS: u32 = DIM_PLUGIN_BASE + 3;
+pub const DIM_LENS: u32 = stage_dimension(StageKind::RayGeneration, 3);
 
 /// Largest accepted `strata` (64² = 4096 cells).
 pub const MAX_STRATA: i64 = 64;
