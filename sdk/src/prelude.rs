@@ -72,13 +72,7 @@ fn install_panic_hook() {
                 previous(info);
                 return;
             }
-            let message = if let Some(s) = info.payload().downcast_ref::<&str>() {
-                (*s).to_string()
-            } else if let Some(s) = info.payload().downcast_ref::<String>() {
-                s.clone()
-            } else {
-                "non-string panic payload".to_string()
-            };
+            let message = panic_message(info.payload());
             let location = info
                 .location()
                 .map(|l| format!("{}:{}:{}", l.file(), l.line(), l.column()))
@@ -86,6 +80,18 @@ fn install_panic_hook() {
             LAST_PANIC.with(|p| *p.borrow_mut() = Some((message, location)));
         }));
     });
+}
+
+/// The message of a panic payload (`panic!("...")` gives a `&str` or a `String`); used by the
+/// sdk's and the host's panic hooks alike.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "non-string panic payload".to_string()
+    }
 }
 
 /// Runs `f`, turning a panic into [`PluginError::Panicked`] with its message and location.
