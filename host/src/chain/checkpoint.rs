@@ -113,18 +113,23 @@ pub struct Checkpoint {
     pub buffers: Vec<(String, u32, u64, Vec<u8>)>,
 }
 
+/// Owned shared buffers, (name, element size, count, bytes), as views.
+pub fn buffer_views(buffers: &[(String, u32, u64, Vec<u8>)]) -> Vec<BufferView<'_>> {
+    buffers
+        .iter()
+        .map(|(name, elem_size, count, bytes)| BufferView {
+            name,
+            elem_size: *elem_size,
+            count: *count,
+            bytes,
+        })
+        .collect()
+}
+
 impl Checkpoint {
     /// The buffers as views, for [`super::services::SharedBuffers::restore`].
     pub fn buffer_views(&self) -> Vec<BufferView<'_>> {
-        self.buffers
-            .iter()
-            .map(|(name, elem_size, count, bytes)| BufferView {
-                name,
-                elem_size: *elem_size,
-                count: *count,
-                bytes,
-            })
-            .collect()
+        buffer_views(&self.buffers)
     }
 
     /// The value of identity key `key`.

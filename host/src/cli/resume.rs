@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use super::render::RenderArgs;
 use super::CliError;
 use crate::chain::hash::Hasher64;
-use crate::chain::{checkpoint, BufferView, Chain, FrameBoundary};
+use crate::chain::{checkpoint, Chain, FrameBoundary};
 use crate::engine::Engine;
 
 /// When periodic checkpoints are written.
@@ -424,16 +424,7 @@ impl Checkpointer {
             .name("tessera-checkpoint".into())
             .spawn(move || {
                 let t = Instant::now();
-                let views: Vec<BufferView<'_>> = snapshot
-                    .buffers
-                    .iter()
-                    .map(|(name, elem_size, count, bytes)| BufferView {
-                        name,
-                        elem_size: *elem_size,
-                        count: *count,
-                        bytes,
-                    })
-                    .collect();
+                let views = checkpoint::buffer_views(&snapshot.buffers);
                 let pixels = checkpoint::Pixels {
                     width: snapshot.width,
                     height: snapshot.height,
