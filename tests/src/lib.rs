@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-pub use tessera::film::output::{read_exr, ExrImage};
+pub use tessera::film::exr::{read_exr, ExrImage};
 
 /// Packages of tessera's workspace whose artifacts the tests load.
 const PACKAGES: &[&str] = &[

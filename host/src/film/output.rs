@@ -110,8 +110,6 @@ pub fn write_exr_with_aovs(
     })
 }
 
-pub use super::exr::{read_exr, ExrImage};
-
 /// The sRGB transfer function of a linear value clamped to [0, 1], as an 8-bit code.
 pub fn srgb8(linear: f32) -> u8 {
     let c = if linear.is_nan() {
@@ -197,7 +195,7 @@ mod tests {
             unsafe { shared.merge_tile(&tile) };
         }
         write_exr(&path, &fb).unwrap();
-        let back = read_exr(&path).unwrap();
+        let back = crate::film::exr::read_exr(&path).unwrap();
         assert_eq!((back.width, back.height), (3, 2));
         assert_eq!(back.rgb[4], [0.25, 0.5, 2.0]);
         assert_eq!(back.samples.unwrap(), vec![0, 0, 0, 0, 1, 0]);

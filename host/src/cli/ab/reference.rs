@@ -32,7 +32,7 @@ pub(super) fn reference(
     log: &mut String,
 ) -> Result<Vec<[f32; 3]>, CliError> {
     if let Some(p) = &args.reference {
-        let img = output::read_exr(p).map_err(CliError::input)?;
+        let img = crate::film::exr::read_exr(p).map_err(CliError::input)?;
         if (img.width, img.height) != (width as usize, height as usize) {
             return Err(CliError::input(format!(
                 "{}: reference is {}x{}, the render is {width}x{height}",
@@ -65,7 +65,7 @@ pub(super) fn reference(
         .unwrap_or_else(std::env::temp_dir)
         .join("tessera/references");
     let file = cache.join(format!("{h:016x}.exr"));
-    if let Ok(img) = output::read_exr(&file) {
+    if let Ok(img) = crate::film::exr::read_exr(&file) {
         if (img.width, img.height) == (width as usize, height as usize) {
             let _ = writeln!(
                 log,
