@@ -135,6 +135,9 @@ pub struct RenderStart<'a> {
     pub stage_timeout: Option<StageTimeout>,
     /// AOVs to have the stages fill after the last frame (into [`RenderOutcome::aovs`]).
     pub aovs: Vec<super::aovs::AovRequest>,
+    /// The camera of the current epoch, when not the scene's orbited once per epoch (the live
+    /// viewer's user-driven camera).
+    pub camera: Option<CameraDesc>,
 }
 
 /// The camera orbited by `degrees` about its look-at point around its up vector.
@@ -332,7 +335,9 @@ pub fn render_resumable(
     let mut progress = start_at.resume.cloned().unwrap_or_default();
     // The camera of the current epoch: the scene's, orbited once per camera change, exactly
     // as the uninterrupted render moved it.
-    let mut camera_desc = (0..progress.epoch).fold(engine.scene.camera, |c, _| orbit(&c, 10.0));
+    let mut camera_desc = start_at
+        .camera
+        .unwrap_or_else(|| (0..progress.epoch).fold(engine.scene.camera, |c, _| orbit(&c, 10.0)));
     let mut camera = aim(engine, &camera_desc, width, height)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

@@ -12,6 +12,7 @@ pub mod plugins;
 pub mod render;
 pub mod render_outputs;
 pub mod resume;
+pub mod view;
 
 use std::path::PathBuf;
 
@@ -70,6 +71,8 @@ pub enum Command {
     /// Compare two chains on one scene: frames vs time, error vs time, equal rays, parameter
     /// sweep; writes a report (HTML, Markdown, CSV, plots, images).
     Ab(Box<ab::AbArgs>),
+    /// Watch a render converge in a window; move the camera, switch chains, compare A and B.
+    View(Box<view::ViewArgs>),
 }
 
 /// Options shared by commands that load plugins.
@@ -174,6 +177,7 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
         Command::Plugins(a) => plugins::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Ab(a) => ab::run(*a),
+        Command::View(a) => view::run(*a),
     };
     match result {
         Ok(()) => 0,

@@ -488,6 +488,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             on_hang: on_hang(plan.clone(), stats_ctx.clone()),
         }),
         aovs: aov_requests,
+        camera: None,
     };
     let outcome = chain::render_resumable(
         &engine,
