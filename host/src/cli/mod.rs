@@ -1,5 +1,5 @@
-//! Provides the `tessera` command line: `render`, `plugins`, `bench` and `ab` (two chains
-//! compared on one scene, with a report).
+//! Provides the `tessera` command line: `render`, `plugins`, `bench`, `ab` (two chains
+//! compared on one scene, with a report) and `view` (the live viewer).
 //!
 //! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input, 130 interrupted (Ctrl-C, i.e.
 //! SIGINT, or SIGTERM; the image so far and a checkpoint are written). Every error is one line naming the
