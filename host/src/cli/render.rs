@@ -176,20 +176,26 @@ pub fn apply_host_keys(
 
 /// The chain spec from `--chain` and the per-stage overrides.
 pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
-    let mut spec = ChainSpec::preset(&args.chain).ok_or_else(|| {
+    preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])
+}
+
+/// Preset `name` with its RayGeneration, Trace and Shade replaced where `swaps` names a
+/// library (`--raygen/--trace/--shade`); `render` and `view` share it.
+pub fn preset_with(name: &str, swaps: [&Option<String>; 3]) -> Result<ChainSpec, CliError> {
+    let mut spec = ChainSpec::preset(name).ok_or_else(|| {
         CliError::input(format!(
-            "--chain {}: unknown chain (known: stock, adaptive)",
-            args.chain
+            "--chain {name}: unknown chain (known: stock, adaptive)"
         ))
     })?;
-    if let Some(r) = &args.raygen {
-        spec.raygen = r.clone();
-    }
-    if let Some(t) = &args.trace {
-        spec.trace = t.clone();
-    }
-    if let Some(s) = &args.shade {
-        spec.shade = s.clone();
+    let [r, t, s] = swaps;
+    for (slot, lib) in [
+        (&mut spec.raygen, r),
+        (&mut spec.trace, t),
+        (&mut spec.shade, s),
+    ] {
+        if let Some(l) = lib {
+            slot.clone_from(l);
+        }
     }
     Ok(spec)
 }

@@ -33,9 +33,9 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
-use super::render::apply_host_keys;
+use super::render::{apply_host_keys, preset_with};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{check_repeats, ChainSpec, Registry};
+use crate::chain::{check_repeats, Registry};
 use crate::engine::{Engine, EngineSettings};
 use crate::scene::{self, CameraDesc};
 use session::{Command, Display, Published, Session, Status};
@@ -84,26 +84,6 @@ pub struct ViewArgs {
     pub dirs: PluginDirs,
 }
 
-fn spec(name: &str, args: Option<&ViewArgs>) -> Result<ChainSpec, CliError> {
-    let mut spec = ChainSpec::preset(name).ok_or_else(|| {
-        CliError::input(format!(
-            "--chain {name}: unknown chain (known: stock, adaptive)"
-        ))
-    })?;
-    if let Some(a) = args {
-        for (slot, lib) in [
-            (&mut spec.raygen, &a.raygen),
-            (&mut spec.trace, &a.trace),
-            (&mut spec.shade, &a.shade),
-        ] {
-            if let Some(l) = lib {
-                *slot = l.clone();
-            }
-        }
-    }
-    Ok(spec)
-}
-
 /// The one-line reason there is no display, if there is none.
 fn no_display() -> Option<String> {
     let set = |v: &str| std::env::var_os(v).is_some_and(|s| !s.is_empty());
@@ -136,10 +116,16 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |t| t as usize,
     );
-    let a = (spec(&args.chain, Some(&args))?, plugin_sets.clone());
+    let a = (
+        preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])?,
+        plugin_sets.clone(),
+    );
     let b = match args.ab.as_str() {
         "none" => None,
-        name => Some((spec(name, None)?, args.set_b.clone())),
+        name => Some((
+            preset_with(name, [&None, &None, &None])?,
+            args.set_b.clone(),
+        )),
     };
     if !args.save_dir.is_dir() {
         return Err(CliError::input(format!(
