@@ -138,6 +138,9 @@ pub struct RenderStart<'a> {
     /// The camera of the current epoch, when not the scene's orbited once per epoch (the live
     /// viewer's user-driven camera).
     pub camera: Option<CameraDesc>,
+    /// Render only these tiles (indices of the image's [`TileGrid`]; `render --region`); every
+    /// tile when `None`. The others keep no samples and their stage state stays as it began.
+    pub tiles: Option<Vec<u32>>,
 }
 
 /// The camera orbited by `degrees` about its look-at point around its up vector.
@@ -294,11 +297,12 @@ struct FrameTiles {
 fn run_frame_tiles(
     pool: &rayon::ThreadPool,
     grid: TileGrid,
+    only: Option<&[u32]>,
     services: &HostServices<'_>,
     run: TileRun<'_>,
 ) -> FrameTiles {
     services.in_tiles.store(true, Ordering::Release);
-    let _ = grid.run(pool, |tile| run.run(tile));
+    let _ = grid.run_some(pool, only, |tile| run.run(tile));
     if run.watch.is_some_and(|w| w.aborted()) {
         loop {
             std::thread::park();
@@ -394,7 +398,7 @@ pub fn render_resumable(
         }
 
         let run = TileRun::new(&ctx, chain, &shared, watch, frame);
-        let tiles = run_frame_tiles(&pool, grid, &services, run);
+        let tiles = run_frame_tiles(&pool, grid, start_at.tiles.as_deref(), &services, run);
         progress.rays_primary += tiles.primary;
         progress.nan_samples += tiles.nan;
         if tiles.failure.is_some() {

@@ -82,9 +82,40 @@ impl TileGrid {
         pool: &rayon::ThreadPool,
         f: impl Fn(&mut Tile) -> Result<(), E> + Sync,
     ) -> Result<(), E> {
+        self.run_some(pool, None, f)
+    }
+
+    /// The indices of the tiles covering the pixel rectangle `[x0, y0, x1, y1)`, row-major.
+    pub fn tiles_in(&self, [x0, y0, x1, y1]: [u32; 4]) -> Vec<u32> {
+        let (tx0, ty0) = (x0 / TILE_SIZE, y0 / TILE_SIZE);
+        let (tx1, ty1) = (
+            x1.div_ceil(TILE_SIZE).min(self.tiles_x),
+            y1.div_ceil(TILE_SIZE).min(self.tiles_y),
+        );
+        (ty0..ty1)
+            .flat_map(|ty| (tx0..tx1).map(move |tx| ty * self.tiles_x + tx))
+            .collect()
+    }
+
+    /// [`TileGrid::run`] over the tiles `only` lists (every tile when `None`).
+    pub fn run_some<E: Send>(
+        &self,
+        pool: &rayon::ThreadPool,
+        only: Option<&[u32]>,
+        f: impl Fn(&mut Tile) -> Result<(), E> + Sync,
+    ) -> Result<(), E> {
+        let all: Vec<u32>;
+        let indices = match only {
+            Some(list) => list,
+            None => {
+                all = (0..self.count()).collect();
+                &all
+            }
+        };
         pool.install(|| {
-            (0..self.count())
-                .into_par_iter()
+            indices
+                .par_iter()
+                .copied()
                 // One job per tile: rayon's default splitting makes about two chunks per
                 // thread, and a chunk holding the expensive middle of the image leaves the
                 // other thread idle at the frame's barrier.

@@ -1,5 +1,6 @@
 //! Provides the `tessera` command line: `render`, `plugins`, `bench`, `ab` (two chains
-//! compared on one scene, with a report) and `view` (the live viewer).
+//! compared on one scene, with a report), `view` (the live viewer), and `merge` / `farm` (split
+//! renders, docs/farm.md).
 //!
 //! Exit codes: 0 ok, 1 runtime failure, 2 bad usage or bad input, 130 interrupted (Ctrl-C, i.e.
 //! SIGINT, or SIGTERM; the image so far and a checkpoint are written). Every error is one line naming the
@@ -7,11 +8,14 @@
 
 pub mod ab;
 pub mod bench;
+pub mod farm;
+pub mod merge;
 pub mod outputs;
 pub mod plugins;
 pub mod render;
 pub mod render_outputs;
 pub mod resume;
+pub mod split;
 pub mod view;
 
 use std::path::PathBuf;
@@ -73,6 +77,11 @@ pub enum Command {
     Ab(Box<ab::AbArgs>),
     /// Watch a render converge in a window; move the camera, switch chains, compare A and B.
     View(Box<view::ViewArgs>),
+    /// Merge the parts of a split render (`render --frame-range` / `--region`) exactly.
+    Merge(merge::MergeArgs),
+    /// Write a ready-to-submit cluster job that splits a render into parts and merges them.
+    #[command(subcommand)]
+    Farm(farm::FarmCommand),
 }
 
 /// Options shared by commands that load plugins.
@@ -178,6 +187,8 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
         Command::Bench(a) => bench::run(a),
         Command::Ab(a) => ab::run(*a),
         Command::View(a) => view::run(*a),
+        Command::Merge(a) => merge::run(a),
+        Command::Farm(a) => farm::run(a),
     };
     match result {
         Ok(()) => 0,

@@ -81,7 +81,7 @@ pub fn check_report_dir(flag: &str, dir: &Path) -> Result<(), CliError> {
 }
 
 /// Whether two output paths name the same file (spelled alike, or the same file on disk).
-fn same_file(a: &Path, b: &Path) -> bool {
+pub fn same_file(a: &Path, b: &Path) -> bool {
     if a == b {
         return true;
     }

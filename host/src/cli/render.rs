@@ -10,7 +10,7 @@ use tessera_sdk::abi::{AovMeaning, Capabilities};
 use super::outputs::{self, Rescued};
 use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
-use super::{parse_resolution, parse_set, CliError, PluginDirs};
+use super::{parse_resolution, parse_set, split, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
@@ -129,6 +129,18 @@ pub struct RenderArgs {
     /// tile), write the image so far and exit 1. Default: no limit.
     #[arg(long, value_name = "SECS")]
     pub stage_timeout: Option<f64>,
+    /// Render only frames FIRST to END-1 of the render: one part of a split render, merged by
+    /// `tessera merge` (docs/farm.md). Not for chains whose raygen deactivates pixels.
+    #[arg(long, value_name = "FIRST..END", value_parser = split::parse_frame_range)]
+    pub frame_range: Option<(u32, u32)>,
+    /// Render only this tile-aligned rectangle (pixels, X1 and Y1 exclusive) at the full
+    /// image's camera: one part of a split render (docs/farm.md).
+    #[arg(long, value_name = "X0,Y0,X1,Y1", value_parser = split::parse_region)]
+    pub region: Option<[u32; 4]>,
+    /// Tiles rendered and discarded around --region (default: 1 for chains whose raygen
+    /// deactivates pixels, whose neighbour guard reads the next tile, else 0).
+    #[arg(long, value_name = "TILES")]
+    pub region_halo: Option<u32>,
     /// The argument ids given on the command line (filled by `cli::run`, for `--resume`).
     #[arg(skip)]
     pub explicit: Vec<String>,
@@ -341,7 +353,15 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     } else {
         args.frames.unwrap_or(scene.frames)
     };
-    let scene_hash = if checkpoint_path.is_some() {
+    let split = split::plan(
+        &args,
+        (width, height),
+        frames,
+        chain.raygen.name(),
+        emits_null,
+    )?;
+    let frames = split.as_ref().map_or(frames, |s| s.end_frame(frames));
+    let scene_hash = if checkpoint_path.is_some() || split.is_some() {
         resume::scene_hash(&args.scene)?
     } else {
         0
@@ -357,6 +377,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         &engine,
         &chain,
     );
+    // A part's checkpoint also names the part; its EXR names the render it is a part of.
+    let part_identity = identity.clone();
+    let mut identity = identity;
+    if let Some(s) = &split {
+        identity.extend(s.identity_keys());
+    }
 
     // The framebuffer and the stages' buffers: fresh, or the checkpoint's after its identity
     // was checked against this render.
@@ -405,6 +431,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         );
     }
 
+    let start_progress = start_progress.or_else(|| split.as_ref().and_then(split::Split::start));
     let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
         .iter()
         .map(|s| {
@@ -495,6 +522,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         }),
         aovs: aov_requests,
         camera: None,
+        tiles: split.as_ref().and_then(split::Split::tiles),
     };
     let outcome = chain::render_resumable(
         &engine,
@@ -539,8 +567,13 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     }
 
     // Outputs: the image so far is written even when the render stopped on an error.
-    let stats = stats_ctx.json(&outcome);
-    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov)?;
+    let mut stats = stats_ctx.json(&outcome);
+    let part = split.as_ref().map(|s| {
+        let meta = s.meta(&part_identity, &outcome);
+        stats["part"] = s.stats(&meta);
+        meta
+    });
+    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
     if !args.quiet {
         let secs = outcome.seconds.max(1e-9);
         eprintln!(

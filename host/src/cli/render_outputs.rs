@@ -105,13 +105,15 @@ impl StatsContext {
 /// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
 /// rescued failures. `layers` names the AOVs that go into the EXR (`all` for every collected
 /// one). The AOVs were checked against the chain before the render; a PNG view whose AOV the
-/// render could not collect (it stopped on an error, or ran no frame) is skipped.
+/// render could not collect (it stopped on an error, or ran no frame) is skipped. A `part` of a
+/// split render writes its EXR as a part (film/part.rs) and its PNG cropped to its region.
 pub fn write_outputs(
     plan: &[Output],
     fb: &Framebuffer,
     outcome: &chain::RenderOutcome,
     stats: &serde_json::Value,
     layers: &[String],
+    part: Option<&crate::film::part::PartMeta>,
 ) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
     use crate::film::aov;
     let (mut written, mut rescued) = (Vec::new(), Vec::new());
@@ -134,8 +136,24 @@ pub fn write_outputs(
             continue;
         }
         let result = outputs::write_or_rescue(o, |p| match o.flag {
-            "--out" => output::write_exr_with_aovs(p, fb, &exr_layers),
-            "--png" => output::write_png(p, fb),
+            "--out" => match part {
+                Some(meta) => crate::film::part::write_part_exr(p, fb, &exr_layers, meta),
+                None => output::write_exr_with_aovs(p, fb, &exr_layers),
+            },
+            "--png" => match part {
+                Some(meta) => {
+                    let [x0, y0, x1, y1] = meta.region;
+                    let w = fb.width();
+                    let px = (y0..y1).flat_map(|y| {
+                        (x0..x1).map(move |x| {
+                            let c = fb.colors()[(y * w + x) as usize];
+                            [c[0], c[1], c[2]]
+                        })
+                    });
+                    output::write_png_rgb(p, x1 - x0, y1 - y0, px)
+                }
+                None => output::write_png(p, fb),
+            },
             "--stats" => output::write_text(p, &stats_text),
             "--mask" => aov::write_mask(p, fb, aovs).map(|_| ()),
             "--heatmap" => aov::write_heatmap(p, fb),
@@ -175,6 +193,7 @@ pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang 
             &outcome,
             &ctx.json(&outcome),
             &[],
+            None,
         ) {
             Ok((written, rescued)) if rescued.is_empty() => format!(
                 "image so far written to {}",

@@ -237,6 +237,15 @@ pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
     for (k, v) in &args.set {
         s.push(("set".into(), format!("{k}={v}")));
     }
+    if let Some((a, b)) = args.frame_range {
+        s.push(("frame-range".into(), format!("{a}..{b}")));
+    }
+    if let Some(r) = args.region {
+        s.push(("region".into(), super::split::region_text(r)));
+    }
+    if let Some(h) = args.region_halo {
+        s.push(("region-halo".into(), h.to_string()));
+    }
     if args.until_converged {
         s.push(("until-converged".into(), args.frames_cap.to_string()));
     } else if let Some(f) = args.frames {
@@ -274,6 +283,15 @@ pub fn apply_settings(args: &mut RenderArgs, saved: &[(String, String)]) -> Resu
                 args.camera_change_at = Some(v.parse().map_err(|_| bad(k, v))?)
             }
             "set" if !g_set => sets.push(super::parse_set(v).map_err(|_| bad(k, v))?),
+            "frame-range" if !given("frame_range") => {
+                args.frame_range = Some(super::split::parse_frame_range(v).map_err(|_| bad(k, v))?)
+            }
+            "region" if !given("region") => {
+                args.region = Some(super::split::parse_region(v).map_err(|_| bad(k, v))?)
+            }
+            "region-halo" if !given("region_halo") => {
+                args.region_halo = Some(v.parse().map_err(|_| bad(k, v))?)
+            }
             "frames" if !g_frames => args.frames = Some(v.parse().map_err(|_| bad(k, v))?),
             "until-converged" if !g_frames => {
                 args.until_converged = true;

@@ -11,6 +11,7 @@ pub mod aov;
 pub mod exr;
 pub mod metrics;
 pub mod output;
+pub mod part;
 
 use tessera_sdk::abi::{FramebufferView, Tile, LANES, PACKS_PER_TILE};
 use tessera_sdk::prelude::lane_pixel;

@@ -252,6 +252,7 @@ impl Session {
                 .into_iter()
                 .collect(),
             camera: Some(side.camera),
+            tiles: None,
         };
         let limits = RenderLimits::frames(side.progress.frames + frames);
         let outcome = chain::render_resumable(
