@@ -106,6 +106,11 @@ fn sample_range_parts_merge_into_the_single_render() {
     assert_eq!(s["part"]["identity"]["seed"], "3");
     assert_eq!(s["part"]["identity"]["resolution"], "80x70");
     assert_eq!(s["frames"], 5, "frames counts up to the range's end");
+    assert_eq!(
+        s["active_pixels"].as_array().map(Vec::len),
+        Some(4),
+        "one active-pixel count per rendered frame"
+    );
     // Merge stats and PNG.
     let o = run_in(
         d,
@@ -329,9 +334,10 @@ fn mismatched_parts_are_refused_naming_the_file() {
         ],
         "chain.exr",
     );
+    let ball = ball(d);
     other(
         &[
-            "cornell-builtin",
+            ball.as_str(),
             "--resolution",
             "80x70",
             "--seed",
@@ -408,7 +414,7 @@ fn mismatched_parts_are_refused_naming_the_file() {
         ),
         (
             &["p_0.exr", "scene.exr"],
-            &["scene.exr", "scene is `cornell"],
+            &["scene.exr", "scene is `", "files hash"],
         ),
         (
             &["p_0.exr", "overlap.exr"],

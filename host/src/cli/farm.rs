@@ -44,16 +44,16 @@ pub struct SlurmArgs {
     /// Built-in scene name or scene file.
     #[arg(value_name = "SCENE")]
     pub scene: String,
-    /// Number of parts (array tasks).
+    /// Number of parts (array tasks). Required.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=100_000))]
-    pub parts: u32,
+    pub parts: Option<u32>,
     /// How to split: `frames` (exact for chains without per-pixel state) or `regions` (any
     /// chain). Default: frames, or regions for chains whose raygen deactivates pixels.
     #[arg(long, value_enum)]
     pub split: Option<SplitKind>,
-    /// Directory for the job: scripts, README, parts, logs and the merged image.
+    /// Directory for the job: scripts, README, parts, logs and the merged image. Required.
     #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
     /// CPUs per part (`#SBATCH --cpus-per-task`; each part renders with that many threads).
     #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=1024))]
     pub cpus_per_task: u32,
@@ -135,9 +135,7 @@ fn take_farm_options(args: &mut SlurmArgs) -> Result<(), CliError> {
     }
     if farm.len() > 2 {
         // Re-parse the farm options found among the render options over the ones clap set.
-        let cmd = <SlurmArgs as clap::Args>::augment_args(clap::Command::new("slurm"))
-            .mut_arg("parts", |a| a.required(false))
-            .mut_arg("out", |a| a.required(false));
+        let cmd = <SlurmArgs as clap::Args>::augment_args(clap::Command::new("slurm"));
         let matches = cmd
             .try_get_matches_from(&farm)
             .map_err(|e| CliError::input(first_line(&e.to_string())))?;
@@ -333,7 +331,14 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
             "--sbatch {o}: expected one sbatch option such as --mem=4G"
         )));
     }
-    let dir = &args.out;
+    let (Some(n), Some(dir)) = (args.parts, args.out.clone()) else {
+        return Err(CliError::input(if args.parts.is_none() {
+            "--parts N: required (the number of parts)"
+        } else {
+            "--out DIR: required (the job's directory)"
+        }));
+    };
+    let dir = &dir;
     outputs::check_report_dir("--out", dir)?;
     let parts_dir = dir.join("parts");
     if std::fs::read_dir(&parts_dir).is_ok_and(|mut d| d.next().is_some()) {
@@ -357,7 +362,7 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
     } else {
         SplitKind::Frames
     });
-    let per_part = part_options(kind, args.parts, size, frames)?;
+    let per_part = part_options(kind, n, size, frames)?;
     // Every part's command must pass `render`'s own split checks.
     for options in &per_part {
         let mut all = args.render.clone();
@@ -374,7 +379,6 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
     let cwd = std::env::current_dir()
         .map_err(|e| CliError::runtime(format!("the working directory: {e}")))?;
     let q = |p: &Path| sh_quote(&p.display().to_string());
-    let n = args.parts;
     let env_lines = {
         let mut s = format!("TESSERA=${{TESSERA:-{}}}\n", q(&tessera));
         if let Ok(p) = std::env::var("TESSERA_PLUGIN_PATH") {

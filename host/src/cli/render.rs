@@ -570,7 +570,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let mut stats = stats_ctx.json(&outcome);
     let part = split.as_ref().map(|s| {
         let meta = s.meta(&part_identity, &outcome);
-        stats["part"] = s.stats(&meta);
+        s.stats(&meta, &mut stats);
         meta
     });
     let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;

@@ -165,11 +165,14 @@ impl Split {
         self.frames.map_or(frames, |(_, b)| b)
     }
 
-    /// Where a fresh (not resumed) part starts: at frame A of a frame range.
+    /// Where a fresh (not resumed) part starts: at frame A of a frame range. The frames before
+    /// A count no active pixels (a checkpoint holds one count per frame; the stats leave them
+    /// out, see [`Split::stats`]).
     pub fn start(&self) -> Option<Progress> {
         self.frames.map(|(a, _)| Progress {
             frames: a,
             epoch_frames: a,
+            active_pixels: vec![0; a as usize],
             ..Progress::default()
         })
     }
@@ -217,10 +220,18 @@ impl Split {
         }
     }
 
-    /// The `part` entry of the stats JSON: identity, range, region and the Slurm task, if any.
-    pub fn stats(&self, meta: &PartMeta) -> serde_json::Value {
+    /// Adds the `part` entry to the stats JSON (identity, range, region and the Slurm task, if
+    /// any) and keeps in `active_pixels` only the frames the part rendered.
+    pub fn stats(&self, meta: &PartMeta, stats: &mut serde_json::Value) {
+        let first = meta.frames[0] as usize;
+        if let Some(a) = stats
+            .get_mut("active_pixels")
+            .and_then(|a| a.as_array_mut())
+        {
+            a.drain(..first.min(a.len()));
+        }
         let env = |k: &str| std::env::var(k).ok();
-        json!({
+        stats["part"] = json!({
             "frame_range": meta.frames,
             "render_frames": meta.render_frames,
             "region": meta.region,
@@ -237,7 +248,7 @@ impl Split {
                 "array_task_id": env("SLURM_ARRAY_TASK_ID"),
                 "node": env("SLURMD_NODENAME"),
             })),
-        })
+        });
     }
 }
 
