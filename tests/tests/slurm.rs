@@ -221,7 +221,7 @@ impl Cluster {
 impl Drop for Cluster {
     fn drop(&mut self) {
         // Only the daemons this test started, by pid; slurmd before slurmctld before munged.
-        for (name, pid) in self.pids.iter().rev() {
+        for (_, pid) in self.pids.iter().rev() {
             let _ = Command::new("kill").arg(pid.to_string()).status();
             let t = Instant::now();
             while Path::new(&format!("/proc/{pid}")).exists() && t.elapsed().as_secs() < 10 {
@@ -231,7 +231,6 @@ impl Drop for Cluster {
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
-            let _ = name;
         }
     }
 }

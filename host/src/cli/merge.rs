@@ -298,8 +298,8 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
                 counts[k] = counts[k]
                     .checked_add(c)
                     .ok_or_else(|| fail(format!("{}: sample counts overflow", parts[i].name())))?;
-                for ch in 0..3 {
-                    sums[k][ch] += s[ch];
+                for (acc, v) in sums[k].iter_mut().zip(s) {
+                    *acc += v;
                 }
             }
         }

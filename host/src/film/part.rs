@@ -275,7 +275,7 @@ fn decode_part(bytes: &[u8]) -> Result<Part, String> {
     let counts = u32s("samples")?;
     let halves: Vec<Vec<u32>> = SUM_CHANNELS
         .iter()
-        .map(|n| u32s(n))
+        .map(|&n| u32s(n))
         .collect::<Result<_, _>>()?;
     let sums = (0..count)
         .map(|i| {
