@@ -21,6 +21,12 @@ const PLUGIN_NAMES: &[&str] = &[
     "adaptive.mask",
     "adaptive.old_image",
     "adaptive.criterion",
+    "variance-raygen",
+    "variance-shade",
+    "variance_common",
+    "variance-common",
+    "variance.m2",
+    "variance.mask",
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {

@@ -340,6 +340,9 @@ impl AovMeaning {
     /// Three channels, the absolute per-channel change of the pixel against an earlier estimate
     /// (`--diff` writes it scaled by 100, as in thesis Abb. 34).
     pub const DIFFERENCE: AovMeaning = AovMeaning { code: 2 };
+    /// One channel, the stage's estimate of the pixel's error (non-negative; infinite where
+    /// it has none yet). `tessera render` reports its mean and 99th percentile in the stats.
+    pub const ERROR_ESTIMATE: AovMeaning = AovMeaning { code: 3 };
 }
 
 /// One per-pixel output (arbitrary output variable) a stage can fill on request.

@@ -122,7 +122,8 @@ fn quick_ab_report_is_complete_and_self_contained() {
         ("frames_time.csv", 4),
         ("error_time.csv", 8),
         ("sweep.csv", 10),
-        ("active.csv", 4),
+        // A chain column since ab compares any number of chains (issue 11).
+        ("active.csv", 5),
     ] {
         let text = std::fs::read_to_string(report.path().join(file)).unwrap();
         let mut lines = text.lines();

@@ -98,14 +98,20 @@ pub struct ChainSpec {
 }
 
 impl ChainSpec {
-    /// A named preset: `stock` or `adaptive`.
+    /// The preset names, for messages.
+    pub const PRESETS: &'static [&'static str] = &["stock", "adaptive", "variance"];
+
+    /// A named preset: `stock`, `adaptive`, or `variance` (the error-driven sampler, which
+    /// reuses the adaptive chain's masked Trace).
     pub fn preset(name: &str) -> Option<ChainSpec> {
+        let spec = |raygen: &str, trace: &str, shade: &str| ChainSpec {
+            raygen: format!("{raygen}-raygen"),
+            trace: format!("{trace}-trace"),
+            shade: format!("{shade}-shade"),
+        };
         match name {
-            "stock" | "adaptive" => Some(ChainSpec {
-                raygen: format!("{name}-raygen"),
-                trace: format!("{name}-trace"),
-                shade: format!("{name}-shade"),
-            }),
+            "stock" | "adaptive" => Some(spec(name, name, name)),
+            "variance" => Some(spec(name, "adaptive", name)),
             _ => None,
         }
     }

@@ -43,7 +43,7 @@ pub struct RenderArgs {
     #[arg(value_name = "SCENE", default_value = "default")]
     pub scene: String,
     /// Stage chain preset.
-    #[arg(long, value_name = "stock|adaptive", default_value = "stock")]
+    #[arg(long, value_name = "stock|adaptive|variance", default_value = "stock")]
     pub chain: String,
     /// Replace the RayGeneration stage (library path or plugin name).
     #[arg(long, value_name = "LIB")]
@@ -60,6 +60,11 @@ pub struct RenderArgs {
     /// Run until no pixel is active (adaptive chains); --frames-cap bounds it.
     #[arg(long)]
     pub until_converged: bool,
+    /// Render until this noise level: the variance chain's `threshold` (a pixel stops once its
+    /// estimated relative error is below N; `--set threshold=N`), with --until-converged
+    /// unless --frames is given.
+    #[arg(long, value_name = "N")]
+    pub noise: Option<f64>,
     /// Upper bound on frames with --until-converged.
     #[arg(long, value_name = "N", default_value_t = 100_000)]
     pub frames_cap: u32,
@@ -184,7 +189,8 @@ pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
 pub fn preset_with(name: &str, swaps: [&Option<String>; 3]) -> Result<ChainSpec, CliError> {
     let mut spec = ChainSpec::preset(name).ok_or_else(|| {
         CliError::input(format!(
-            "--chain {name}: unknown chain (known: stock, adaptive)"
+            "--chain {name}: unknown chain (known: {})",
+            ChainSpec::PRESETS.join(", ")
         ))
     })?;
     let [r, t, s] = swaps;
@@ -239,6 +245,12 @@ pub fn plan_aovs(
             requests.push(r);
         }
     }
+    // An error estimate goes into the stats whenever a stage declares one.
+    if let Some(r) = chain.aov_with_meaning(AovMeaning::ERROR_ESTIMATE) {
+        if !requests.contains(&r) {
+            requests.push(r);
+        }
+    }
     Ok(requests)
 }
 
@@ -253,6 +265,15 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     };
     if let Some(c) = &resumed {
         resume::apply_settings(&mut args, &c.settings)?;
+    }
+    if let Some(n) = args.noise.take() {
+        if !(n > 0.0 && n.is_finite()) {
+            return Err(CliError::input(format!(
+                "--noise {n}: expected a relative error > 0, e.g. 0.01"
+            )));
+        }
+        args.set.push(("threshold".into(), n.to_string()));
+        args.until_converged |= args.frames.is_none();
     }
     let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
     chain::check_repeats(&args.set).map_err(CliError::input)?;
@@ -545,7 +566,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         let secs = outcome.seconds.max(1e-9);
         eprintln!(
             "tessera: {scene_name} {width}x{height}, {} frames in {:.2} s ({:.2} Mrays/s primary, \
-             {:.2} Mrays/s total), chain {}/{}/{}, {threads} threads{}{} -> {}{}",
+             {:.2} Mrays/s total), chain {}/{}/{}, {threads} threads{}{}{} -> {}{}",
             outcome.frames,
             outcome.seconds,
             outcome.rays_primary as f64 / secs / 1e6,
@@ -554,6 +575,13 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             chain.trace.name(),
             chain.shade.name(),
             if outcome.converged { ", converged" } else { "" },
+            crate::film::aov::find(&outcome.aovs, AovMeaning::ERROR_ESTIMATE).map_or(
+                String::new(),
+                |a| {
+                    let e = crate::film::aov::error_summary(a);
+                    format!(", estimated error mean {:.4} p99 {:.4}", e.mean, e.p99)
+                }
+            ),
             if outcome.nan_samples > 0 {
                 format!(", {} non-finite samples dropped", outcome.nan_samples)
             } else {

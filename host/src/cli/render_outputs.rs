@@ -81,6 +81,14 @@ impl StatsContext {
             "rays_primary": outcome.rays_primary,
             "rays_total": outcome.rays_total,
             "converged": outcome.converged,
+            "error_estimate": crate::film::aov::find(
+                &outcome.aovs,
+                tessera_sdk::abi::AovMeaning::ERROR_ESTIMATE
+            )
+            .map(|a| {
+                let e = crate::film::aov::error_summary(a);
+                json!({ "mean": e.mean, "p99": e.p99, "pixels_without": e.without })
+            }),
             "active_pixels": outcome.active_pixels,
             "nan_samples": outcome.nan_samples,
             "chain": self.chain,

@@ -52,6 +52,42 @@ pub fn find(aovs: &[AovImage], meaning: AovMeaning) -> Option<&AovImage> {
     aovs.iter().find(|a| a.meaning == meaning)
 }
 
+/// Mean and 99th percentile of an error-estimate AOV ([`AovMeaning::ERROR_ESTIMATE`]) over
+/// the pixels that have an estimate (a finite value), and how many have none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorSummary {
+    /// Mean estimate (0 when no pixel has one).
+    pub mean: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+    /// Pixels without an estimate.
+    pub without: usize,
+}
+
+/// The [`ErrorSummary`] of channel 0 of `aov`.
+pub fn error_summary(aov: &AovImage) -> ErrorSummary {
+    let n = aov.data.len() / aov.channels.len().max(1);
+    let mut v: Vec<f64> = (0..n)
+        .map(|i| f64::from(aov.value(i, 0)))
+        .filter(|e| e.is_finite())
+        .collect();
+    let without = n - v.len();
+    if v.is_empty() {
+        return ErrorSummary {
+            mean: 0.0,
+            p99: 0.0,
+            without,
+        };
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let rank = ((0.99 * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    ErrorSummary {
+        mean: v.iter().sum::<f64>() / v.len() as f64,
+        p99: v[rank - 1],
+        without,
+    }
+}
+
 /// A false-colour ramp (blue, cyan, green, yellow, red) for t in [0, 1], as linear values for
 /// the sRGB PNG writer.
 pub fn heat(t: f32) -> [f32; 3] {
@@ -103,4 +139,27 @@ pub fn write_diff(path: &Path, fb: &Framebuffer, aovs: &[AovImage]) -> Result<bo
     let px = (0..fb.colors().len()).map(|i| [0, 1, 2].map(|k| diff.value(i, k.min(c - 1)) * 100.0));
     write_png_rgb(path, fb.width(), fb.height(), px)?;
     Ok(true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_summary_skips_pixels_without_an_estimate() {
+        let mut data: Vec<f32> = (1..=200).map(|i| i as f32).collect();
+        data.push(f32::INFINITY);
+        let a = AovImage {
+            name: "e".into(),
+            plugin: "p".into(),
+            meaning: AovMeaning::ERROR_ESTIMATE,
+            channels: vec!["Y".into()],
+            data,
+        };
+        let s = error_summary(&a);
+        assert_eq!(s.without, 1);
+        assert!((s.mean - 100.5).abs() < 1e-9, "{s:?}");
+        // Nearest rank: the 198th of 200 values.
+        assert_eq!(s.p99, 198.0);
+    }
 }

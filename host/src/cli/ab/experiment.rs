@@ -73,7 +73,8 @@ pub(super) fn error_frames(last: u32, timed: &[u32]) -> Vec<u32> {
 pub(super) fn preset(name: &str) -> Result<ChainSpec, CliError> {
     ChainSpec::preset(name).ok_or_else(|| {
         CliError::input(format!(
-            "--a/--b {name}: unknown chain (known: stock, adaptive)"
+            "--chains {name}: unknown chain (known: {})",
+            ChainSpec::PRESETS.join(", ")
         ))
     })
 }

@@ -1,4 +1,5 @@
-//! Provides `tessera ab`: runs two chains on the same scene, seed and threads and writes a report
+//! Provides `tessera ab`: runs two or more chains on the same scene, seed and threads and
+//! writes a report
 //! (report.html, report.md, CSV, SVG plots, PNG images) of what each unit of accuracy costs in
 //! time — the thesis's section 9 and more: frames vs time, error vs time against a reference,
 //! equal primary rays, the adaptive parameter sweep, and the adaptive AOVs.
@@ -31,12 +32,17 @@ pub struct AbArgs {
     /// Scene (built-in name, scene file or mesh).
     #[arg(value_name = "SCENE")]
     pub scene: String,
-    /// Chain A (a preset: stock or adaptive).
-    #[arg(long, default_value = "stock")]
+    /// Chain A (a preset: stock, adaptive or variance).
+    #[arg(long, default_value = "stock", conflicts_with = "chains")]
     pub a: String,
     /// Chain B.
-    #[arg(long, default_value = "adaptive")]
+    #[arg(long, default_value = "adaptive", conflicts_with = "chains")]
     pub b: String,
+    /// Two or more chain presets, compared side by side in every section
+    /// (`--chains stock,adaptive,variance`); the first is the baseline of every speed-up.
+    /// Replaces --a/--b.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    pub chains: Vec<String>,
     /// Frame counts to time (the largest is the length of each run).
     #[arg(
         long,
@@ -163,8 +169,25 @@ fn parse_sweep(list: &[String]) -> Result<Vec<(f64, i64, i64)>, CliError> {
         .collect()
 }
 
-/// Applies `--quick` and checks the frame and thread lists; returns the largest frame count.
+/// Applies `--quick`, resolves `--chains` (or `--a`/`--b`) into `chains`, and checks the frame
+/// and thread lists; returns the largest frame count.
 fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
+    if args.chains.is_empty() {
+        args.chains = vec![args.a.clone(), args.b.clone()];
+    }
+    if args.chains.len() < 2 {
+        return Err(CliError::input(
+            "--chains: give two or more chain presets, e.g. stock,variance",
+        ));
+    }
+    if let Some(c) = args
+        .chains
+        .iter()
+        .enumerate()
+        .find(|(i, c)| args.chains[..*i].contains(c))
+    {
+        return Err(CliError::input(format!("--chains: {} given twice", c.1)));
+    }
     if args.quick {
         args.resolution.get_or_insert((48, 48));
         args.frames = vec![8, 16];
@@ -183,8 +206,8 @@ fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
         .ok_or_else(|| CliError::input("--frames: give frame counts >= 1"))
 }
 
-/// The timed runs of sections 1, 2 and 5: chain A then chain B for each thread count, their
-/// images written to the report.
+/// The timed runs of sections 1, 2 and 5: each chain in `--chains` order for each thread
+/// count, their images written to the report.
 fn timed_runs(
     args: &AbArgs,
     ctx: &Ctx<'_>,
@@ -194,7 +217,7 @@ fn timed_runs(
 ) -> Result<Vec<Run>, CliError> {
     let mut runs = Vec::new();
     for &threads in &args.threads {
-        for name in [&args.a, &args.b] {
+        for name in &args.chains {
             eprintln!("ab: {name} chain, {threads} threads, {last} frames");
             let r = ctx.run(
                 name,
@@ -231,7 +254,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     let scene_sets = apply(&scene.render_set, &mut settings, &mut overrides)?;
     let cli_sets = apply(&args.set, &mut settings, &mut overrides)?;
     scene.effect_overrides = overrides;
-    let mut names = vec![args.a.as_str(), args.b.as_str()];
+    let mut names: Vec<&str> = args.chains.iter().map(String::as_str).collect();
     if sections.sweep {
         names.push("adaptive");
     }
@@ -262,7 +285,10 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         width,
         height,
     };
-    let title = format!("tessera A/B: {} vs {} on {scene_name}", args.a, args.b);
+    let title = format!(
+        "tessera A/B: {} on {scene_name}",
+        args.chains.join(" vs ")
+    );
     let mut rep = Report::new(args.report.clone(), &title);
     let measure = if sections.errors {
         error_frames(last, &args.frames)

@@ -11,7 +11,7 @@ use crate::film::metrics::Errors;
 use crate::film::{aov, output};
 
 /// What every section reads: the arguments, the shared run context, and the runs of sections
-/// 1, 2 and 5 (chain A then chain B for each thread count).
+/// 1, 2 and 5 (each chain in `--chains` order, for each thread count).
 pub(super) struct Page<'a> {
     /// The arguments.
     pub args: &'a AbArgs,
@@ -24,9 +24,14 @@ pub(super) struct Page<'a> {
 }
 
 impl Page<'_> {
-    /// The timed runs by thread count: (chain A's run, chain B's run).
-    fn pairs(&self) -> impl Iterator<Item = (&Run, &Run)> {
-        self.runs.chunks_exact(2).map(|p| (&p[0], &p[1]))
+    /// The timed runs by thread count, each group in `--chains` order (the baseline first).
+    fn groups(&self) -> impl Iterator<Item = &[Run]> {
+        self.runs.chunks_exact(self.args.chains.len())
+    }
+
+    /// The compared chains, after the baseline.
+    fn others(&self) -> &[String] {
+        &self.args.chains[1..]
     }
 
     /// The thread count of sections 3 and 4: the largest measured.
@@ -66,8 +71,8 @@ pub(super) fn times(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
     let args = page.args;
     rep.heading("1. Frames vs time");
     let mut rows = Rows::default();
-    for (a, b) in page.pairs() {
-        let threads = a.threads;
+    for group in page.groups() {
+        let threads = group[0].threads;
         for &f in &args.frames {
             let t = |r: &Run| {
                 r.frame_times
@@ -75,30 +80,23 @@ pub(super) fn times(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
                     .find(|(g, _)| *g == f)
                     .map_or(f64::NAN, |x| x.1)
             };
-            let (ta, tb) = (t(a), t(b));
-            rows.table.push(vec![
-                threads.to_string(),
-                f.to_string(),
-                format!("{ta:.2}"),
-                format!("{tb:.2}"),
-                format!("{:.2}x", ta / tb),
-            ]);
-            rows.csv.push(format!("{threads},{f},{ta:.4},{tb:.4}"));
+            let times: Vec<f64> = group.iter().map(t).collect();
+            let mut row = vec![threads.to_string(), f.to_string()];
+            row.extend(times.iter().map(|t| format!("{t:.2}")));
+            row.extend(times[1..].iter().map(|t| format!("{:.2}x", times[0] / t)));
+            rows.table.push(row);
+            let csv: Vec<String> = times.iter().map(|t| format!("{t:.4}")).collect();
+            rows.csv.push(format!("{threads},{f},{}", csv.join(",")));
         }
     }
-    rep.table(
-        &[
-            "threads",
-            "frames",
-            &format!("{} (s)", args.a),
-            &format!("{} (s)", args.b),
-            "speed-up B",
-        ],
-        &rows.table,
-    );
+    let mut header = vec!["threads".to_string(), "frames".to_string()];
+    header.extend(args.chains.iter().map(|c| format!("{c} (s)")));
+    header.extend(page.others().iter().map(|c| format!("speed-up {c}")));
+    rep.table(&strs(&header), &rows.table);
+    let columns: Vec<String> = args.chains.iter().map(|c| format!("{c}_s")).collect();
     rep.csv(
         "frames_time.csv",
-        &format!("threads,frames,{}_s,{}_s", args.a, args.b),
+        &format!("threads,frames,{}", columns.join(",")),
         &rows.csv,
     )?;
     let all: Vec<&Run> = page.runs.iter().collect();
@@ -160,63 +158,95 @@ pub(super) fn errors(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> 
     )?;
     rep.svg("error_time.svg", &svg, "error vs time")?;
     let mut rows = Vec::new();
-    for (a, b) in page.pairs() {
-        rows.extend(equal_error_rows(a, b));
-        let (last_a, last_b) = (a.last_errors(), b.last_errors());
+    let mut speed_csv = Vec::new();
+    for group in page.groups() {
+        let (table, csv) = equal_error_rows(group);
+        rows.extend(table);
+        speed_csv.extend(csv);
+        let last: Vec<String> = group
+            .iter()
+            .map(|r| {
+                let e = r.last_errors();
+                format!(
+                    "{} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}",
+                    r.chain, e.mrse, e.rmse, e.relmse
+                )
+            })
+            .collect();
         rep.para(&format!(
-            "{} thread(s), after {} frames: {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}; \
-             {} MRSE {:.3e} RMSE {:.3e} relMSE {:.3e}.",
-            a.threads,
+            "{} thread(s), after {} frames: {}.",
+            group[0].threads,
             page.last,
-            args.a,
-            last_a.mrse,
-            last_a.rmse,
-            last_a.relmse,
-            args.b,
-            last_b.mrse,
-            last_b.rmse,
-            last_b.relmse
+            last.join("; ")
         ));
     }
-    rep.table(
-        &[
-            "threads",
-            "MRSE level",
-            &format!("{} time (s)", args.a),
-            &format!("{} time (s)", args.b),
-            "speed-up at equal error",
-        ],
-        &rows,
+    let mut header = vec!["threads".to_string(), "MRSE level".to_string()];
+    header.extend(args.chains.iter().map(|c| format!("{c} time (s)")));
+    header.extend(
+        page.others()
+            .iter()
+            .map(|c| format!("speed-up {c} vs {}", args.chains[0])),
     );
-    Ok(())
+    rep.para(&format!(
+        "Time to each error level (four levels between {}'s first and last error), and the \
+         speed-up at equal error against {}.",
+        args.chains[0], args.chains[0]
+    ));
+    rep.table(&strs(&header), &rows);
+    rep.csv(
+        "error_levels.csv",
+        "chain,threads,mrse_level,seconds,speed_up",
+        &speed_csv,
+    )
 }
 
-/// Four error levels between chain A's first and last error (A reaches all of them), with
-/// the time each run takes to reach them.
-fn equal_error_rows(a: &Run, b: &Run) -> Vec<Vec<String>> {
-    let worst = a.checkpoints.first().map_or(1.0, |c| c.errors.mrse);
-    let best = a.checkpoints.last().map_or(1.0, |c| c.errors.mrse);
-    (1..=4)
-        .map(|k| {
-            let level = (worst.ln() + (best.ln() - worst.ln()) * f64::from(k) / 5.0).exp();
-            let (ta, tb) = (time_to_error(a, level), time_to_error(b, level));
-            let f = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.3}"));
-            let speed = match (ta, tb) {
-                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}x", x / y),
-                _ => "-".into(),
-            };
-            vec![
-                a.threads.to_string(),
-                format!("{level:.3e}"),
-                f(ta),
-                f(tb),
-                speed,
-            ]
-        })
-        .collect()
+/// Four error levels between the baseline's first and last error (it reaches all of them),
+/// with the time each run of `group` (the baseline first) takes to reach them and the
+/// speed-ups against the baseline: table rows and CSV rows.
+fn equal_error_rows(group: &[Run]) -> (Vec<Vec<String>>, Vec<String>) {
+    let base = &group[0];
+    let worst = base.checkpoints.first().map_or(1.0, |c| c.errors.mrse);
+    let best = base.checkpoints.last().map_or(1.0, |c| c.errors.mrse);
+    let (mut table, mut csv) = (Vec::new(), Vec::new());
+    for k in 1..=4 {
+        let level = (worst.ln() + (best.ln() - worst.ln()) * f64::from(k) / 5.0).exp();
+        let times: Vec<Option<f64>> = group.iter().map(|r| time_to_error(r, level)).collect();
+        let speed = |t: Option<f64>| match (times[0], t) {
+            (Some(x), Some(y)) if y > 0.0 => Some(x / y),
+            _ => None,
+        };
+        let mut row = vec![base.threads.to_string(), format!("{level:.3e}")];
+        row.extend(
+            times
+                .iter()
+                .map(|t| t.map_or("not reached".to_string(), |t| format!("{t:.3}"))),
+        );
+        row.extend(
+            times[1..]
+                .iter()
+                .map(|&t| speed(t).map_or("-".to_string(), |s| format!("{s:.2}x"))),
+        );
+        table.push(row);
+        for (r, &t) in group.iter().zip(&times) {
+            let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
+            csv.push(format!(
+                "{},{},{level:.6e},{},{}",
+                r.chain,
+                r.threads,
+                f(t),
+                f(speed(t))
+            ));
+        }
+    }
+    (table, csv)
 }
 
-/// Section 3: both chains until the same number of primary rays (thesis 9.2.2).
+/// `&str`s of `v`, for table headers.
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// Section 3: every chain until the same number of primary rays (thesis 9.2.2).
 pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
     let (args, ctx, threads) = (page.args, page.ctx, page.threads());
     rep.heading("3. Equal primary rays (thesis 9.2.2)");
@@ -226,7 +256,7 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
         .unwrap_or(20_000_000 * pixels / (512 * 512))
         .max(pixels);
     let mut rows = Rows::default();
-    for name in [&args.a, &args.b] {
+    for name in &args.chains {
         let limits = RenderLimits {
             frames: 1_000_000,
             until_converged: true,
@@ -270,7 +300,9 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
         format!("reference ({} spp stock)", args.reference_spp),
     ));
     rep.rows(
-        &format!("Both chains until {target} primary rays (or convergence), {threads} thread(s)."),
+        &format!(
+            "Every chain until {target} primary rays (or convergence), {threads} thread(s)."
+        ),
         &[
             "chain",
             "primary rays",
@@ -357,8 +389,8 @@ pub(super) fn sweep(
 }
 
 /// Section 5: per adaptive run (one whose chain declares an active-mask AOV), the active
-/// fraction over time; for the last one, the heatmap, the active mask and, when declared, the
-/// difference x100.
+/// fraction over time; for the last run of each adaptive chain, its image, the heatmap, the
+/// active mask and, when declared, the difference x100.
 pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
     use tessera_sdk::abi::AovMeaning;
     rep.heading("5. Adaptive runs: active pixels, samples, difference");
@@ -367,10 +399,10 @@ pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
         .iter()
         .filter(|r| aov::find(&r.outcome.aovs, AovMeaning::ACTIVE_MASK).is_some())
         .collect();
-    let Some(r) = adaptive.last() else {
-        rep.para("Neither chain is adaptive (no stage declares an active-mask AOV).");
+    if adaptive.is_empty() {
+        rep.para("No chain is adaptive (no stage declares an active-mask AOV).");
         return Ok(());
-    };
+    }
     let points = series(&adaptive, |r| r.active.clone());
     let svg = line_plot(
         "Active pixel fraction vs time",
@@ -380,36 +412,55 @@ pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
         false,
     )?;
     rep.svg("active_time.svg", &svg, "active pixel fraction vs time")?;
-    let snap = &r.outcome.aovs;
-    let dir = &rep.dir;
-    aov::write_heatmap(&dir.join("heatmap.png"), &r.fb).map_err(CliError::runtime)?;
-    aov::write_diff(&dir.join("diff.png"), &r.fb, snap).map_err(CliError::runtime)?;
-    aov::write_mask(&dir.join("mask.png"), &r.fb, snap).map_err(CliError::runtime)?;
-    rep.write_png("adaptive.png", &r.fb)?;
-    rep.pngs(&[
-        (
-            "adaptive.png".into(),
-            format!("adaptive image after {} frames", r.outcome.frames),
-        ),
-        (
-            "heatmap.png".into(),
-            "samples per pixel (blue few, red most)".into(),
-        ),
-        ("mask.png".into(), "active mask (white = still shot)".into()),
-        (
-            "diff.png".into(),
-            "|image - old image| x 100 (thesis Abb. 34)".into(),
-        ),
-    ])?;
+    for chain in &page.args.chains {
+        let Some(r) = adaptive.iter().rev().find(|r| &r.chain == chain) else {
+            continue;
+        };
+        // The first adaptive chain keeps the historical file names.
+        let prefix = if adaptive[0].chain == *chain {
+            String::new()
+        } else {
+            format!("{chain}_")
+        };
+        let snap = &r.outcome.aovs;
+        let dir = &rep.dir;
+        let file = |name: &str| format!("{prefix}{name}");
+        aov::write_heatmap(&dir.join(file("heatmap.png")), &r.fb).map_err(CliError::runtime)?;
+        aov::write_mask(&dir.join(file("mask.png")), &r.fb, snap).map_err(CliError::runtime)?;
+        let diff = aov::write_diff(&dir.join(file("diff.png")), &r.fb, snap)
+            .map_err(CliError::runtime)?;
+        rep.write_png(&file("adaptive.png"), &r.fb)?;
+        let mut images = vec![
+            (
+                file("adaptive.png"),
+                format!("{chain} image after {} frames", r.outcome.frames),
+            ),
+            (
+                file("heatmap.png"),
+                format!("{chain}: samples per pixel (blue few, red most)"),
+            ),
+            (
+                file("mask.png"),
+                format!("{chain}: active mask (white = still shot)"),
+            ),
+        ];
+        if diff {
+            images.push((
+                file("diff.png"),
+                format!("{chain}: |image - old image| x 100 (thesis Abb. 34)"),
+            ));
+        }
+        rep.pngs(&images)?;
+    }
     let mut csv_rows = Vec::new();
     for r in &adaptive {
         for (i, (t, a)) in r.active.iter().enumerate() {
-            csv_rows.push(format!("{},{},{t:.6},{a:.6}", r.threads, i + 1));
+            csv_rows.push(format!("{},{},{},{t:.6},{a:.6}", r.chain, r.threads, i + 1));
         }
     }
     rep.csv(
         "active.csv",
-        "threads,frames,seconds,active_fraction",
+        "chain,threads,frames,seconds,active_fraction",
         &csv_rows,
     )
 }

@@ -47,7 +47,7 @@ pub struct ViewArgs {
     #[arg(default_value = "default")]
     pub scene: String,
     /// Chain preset of side A.
-    #[arg(long, value_name = "stock|adaptive", default_value = "stock")]
+    #[arg(long, value_name = "stock|adaptive|variance", default_value = "stock")]
     pub chain: String,
     /// Replace A's RayGeneration (library path or plugin name).
     #[arg(long, value_name = "LIB")]

@@ -131,7 +131,7 @@ pub struct Session {
 }
 
 /// The preset chains `NextChain` cycles through.
-const PRESETS: &[&str] = &["stock", "adaptive"];
+const PRESETS: &[&str] = ChainSpec::PRESETS;
 
 impl Session {
     /// A session with side A (and side B when `b` is given), both at the scene's camera.

@@ -1,0 +1,313 @@
+//! Provides the variance chain's RayGeneration, an error-driven adaptive sampler: every
+//! `interval` frames it estimates each pixel's relative error from the second moments that
+//! `variance-shade` accumulates, and stops the pixels whose whole neighbourhood is below
+//! `threshold`; stopped pixels get NULL rays for the rest of the render (docs/variance-sampler.md).
+//!
+//! The estimate of pixel P after n samples with mean I_c and sum of squared deviations M2_c:
+//!
+//! ```text
+//! e(P) = sqrt( 1/3 * sum_c  M2_c / ((n - 1) n)  /  (I_c + 0.01)^2 )
+//! ```
+//!
+//! the relative standard error of the mean, whose square is P's expected contribution to the
+//! MRSE. Its parameters (`threshold`, `min_samples`, `interval`, `radius`) and AOVs
+//! (`variance.mask`, `variance.error`) are declared in [`manifest`]; `tessera plugins
+//! variance-raygen` and `docs/plugins.md` print them.
+//!
+//! ```text
+//! tessera render assets/scenes/cornell.toml --chain variance --noise 0.05 --stats s.json
+//! ```
+//!
+//! Per frame f (frames completed), in each tile: if f + 1 is a multiple of the period
+//! (`interval` rounded up to a multiple of the light count), mark the active pixels with at
+//! least `min_samples` samples and e(P) < threshold as *below* (stopped pixels count as below).
+//! At the next frame, stop every active pixel whose (2 radius + 1)^2 neighbourhood (inside the
+//! image) is all below; the neighbours in other tiles are read from the previous frame's copy,
+//! written by nobody now. Rays of active pixels are exactly the stock RayGeneration's.
+//! Memory: 0.5 bits per pixel here (two double-buffered masks), 12 bytes in the Shade.
+
+use tessera_sdk::prelude::*;
+use variance_common::{
+    copy_written, is_below, is_evaluation, mask_position, mask_words, relative_error,
+    Params as VarianceParams, BELOW, M2, MASK, MASK_WORDS_PER_TILE, MAX_RADIUS, SHADED,
+};
+
+/// Buffers of the current render epoch.
+#[derive(Clone, Copy)]
+struct Buffers {
+    m2: SharedBuffer,
+    mask: SharedBuffer,
+    below: SharedBuffer,
+}
+
+/// The variance RayGeneration.
+pub struct VarianceRayGen {
+    params: VarianceParams,
+    buffers: Option<Buffers>,
+}
+
+impl VarianceRayGen {
+    /// A stage with these parameters.
+    pub fn new(params: VarianceParams) -> Self {
+        VarianceRayGen {
+            params,
+            buffers: None,
+        }
+    }
+}
+
+/// Word `word` of copy `copy` of a double-buffered mask of `words` words per copy.
+///
+/// # Safety
+/// The word must not be written concurrently (the other copy, or this tile's own words).
+#[inline(always)]
+unsafe fn word(mask: &SharedBuffer, copy: usize, words: usize, word: usize) -> u32 {
+    unsafe { *(mask.ptr as *const u32).add(copy * words + word) }
+}
+
+impl TileStage for VarianceRayGen {
+    fn begin_frame(&mut self, ctx: &FrameContext) -> Result<(), PluginError> {
+        let info = &ctx.info;
+        let pixels = u64::from(info.width) * u64::from(info.height);
+        let words = 2 * mask_words((info.tiles_x * info.tiles_y) as usize) as u64;
+        let e = &ctx.engine;
+        if info.frame > 0 {
+            // The estimate needs the variance Shade's moments: refuse a chain without it
+            // rather than stop every pixel on a zero variance.
+            let shaded = e.shared_buffer(SHADED, 4, 1)?;
+            // SAFETY: begin_frame runs on one thread; the Shade writes it in its own.
+            let frames = unsafe { shaded.as_slice::<u32>() }[0];
+            if frames != info.frame {
+                return Err(PluginError::failed(
+                    "variance-raygen needs variance-shade as the Shade stage (it accumulates the \
+                     second moments of the error estimate); use --chain variance",
+                ));
+            }
+        }
+        self.buffers = Some(Buffers {
+            m2: e.shared_buffer(M2, 12, pixels)?,
+            mask: e.shared_buffer(MASK, 4, words)?,
+            below: e.shared_buffer(BELOW, 4, words)?,
+        });
+        Ok(())
+    }
+
+    fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> Result<(), PluginError> {
+        let info = &ctx.info;
+        let p = &self.params;
+        let b = self
+            .buffers
+            .ok_or_else(|| PluginError::failed("process_tile before begin_frame"))?;
+        let words = mask_words((info.tiles_x * info.tiles_y) as usize);
+        let cur = copy_written(info.frame);
+        let prev = 1 - cur;
+        let base = tile.index as usize * MASK_WORDS_PER_TILE;
+        let (w, h) = (tile.width, tile.height);
+
+        // Last frame's stopped pixels of this tile (bit set = stopped).
+        let mut stopped = [0u32; MASK_WORDS_PER_TILE];
+        for (row, bits) in stopped.iter_mut().enumerate().take(h as usize) {
+            // SAFETY: the previous copy is written by nobody this frame.
+            *bits = unsafe { word(&b.mask, prev, words, base + row) };
+        }
+
+        // The neighbourhood rule, one frame after an evaluation: stop an active pixel when
+        // every pixel within `radius` (inside the image) was below.
+        if info.frame > 0 && is_evaluation(info.frame - 1, p.interval, info.light_count) {
+            let r = i64::from(p.radius);
+            let below = |gx: i64, gy: i64| -> bool {
+                if gx < 0 || gy < 0 || gx >= i64::from(info.width) || gy >= i64::from(info.height)
+                {
+                    return true;
+                }
+                let (wd, bit) = mask_position(gx as u32, gy as u32, info.tiles_x);
+                // SAFETY: the previous copy of the below mask is written by nobody now.
+                unsafe { word(&b.below, prev, words, wd) >> bit & 1 == 1 }
+            };
+            for y in 0..h {
+                for x in 0..w {
+                    if stopped[y as usize] >> x & 1 == 1 {
+                        continue;
+                    }
+                    let (gx, gy) = (i64::from(tile.x0 + x), i64::from(tile.y0 + y));
+                    let all = (-r..=r).all(|dy| (-r..=r).all(|dx| below(gx + dx, gy + dy)));
+                    if all {
+                        stopped[y as usize] |= 1 << x;
+                    }
+                }
+            }
+        }
+        for (row, bits) in stopped.iter().enumerate() {
+            // SAFETY: this tile's own words of the copy written this frame.
+            unsafe { b.mask.write::<u32>(cur * words + base + row, *bits) };
+        }
+
+        // The evaluation: which pixels are below now (read by the rule next frame).
+        if is_evaluation(info.frame, p.interval, info.light_count) {
+            let fb = &ctx.framebuffer;
+            // SAFETY: [f32; 3] is valid for any bits; only this tile's pixels are read, and
+            // their Shade runs after this call.
+            let m2 = unsafe { b.m2.as_slice::<[f32; 3]>() };
+            for y in 0..h {
+                let mut bits = stopped[y as usize];
+                for x in 0..w {
+                    if bits >> x & 1 == 1 {
+                        continue;
+                    }
+                    let (px, py) = (tile.x0 + x, tile.y0 + y);
+                    let c = fb.color(px, py);
+                    let n = fb.samples(px, py);
+                    let e = relative_error([c[0], c[1], c[2]], m2[(py * info.width + px) as usize], n);
+                    if is_below(e, n, p) {
+                        bits |= 1 << x;
+                    }
+                }
+                // SAFETY: this tile's own word of the copy written this frame.
+                unsafe { b.below.write::<u32>(cur * words + base + y as usize, bits) };
+            }
+        }
+
+        // Rays: the stock jittered primary rays for active pixels, NULL rays for stopped
+        // pixels and for lanes outside the image.
+        for pack in 0..PACKS_PER_TILE {
+            let inside = tile.inside_mask(pack);
+            let rays = &mut tile.rays[pack];
+            for lane in 0..LANES {
+                let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
+                let (tx, ty) = (x - tile.x0, y - tile.y0);
+                if inside & (1 << lane) == 0 || stopped[ty as usize] >> tx & 1 == 1 {
+                    rays.set_null(lane);
+                    continue;
+                }
+                let (o, d) = info.jittered_primary_ray(x, y);
+                rays.set(lane, o, d);
+            }
+        }
+        Ok(())
+    }
+
+    fn fill_aov(
+        &self,
+        ctx: &FrameContext,
+        aov: u32,
+        tile: &Tile,
+        out: &mut [f32],
+    ) -> Result<(), PluginError> {
+        let info = &ctx.info;
+        let pixels = u64::from(info.width) * u64::from(info.height);
+        let words = mask_words((info.tiles_x * info.tiles_y) as usize);
+        let e = &ctx.engine;
+        let (w, h) = (tile.width, tile.height);
+        match aov {
+            AOV_MASK_INDEX => {
+                // Looked up again: a resumed render that ran no frame in this process has the
+                // buffers from its checkpoint only.
+                let mask = e.shared_buffer(MASK, 4, 2 * words as u64)?;
+                let copy = copy_written(info.frame);
+                for y in 0..h {
+                    for x in 0..w {
+                        let (wd, bit) = mask_position(tile.x0 + x, tile.y0 + y, info.tiles_x);
+                        // SAFETY: after the last frame nobody writes the mask.
+                        let stopped = unsafe { word(&mask, copy, words, wd) } >> bit & 1;
+                        out[(y * w + x) as usize] = if stopped == 0 { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+            AOV_ERROR_INDEX => {
+                let m2 = e.shared_buffer(M2, 12, pixels)?;
+                // SAFETY: as above.
+                let m2 = unsafe { m2.as_slice::<[f32; 3]>() };
+                let fb = &ctx.framebuffer;
+                for y in 0..h {
+                    for x in 0..w {
+                        let (px, py) = (tile.x0 + x, tile.y0 + y);
+                        let c = fb.color(px, py);
+                        let i = (py * info.width + px) as usize;
+                        out[(y * w + x) as usize] =
+                            relative_error([c[0], c[1], c[2]], m2[i], fb.samples(px, py));
+                    }
+                }
+            }
+            _ => return Err(PluginError::failed(format!("no AOV {aov}"))),
+        }
+        Ok(())
+    }
+}
+
+/// AOV indices, in declaration order.
+const AOV_MASK_INDEX: u32 = 0;
+const AOV_ERROR_INDEX: u32 = 1;
+
+/// The manifest of this plugin.
+pub fn manifest() -> PluginManifest {
+    ManifestBuilder::new(
+        "variance-raygen",
+        env!("CARGO_PKG_VERSION"),
+        StageKind::RayGeneration,
+    )
+    .doc(
+        "Error-driven adaptive sampler: every `interval` frames estimates each pixel's \
+         relative error from variance-shade's second moments and emits NULL rays for pixels \
+         whose neighbourhood is below `threshold` (docs/variance-sampler.md).",
+    )
+    .capabilities(Capabilities::EMITS_NULL_RAYS)
+    .param_in(
+        "threshold",
+        Value::Float(0.01),
+        0.0,
+        f64::INFINITY,
+        "Noise level: a pixel stops once its estimated relative standard error (the square \
+         root of its expected MRSE contribution) is below this; 0 never stops. `--noise N` \
+         sets it.",
+    )
+    .param_in(
+        "min_samples",
+        Value::Int(64),
+        2.0,
+        f64::from(u32::MAX),
+        "Samples a pixel needs before its estimate counts (a variance from few path-traced \
+         samples misses rare bright paths).",
+    )
+    .param_in(
+        "interval",
+        Value::Int(16),
+        1.0,
+        65_536.0,
+        "Frames between evaluations of the estimate, rounded up to a multiple of the light \
+         count.",
+    )
+    .param_in(
+        "radius",
+        Value::Int(1),
+        0.0,
+        f64::from(MAX_RADIUS),
+        "A pixel stops only when every pixel within this radius is below the threshold too \
+         (1 = 3x3 dilation, 0 = the pixel alone).",
+    )
+    .aov(
+        "variance.mask",
+        1,
+        AovMeaning::ACTIVE_MASK,
+        "The active mask after the last frame: 1 = still shot, 0 = stopped.",
+    )
+    .aov(
+        "variance.error",
+        1,
+        AovMeaning::ERROR_ESTIMATE,
+        "The estimated relative standard error e(P) of each pixel after the last frame \
+         (infinite below two samples).",
+    )
+    .build()
+}
+
+/// Builds the stage from its parameters (their ranges are checked by the host).
+pub fn create(params: &Params<'_>) -> Result<VarianceRayGen, PluginError> {
+    Ok(VarianceRayGen::new(VarianceParams {
+        threshold: params.float("threshold")? as f32,
+        min_samples: params.int_as("min_samples")?,
+        interval: params.int_as("interval")?,
+        radius: params.int_as("radius")?,
+    }))
+}
+
+tessera_sdk::export_stage!(manifest: manifest, create: create);
