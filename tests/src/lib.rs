@@ -18,6 +18,8 @@ const PACKAGES: &[&str] = &[
     "adaptive-raygen",
     "adaptive-trace",
     "adaptive-shade",
+    "variance-raygen",
+    "variance-shade",
 ];
 
 /// `target/<profile>` of the running test binary.

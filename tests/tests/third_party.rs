@@ -177,6 +177,8 @@ fn docs_plugins_md_is_generated_from_the_manifests() {
         "adaptive-raygen",
         "adaptive-trace",
         "adaptive-shade",
+        "variance-raygen",
+        "variance-shade",
     ] {
         let lib = plugin_lib(p);
         std::fs::copy(&lib, dir.path().join(lib.file_name().unwrap())).unwrap();

@@ -64,6 +64,7 @@ fn meaning_name(m: tessera_sdk::abi::AovMeaning) -> &'static str {
     match m {
         AovMeaning::ACTIVE_MASK => "active mask",
         AovMeaning::DIFFERENCE => "difference",
+        AovMeaning::ERROR_ESTIMATE => "error estimate",
         _ => "data",
     }
 }
