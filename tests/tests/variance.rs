@@ -298,8 +298,10 @@ fn raygen_without_its_shade_is_refused() {
             "--quiet",
             "--chain",
             "variance",
+            // The adaptive Shade handles NULL rays (so the host's check passes) but keeps
+            // no moments.
             "--shade",
-            "stock-shade",
+            "adaptive-shade",
             "--frames",
             "4",
         ],

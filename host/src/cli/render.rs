@@ -63,7 +63,7 @@ pub struct RenderArgs {
     /// Render until this noise level: the variance chain's `threshold` (a pixel stops once its
     /// estimated relative error is below N; `--set threshold=N`), with --until-converged
     /// unless --frames is given.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub noise: Option<f64>,
     /// Upper bound on frames with --until-converged.
     #[arg(long, value_name = "N", default_value_t = 100_000)]

@@ -311,3 +311,112 @@ pub fn create(params: &Params<'_>) -> Result<VarianceRayGen, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
+
+    const W: u32 = 64;
+    const H: u32 = 32;
+
+    fn params(radius: i64) -> Vec<ParamValue> {
+        [
+            ("threshold", Value::Float(0.01)),
+            ("min_samples", Value::Int(16)),
+            ("interval", Value::Int(16)),
+            ("radius", Value::Int(radius)),
+        ]
+        .into_iter()
+        .map(|(n, v)| ParamValue {
+            name: n.into(),
+            value: v,
+        })
+        .collect()
+    }
+
+    /// Runs the evaluation frame 63 and the next frame on a grey image of 63 samples whose
+    /// `noisy` pixels have an estimate far above the threshold (every other pixel has none);
+    /// returns the pixels that frame 64 stops (NULL rays).
+    fn stopped_after(noisy: &[(u32, u32)], radius: i64) -> Vec<(u32, u32)> {
+        let engine = FakeEngine::new();
+        let mut fb = TestFramebuffer::new(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                fb.set(x, y, Vec3::splat(0.5), 63);
+            }
+        }
+        let p = params(radius);
+        let mut stage = create(&Params(&p)).unwrap();
+        for frame in [63, 64] {
+            let ctx = FrameBuilder::new(W, H).frame(frame).context(&engine, &fb);
+            let m2 = ctx
+                .engine
+                .shared_buffer(M2, 12, u64::from(W * H))
+                .unwrap();
+            let shaded = ctx.engine.shared_buffer(SHADED, 4, 1).unwrap();
+            // SAFETY: single-threaded test set-up between frames.
+            unsafe {
+                shaded.write::<u32>(0, frame);
+                for &(x, y) in noisy {
+                    // Variance 1 per channel: e = sqrt(1 / 63) / 0.51, far above 0.01.
+                    m2.write::<[f32; 3]>((y * W + x) as usize, [62.0; 3]);
+                }
+            }
+            let out = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
+            if frame == 64 {
+                let mut stopped = Vec::new();
+                for y in 0..H {
+                    for x in 0..W {
+                        if out.pixel(x, y).direction == Vec3::ZERO {
+                            stopped.push((x, y));
+                        }
+                    }
+                }
+                return stopped;
+            }
+            // The evaluation frame itself stops nothing.
+            assert!((0..H).all(|y| (0..W).all(|x| out.pixel(x, y).direction != Vec3::ZERO)));
+        }
+        unreachable!()
+    }
+
+    fn all_but(keep: impl Fn(u32, u32) -> bool) -> Vec<(u32, u32)> {
+        (0..H)
+            .flat_map(|y| (0..W).map(move |x| (x, y)))
+            .filter(|&(x, y)| !keep(x, y))
+            .collect()
+    }
+
+    #[test]
+    fn a_noisy_pixel_keeps_its_3x3_neighbourhood_active_across_tile_borders() {
+        // (31, 10) is the last column of tile 0; its neighbours at x = 32 lie in tile 1.
+        let got = stopped_after(&[(31, 10)], 1);
+        let near = |x: u32, y: u32| x.abs_diff(31) <= 1 && y.abs_diff(10) <= 1;
+        assert_eq!(got, all_but(near));
+        // At the image corner the neighbourhood is clipped.
+        let got = stopped_after(&[(0, 0)], 1);
+        assert_eq!(got, all_but(|x, y| x <= 1 && y <= 1));
+    }
+
+    #[test]
+    fn radius_zero_stops_every_quiet_pixel_and_radius_two_keeps_5x5() {
+        let got = stopped_after(&[(40, 20)], 0);
+        assert_eq!(got, all_but(|x, y| (x, y) == (40, 20)));
+        let got = stopped_after(&[(40, 20)], 2);
+        assert_eq!(got, all_but(|x, y| x.abs_diff(40) <= 2 && y.abs_diff(20) <= 2));
+    }
+
+    #[test]
+    fn an_isolated_quiet_pixel_in_a_noisy_region_stays_active() {
+        // Every pixel of rows 0..8 is noisy except (10, 4): it is below, but its neighbours
+        // are not, so it keeps being shot (no salt and pepper).
+        let noisy: Vec<(u32, u32)> = (0..8)
+            .flat_map(|y| (0..W).map(move |x| (x, y)))
+            .filter(|&p| p != (10, 4))
+            .collect();
+        let got = stopped_after(&noisy, 1);
+        assert!(!got.contains(&(10, 4)));
+        assert_eq!(got, all_but(|_, y| y <= 8));
+    }
+}
