@@ -3,8 +3,9 @@
 //! neighbourhood rule (no salt and pepper), determinism across thread counts, a bias guard
 //! against stock at equal mean samples per pixel, and the command line around it.
 //!
-//! Cost: one 48x48 reference of 2048 spp (~5 M primary rays, shared by the tests of this
-//! file) and a few renders of ~100 k primary rays each: seconds on two cores.
+//! Cost: one 48x48 reference of 1024 spp (2.4 M primary rays, shared by the tests of this
+//! file), a few renders of ~100 k primary rays each and a `--quick` ab: about 20 s on two idle
+//! cores.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -14,8 +15,9 @@ use tessera_tests::*;
 const W: usize = 48;
 const H: usize = 48;
 const RES: &str = "48x48";
-/// The noise level of the tests: well above the reference's own error (about 0.01 for a pixel
-/// that stops at 64 spp against the reference's 2048: 0.05 * sqrt(64 / 2048)).
+/// The noise level of the tests: well above the reference's own error (about 0.0125 for a
+/// pixel that stops at 64 spp against the reference's 1024: 0.05 * sqrt(64 / 1024), which adds
+/// about 6 % to a stopped pixel's squared error).
 const NOISE: f64 = 0.05;
 
 fn scene() -> String {
@@ -34,8 +36,17 @@ fn reference() -> &'static Vec<[f32; 3]> {
         let dir = tempfile::tempdir().unwrap();
         let (s, o) = (scene(), "ref.exr");
         let args = [
-            "render", &s, "--quiet", "--resolution", RES, "--frames", "2048", "--seed", "1",
-            "--out", o,
+            "render",
+            &s,
+            "--quiet",
+            "--resolution",
+            RES,
+            "--frames",
+            "1024",
+            "--seed",
+            "1",
+            "--out",
+            o,
         ];
         let out = run_in(dir.path(), &args);
         assert!(out.status.success(), "{}", stderr(&out));
@@ -129,7 +140,14 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
-const NOISE_ARGS: &[&str] = &["--chain", "variance", "--noise", "0.05", "--frames-cap", "4000"];
+const NOISE_ARGS: &[&str] = &[
+    "--chain",
+    "variance",
+    "--noise",
+    "0.05",
+    "--frames-cap",
+    "4000",
+];
 
 #[test]
 fn estimate_agrees_with_the_true_error_and_stopped_pixels_meet_the_threshold() {
@@ -151,6 +169,7 @@ fn estimate_agrees_with_the_true_error_and_stopped_pixels_meet_the_threshold() {
     let est = rms(v.error.iter().map(|&e| f64::from(e)));
     let tru = rms(truth.iter().copied());
     let ratio = tru / est;
+    eprintln!("RMS true error {tru:.4}, RMS estimate {est:.4}, ratio {ratio:.3}");
     assert!(
         (1.0 / 1.5..=1.5).contains(&ratio),
         "true {tru:.4} vs estimated {est:.4} (ratio {ratio:.3})"
@@ -169,13 +188,21 @@ fn estimate_agrees_with_the_true_error_and_stopped_pixels_meet_the_threshold() {
             }
         }
     }
-    assert!(ok * 10 >= blocks * 9, "{ok} of {blocks} blocks agree within 2x");
+    eprintln!("{ok} of {blocks} blocks agree within 2x");
+    assert!(
+        ok * 10 >= blocks * 9,
+        "{ok} of {blocks} blocks agree within 2x"
+    );
 
     // Every pixel stopped with an estimate below the threshold; their true error is at most
     // about the threshold (RMS within 1.25x; the reference's own error adds ~0.2x).
-    assert!(v.active.iter().all(|&a| !a), "converged means no active pixel");
+    assert!(
+        v.active.iter().all(|&a| !a),
+        "converged means no active pixel"
+    );
     assert!(v.error.iter().all(|&e| f64::from(e) < NOISE * 1.01));
     let stopped_rms = rms(truth.iter().copied());
+    eprintln!("RMS true error of the stopped pixels {stopped_rms:.4} (threshold {NOISE})");
     assert!(
         stopped_rms <= 1.25 * NOISE,
         "RMS true error of stopped pixels {stopped_rms:.4} vs threshold {NOISE}"
@@ -218,6 +245,7 @@ fn no_salt_and_pepper_where_the_reference_is_smooth() {
             checked += 1;
         }
     }
+    eprintln!("{checked} smooth stopped pixels, worst relative difference {worst:.4}");
     assert!(checked > 200, "{checked} smooth stopped pixels");
     // Each pixel and its neighbours carry an error of about the threshold; a pixel that stopped
     // on an underestimated variance (a missed bright path) is off by far more.
@@ -253,6 +281,7 @@ fn bias_guard_mrse_not_worse_than_stock_at_equal_mean_spp() {
     assert!(o.status.success(), "{}", stderr(&o));
     let stock = read_exr(&dir.path().join("s.exr")).unwrap().rgb;
     let (mv, ms) = (mrse(&v.rgb, reference), mrse(&stock, reference));
+    eprintln!("at {spp} spp: variance MRSE {mv:.4e}, stock MRSE {ms:.4e}");
     // The two renders share the seed, so their noise is correlated; 10 % covers the rest.
     assert!(
         mv <= 1.1 * ms,
@@ -268,9 +297,23 @@ fn bit_identical_for_any_thread_count() {
         let o = run_in(
             dir.path(),
             &[
-                "render", &s, "--quiet", "--chain", "variance", "--noise", "0.08", "--set",
-                "min_samples=8", "--set", "interval=4", "--frames", "200", "--threads", threads,
-                "--out", out,
+                "render",
+                &s,
+                "--quiet",
+                "--chain",
+                "variance",
+                "--noise",
+                "0.08",
+                "--set",
+                "min_samples=8",
+                "--set",
+                "interval=4",
+                "--frames",
+                "200",
+                "--threads",
+                threads,
+                "--out",
+                out,
             ],
         );
         assert!(o.status.success(), "{}", stderr(&o));
@@ -314,10 +357,16 @@ fn raygen_without_its_shade_is_refused() {
 fn noise_flag_is_checked_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let s = scene();
-    let o = run_in(dir.path(), &["render", &s, "--chain", "variance", "--noise", "-1"]);
+    let o = run_in(
+        dir.path(),
+        &["render", &s, "--chain", "variance", "--noise", "-1"],
+    );
     assert_one_line_error(&o, 2, &["--noise", "-1"]);
     // The stock chain has no threshold to set.
-    let o = run_in(dir.path(), &["render", &s, "--noise", "0.1", "--png", "x.png"]);
+    let o = run_in(
+        dir.path(),
+        &["render", &s, "--noise", "0.1", "--png", "x.png"],
+    );
     assert_one_line_error(&o, 2, &["threshold"]);
     assert!(!dir.path().join("x.png").exists());
 }

@@ -116,8 +116,7 @@ impl TileStage for VarianceRayGen {
         if info.frame > 0 && is_evaluation(info.frame - 1, p.interval, info.light_count) {
             let r = i64::from(p.radius);
             let below = |gx: i64, gy: i64| -> bool {
-                if gx < 0 || gy < 0 || gx >= i64::from(info.width) || gy >= i64::from(info.height)
-                {
+                if gx < 0 || gy < 0 || gx >= i64::from(info.width) || gy >= i64::from(info.height) {
                     return true;
                 }
                 let (wd, bit) = mask_position(gx as u32, gy as u32, info.tiles_x);
@@ -157,7 +156,8 @@ impl TileStage for VarianceRayGen {
                     let (px, py) = (tile.x0 + x, tile.y0 + y);
                     let c = fb.color(px, py);
                     let n = fb.samples(px, py);
-                    let e = relative_error([c[0], c[1], c[2]], m2[(py * info.width + px) as usize], n);
+                    let e =
+                        relative_error([c[0], c[1], c[2]], m2[(py * info.width + px) as usize], n);
                     if is_below(e, n, p) {
                         bits |= 1 << x;
                     }
@@ -350,10 +350,7 @@ mod tests {
         let mut stage = create(&Params(&p)).unwrap();
         for frame in [63, 64] {
             let ctx = FrameBuilder::new(W, H).frame(frame).context(&engine, &fb);
-            let m2 = ctx
-                .engine
-                .shared_buffer(M2, 12, u64::from(W * H))
-                .unwrap();
+            let m2 = ctx.engine.shared_buffer(M2, 12, u64::from(W * H)).unwrap();
             let shaded = ctx.engine.shared_buffer(SHADED, 4, 1).unwrap();
             // SAFETY: single-threaded test set-up between frames.
             unsafe {
@@ -404,7 +401,10 @@ mod tests {
         let got = stopped_after(&[(40, 20)], 0);
         assert_eq!(got, all_but(|x, y| (x, y) == (40, 20)));
         let got = stopped_after(&[(40, 20)], 2);
-        assert_eq!(got, all_but(|x, y| x.abs_diff(40) <= 2 && y.abs_diff(20) <= 2));
+        assert_eq!(
+            got,
+            all_but(|x, y| x.abs_diff(40) <= 2 && y.abs_diff(20) <= 2)
+        );
     }
 
     #[test]

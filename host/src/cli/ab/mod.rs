@@ -285,10 +285,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         width,
         height,
     };
-    let title = format!(
-        "tessera A/B: {} on {scene_name}",
-        args.chains.join(" vs ")
-    );
+    let title = format!("tessera A/B: {} on {scene_name}", args.chains.join(" vs "));
     let mut rep = Report::new(args.report.clone(), &title);
     let measure = if sections.errors {
         error_frames(last, &args.frames)

@@ -300,9 +300,7 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
         format!("reference ({} spp stock)", args.reference_spp),
     ));
     rep.rows(
-        &format!(
-            "Every chain until {target} primary rays (or convergence), {threads} thread(s)."
-        ),
+        &format!("Every chain until {target} primary rays (or convergence), {threads} thread(s)."),
         &[
             "chain",
             "primary rays",
@@ -427,8 +425,8 @@ pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
         let file = |name: &str| format!("{prefix}{name}");
         aov::write_heatmap(&dir.join(file("heatmap.png")), &r.fb).map_err(CliError::runtime)?;
         aov::write_mask(&dir.join(file("mask.png")), &r.fb, snap).map_err(CliError::runtime)?;
-        let diff = aov::write_diff(&dir.join(file("diff.png")), &r.fb, snap)
-            .map_err(CliError::runtime)?;
+        let diff =
+            aov::write_diff(&dir.join(file("diff.png")), &r.fb, snap).map_err(CliError::runtime)?;
         rep.write_png(&file("adaptive.png"), &r.fb)?;
         let mut images = vec![
             (
