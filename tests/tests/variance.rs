@@ -324,7 +324,7 @@ fn bit_identical_for_any_thread_count() {
     let img = read_exr(&dir.path().join("1.exr")).unwrap();
     let s = img.samples.unwrap();
     assert!(
-        s.iter().any(|&n| n < 200) && s.iter().any(|&n| n == 200),
+        s.iter().any(|&n| n < 200) && s.contains(&200),
         "some pixels stopped, some did not"
     );
 }
