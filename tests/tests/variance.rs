@@ -424,3 +424,58 @@ fn ab_compares_three_chains_side_by_side() {
     );
     assert_one_line_error(&o, 2, &["--chains", "stock"]);
 }
+
+#[test]
+fn resumed_render_is_bit_identical() {
+    // The chain's state lives in host shared buffers, so a checkpoint carries it.
+    let dir = tempfile::tempdir().unwrap();
+    let s = scene();
+    let common = [
+        "--quiet",
+        "--chain",
+        "variance",
+        "--set",
+        "threshold=0.08",
+        "--set",
+        "min_samples=8",
+        "--set",
+        "interval=4",
+    ];
+    let run = |extra: &[&str]| {
+        let mut args = vec!["render", s.as_str()];
+        args.extend_from_slice(&common);
+        args.extend_from_slice(extra);
+        let o = run_in(dir.path(), &args);
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    run(&["--frames", "60", "--out", "full.exr"]);
+    run(&[
+        "--frames",
+        "30",
+        "--checkpoint",
+        "ck.bin",
+        "--out",
+        "half.exr",
+    ]);
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "--resume",
+            "ck.bin",
+            "--frames",
+            "60",
+            "--out",
+            "resumed.exr",
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let full = std::fs::read(dir.path().join("full.exr")).unwrap();
+    assert_eq!(full, std::fs::read(dir.path().join("resumed.exr")).unwrap());
+    let samples = read_exr(&dir.path().join("full.exr"))
+        .unwrap()
+        .samples
+        .unwrap();
+    assert!(samples.iter().any(|&n| n < 60), "some pixels stopped");
+}
