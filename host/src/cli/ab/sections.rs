@@ -423,14 +423,19 @@ pub(super) fn aovs(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
         let snap = &r.outcome.aovs;
         let dir = &rep.dir;
         let file = |name: &str| format!("{prefix}{name}");
+        let image = if prefix.is_empty() {
+            "adaptive.png".to_string()
+        } else {
+            format!("{chain}.png")
+        };
         aov::write_heatmap(&dir.join(file("heatmap.png")), &r.fb).map_err(CliError::runtime)?;
         aov::write_mask(&dir.join(file("mask.png")), &r.fb, snap).map_err(CliError::runtime)?;
         let diff =
             aov::write_diff(&dir.join(file("diff.png")), &r.fb, snap).map_err(CliError::runtime)?;
-        rep.write_png(&file("adaptive.png"), &r.fb)?;
+        rep.write_png(&image, &r.fb)?;
         let mut images = vec![
             (
-                file("adaptive.png"),
+                image,
                 format!("{chain} image after {} frames", r.outcome.frames),
             ),
             (
