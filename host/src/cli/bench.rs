@@ -22,7 +22,11 @@ use crate::scene;
 
 /// Arguments of `tessera bench`.
 #[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct BenchArgs {
+    /// `tessera bench rays`: traversal only, on fixed ray sets (see `bench_rays`).
+    #[command(subcommand)]
+    pub mode: Option<BenchMode>,
     /// Scene (built-in name or mesh file); the benchmark frames it automatically if it is a mesh.
     #[arg(
         value_name = "SCENE",
@@ -58,6 +62,14 @@ pub struct BenchArgs {
     /// Where else to look for plugins.
     #[command(flatten)]
     pub dirs: PluginDirs,
+}
+
+/// Benchmarks other than the default throughput one.
+#[derive(clap::Subcommand, Debug)]
+pub enum BenchMode {
+    /// Mrays/s of the engine's traversal alone (closest hit, occlusion) on fixed ray sets:
+    /// primary, incoherent, bounce; with `--features embree`, Embree on the same rays.
+    Rays(super::bench_rays::RaysArgs),
 }
 
 /// Runs `f` on every tile of every frame on a pool of `threads` threads, over the executor's
@@ -365,6 +377,9 @@ fn evaluation_cost(
 
 /// Runs `tessera bench`.
 pub fn run(args: BenchArgs) -> Result<(), CliError> {
+    if let Some(BenchMode::Rays(rays)) = args.mode {
+        return super::bench_rays::run(rays);
+    }
     if args.threads.contains(&0) {
         return Err(CliError::input("--threads: 0 is not a thread count"));
     }

@@ -7,6 +7,7 @@
 
 pub mod ab;
 pub mod bench;
+pub mod bench_rays;
 pub mod outputs;
 pub mod plugins;
 pub mod render;

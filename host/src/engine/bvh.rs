@@ -197,6 +197,22 @@ impl Accel {
         })
     }
 
+    /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack; other lanes get
+    /// `None`. The same hits as [`Accel::closest`] lane by lane.
+    pub fn closest_pack(
+        &self,
+        origins: &[Vec3; 4],
+        directions: &[Vec3; 4],
+        mask: u32,
+    ) -> [Option<Hit>; 4] {
+        std::array::from_fn(|i| {
+            if mask & (1 << i) == 0 {
+                return None;
+            }
+            self.closest(origins[i], directions[i], f32::INFINITY)
+        })
+    }
+
     /// Whether anything blocks the ray before `t_max`.
     #[inline]
     pub fn occluded(&self, origin: Vec3, direction: Vec3, t_max: f32) -> bool {
