@@ -439,7 +439,7 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
         }
         let coherent = set.coherent;
         let accel = &accel;
-        let closest: Vec<Variant<'_>> = vec![
+        let mut closest: Vec<Variant<'_>> = vec![
             (
                 "tessera",
                 Box::new(move |r: &[BenchRay], o: &mut [f32]| {
@@ -457,6 +457,13 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
                 Box::new(|r: &[BenchRay], o: &mut [f32]| embree.closest16(r, o)),
             ),
         ];
+        if coherent {
+            // What the packs gain: the same rays one at a time.
+            closest.push((
+                "tessera single rays",
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, false, r, o)),
+            ));
+        }
         let occluded: Vec<Variant<'_>> = vec![
             (
                 "tessera",
@@ -508,12 +515,20 @@ fn report(
 ) {
     let mrays = |s: f64| rays.len() as f64 / s / 1e6;
     let tessera = mrays(m[0].0);
-    if variants.len() == 1 {
+    if !variants.iter().any(|(name, _)| name.starts_with("embree")) {
         println!("{set} {query} {threads}T: tessera {tessera:.2} Mrays/s");
-        return;
     }
     for (i, (name, _)) in variants.iter().enumerate().skip(1) {
         let peer = mrays(m[i].0);
+        if name.starts_with("tessera") {
+            let (hit_miss, t_off) = agreement(&m[0].1, &m[i].1);
+            println!(
+                "    {name}: {peer:.2} Mrays/s (packs {:.2}x); {hit_miss} differ in hit/miss, \
+                 {t_off} in t",
+                tessera / peer
+            );
+            continue;
+        }
         let label = if *name == "embree" {
             String::new()
         } else {

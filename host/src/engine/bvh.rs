@@ -1,17 +1,26 @@
-//! Provides the acceleration structure: an obvhs BVH2 over every triangle of the scene, with the
-//! triangles stored in BVH leaf order so a leaf's triangles are contiguous in memory.
+//! Provides the acceleration structure: a BVH4 collapsed from obvhs's BVH2 over every
+//! triangle of the scene, traversed with SIMD node tests (four child boxes at once) and
+//! triangles stored four to a block in SIMD layout, in leaf order. Single rays for bounces and
+//! shadow rays; [`Accel::closest_pack`] traverses a 2x2 pack of primary rays together.
 //!
-//! BVH2 rather than CWBVH: on this machine obvhs's BVH2 traced primary rays faster.
+//! The instructions are picked at run time ([`SimdLevel::detect`]): SSE on any x86_64 CPU,
+//! the same code compiled with AVX2 where present, plain arrays elsewhere.
+
+use std::mem::MaybeUninit;
 
 use glam::{Vec3, Vec3A};
 use obvhs::{
     bvh2::{builder::build_bvh2_from_tris, Bvh2},
-    ray::{Ray, RayHit},
     triangle::Triangle,
     BvhBuildParams,
 };
 
-/// A triangle prepared for intersection: its three vertices.
+#[cfg(target_arch = "x86_64")]
+use super::simd::Sse;
+use super::simd::{Lanes, Portable};
+
+/// A triangle prepared for the scalar reference test: its three vertices.
+#[cfg(test)]
 #[derive(Clone, Copy, Debug)]
 struct TriAccel {
     v: [Vec3A; 3],
@@ -68,17 +77,278 @@ pub struct Hit {
     pub v: f32,
 }
 
-/// BVH plus triangles in leaf order.
+/// Bit of a child reference that marks a leaf; the other bits are the first triangle block.
+const LEAF: u32 = 1 << 31;
+/// An unused child slot (its box is empty, so no ray ever reaches it).
+const EMPTY: u32 = u32::MAX;
+/// Traversal stack entries kept on the machine stack; deeper trees use a heap stack.
+const STACK: usize = 192;
+/// Ize's bound on the rounding error of the slab test ("Robust BVH Ray Traversal", JCGT
+/// 2013): far distances are scaled by 1 + 2 gamma(3) so rounding never culls a box the ray
+/// touches. The boxes are padded as well (see `build`).
+const ROBUST: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
+
+/// A BVH4 node: the boxes of its four children in SIMD layout and their references.
+#[repr(C, align(64))]
+#[derive(Clone, Copy, Debug)]
+struct Node4 {
+    /// `bounds[2 * axis]`: the children's minima along `axis`; `bounds[2 * axis + 1]`: maxima.
+    bounds: [[f32; 4]; 6],
+    /// Inner node index, `LEAF | first block`, or `EMPTY`.
+    child: [u32; 4],
+    /// Number of triangle blocks of a leaf child.
+    blocks: [u32; 4],
+}
+
+impl Node4 {
+    const EMPTY: Node4 = Node4 {
+        bounds: [
+            [f32::INFINITY; 4],
+            [f32::NEG_INFINITY; 4],
+            [f32::INFINITY; 4],
+            [f32::NEG_INFINITY; 4],
+            [f32::INFINITY; 4],
+            [f32::NEG_INFINITY; 4],
+        ],
+        child: [EMPTY; 4],
+        blocks: [0; 4],
+    };
+}
+
+/// Four triangles in SIMD layout: `v[vertex][axis][lane]`. A leaf's last block repeats its
+/// last triangle in unused lanes (a duplicate hit changes nothing).
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug)]
+struct Tri4 {
+    v: [[[f32; 4]; 3]; 3],
+    /// Scene triangle index of each lane.
+    prim: [u32; 4],
+}
+
+/// Which instructions the traversal runs on, detected once at build time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimdLevel {
+    /// Plain arrays (any CPU).
+    Portable,
+    /// SSE (the x86_64 baseline).
+    Sse,
+    /// The SSE code compiled with AVX2 enabled (VEX three-operand forms; x86_64 CPUs that
+    /// have it).
+    Avx2,
+}
+
+impl SimdLevel {
+    /// The best level this CPU runs.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                SimdLevel::Avx2
+            } else {
+                SimdLevel::Sse
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        SimdLevel::Portable
+    }
+}
+
+/// The best hit so far: the smallest (t, scene triangle) pair, so the result does not depend on
+/// the order leaves are visited in (packs and single rays agree exactly).
+#[derive(Clone, Copy, Debug)]
+struct Best {
+    t: f32,
+    prim: u32,
+    u: f32,
+    v: f32,
+}
+
+impl Best {
+    fn none(t_max: f32) -> Self {
+        Best {
+            t: t_max,
+            prim: u32::MAX,
+            u: 0.0,
+            v: 0.0,
+        }
+    }
+
+    fn hit(&self, t_max: f32) -> Option<Hit> {
+        (self.prim != u32::MAX && self.t < t_max).then_some(Hit {
+            t: self.t,
+            prim: self.prim,
+            u: self.u,
+            v: self.v,
+        })
+    }
+}
+
+/// A ray prepared for the slab test: origin, inverse direction, and which bound of each axis
+/// it meets first.
+#[derive(Clone, Copy)]
+struct BoxRay<S> {
+    o: [S; 3],
+    inv: [S; 3],
+    near: [usize; 3],
+    far: [usize; 3],
+}
+
+impl<S: Lanes> BoxRay<S> {
+    #[inline(always)]
+    fn new(o: Vec3A, d: Vec3A) -> Self {
+        // A zero component becomes a tiny one: the slab test stays finite (no 0 * inf).
+        let inv = [d.x, d.y, d.z].map(|x| {
+            let x = if x.abs() < 1e-30 {
+                1e-30f32.copysign(x)
+            } else {
+                x
+            };
+            1.0 / x
+        });
+        let near: [usize; 3] = std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0));
+        BoxRay {
+            o: [S::splat(o.x), S::splat(o.y), S::splat(o.z)],
+            inv: inv.map(S::splat),
+            near,
+            far: near.map(|n| n ^ 1),
+        }
+    }
+}
+
+/// The four children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
+#[inline(always)]
+fn node_test<S: Lanes>(n: &Node4, r: &BoxRay<S>, t_max: f32) -> (u32, S) {
+    let plane = |a: usize, i: usize| S::load(&n.bounds[i]).sub(r.o[a]).mul(r.inv[a]);
+    let tn = plane(0, r.near[0])
+        .max(plane(1, r.near[1]))
+        .max(plane(2, r.near[2]).max(S::splat(0.0)));
+    let tf = plane(0, r.far[0])
+        .min(plane(1, r.far[1]))
+        .min(plane(2, r.far[2]))
+        .mul(S::splat(ROBUST))
+        .min(S::splat(t_max));
+    (tn.le(tf), tn)
+}
+
+/// The watertight test ([`Accel::intersect`], the same operations lane by lane) on four
+/// triangles: mask of lanes hit with t in (0, t_max] and (t, v, w, det) per lane.
+#[inline(always)]
+fn tri4_test<S: Lanes>(b: &Tri4, r: &RaySetup, t_max: f32) -> (u32, S, S, S, S) {
+    let [kx, ky, kz] = r.k;
+    let (ox, oy, oz) = (
+        S::splat(r.org[kx]),
+        S::splat(r.org[ky]),
+        S::splat(r.org[kz]),
+    );
+    let (sx, sy, sz) = (
+        S::splat(r.shear[0]),
+        S::splat(r.shear[1]),
+        S::splat(r.shear[2]),
+    );
+    let vertex = |i: usize| {
+        let z = S::load(&b.v[i][kz]).sub(oz);
+        (
+            S::load(&b.v[i][kx]).sub(ox).sub(sx.mul(z)),
+            S::load(&b.v[i][ky]).sub(oy).sub(sy.mul(z)),
+            z,
+        )
+    };
+    let (ax, ay, az) = vertex(0);
+    let (bx, by, bz) = vertex(1);
+    let (cx, cy, cz) = vertex(2);
+    let mut u = cx.mul(by).sub(cy.mul(bx));
+    let mut v = ax.mul(cy).sub(ay.mul(cx));
+    let mut w = bx.mul(ay).sub(by.mul(ax));
+    let zero = S::splat(0.0);
+    let exact = u.eq(zero) | v.eq(zero) | w.eq(zero);
+    if exact != 0 {
+        // The double-precision fallback of the scalar test, for the lanes that need it.
+        let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(|x| x.to_array());
+        let (mut ua, mut va, mut wa) = (u.to_array(), v.to_array(), w.to_array());
+        for l in 0..4 {
+            if exact & (1 << l) != 0 {
+                let f = |x: [f32; 4]| f64::from(x[l]);
+                let (ax, ay, bx, by, cx, cy) = (f(ax), f(ay), f(bx), f(by), f(cx), f(cy));
+                ua[l] = (cx * by - cy * bx) as f32;
+                va[l] = (ax * cy - ay * cx) as f32;
+                wa[l] = (bx * ay - by * ax) as f32;
+            }
+        }
+        (u, v, w) = (S::load(&ua), S::load(&va), S::load(&wa));
+    }
+    let neg = u.lt(zero) | v.lt(zero) | w.lt(zero);
+    let pos = u.gt(zero) | v.gt(zero) | w.gt(zero);
+    let det = u.add(v).add(w);
+    let t_scaled = u
+        .mul(sz.mul(az))
+        .add(v.mul(sz.mul(bz)))
+        .add(w.mul(sz.mul(cz)));
+    let t = t_scaled.div(det);
+    let ok = !(neg & pos)
+        & !det.eq(zero)
+        & det.finite()
+        & t.gt(zero)
+        & t.le(S::splat(t_max))
+        & t.finite()
+        & 0xF;
+    (ok, t, v, w, det)
+}
+
+/// A traversal stack slot of a 2x2 pack: node, lanes still interested, their entry distances.
+#[derive(Clone, Copy)]
+struct PackEntry {
+    node: u32,
+    lanes: u32,
+    tn: [f32; 4],
+}
+
+/// BVH4 collapsed from obvhs's BVH2, with the triangles in SIMD blocks in leaf order.
 pub struct Accel {
-    bvh: Bvh2,
-    tris: Vec<TriAccel>,
-    /// Scene triangle index of each leaf-order triangle.
-    prim_of: Vec<u32>,
+    nodes: Vec<Node4>,
+    blocks: Vec<Tri4>,
+    triangles: usize,
+    /// Stack slots the deepest traversal can need.
+    stack_need: usize,
+    level: SimdLevel,
+}
+
+/// Runs `f` with an uninitialised traversal stack of at least `need` slots.
+#[inline(always)]
+fn with_stack<T: Copy, R>(need: usize, f: impl FnOnce(&mut [MaybeUninit<T>]) -> R) -> R {
+    if need <= STACK {
+        let mut s = [const { MaybeUninit::<T>::uninit() }; STACK];
+        f(&mut s)
+    } else {
+        let mut s = Vec::with_capacity(need);
+        s.resize_with(need, MaybeUninit::uninit);
+        f(&mut s)
+    }
 }
 
 impl Accel {
     /// Builds the BVH over `triangles` (which must be finite and non-degenerate).
     pub fn build(triangles: &[[Vec3; 3]]) -> Self {
+        Self::build_with(triangles, SimdLevel::detect())
+    }
+
+    /// [`Accel::build`] with the traversal running on `level` (which the CPU must support;
+    /// tests compare the levels).
+    pub fn build_with(triangles: &[[Vec3; 3]], level: SimdLevel) -> Self {
+        let level = if level == SimdLevel::Avx2 && SimdLevel::detect() != SimdLevel::Avx2 {
+            SimdLevel::detect()
+        } else {
+            level
+        };
+        let mut accel = Accel {
+            nodes: Vec::new(),
+            blocks: Vec::new(),
+            triangles: triangles.len(),
+            stack_need: 1,
+            level,
+        };
+        if triangles.is_empty() {
+            return accel;
+        }
         let obvhs_tris: Vec<Triangle> = triangles
             .iter()
             .map(|t| Triangle {
@@ -87,43 +357,135 @@ impl Accel {
                 v2: t[2].into(),
             })
             .collect();
-        if obvhs_tris.is_empty() {
-            return Accel {
-                bvh: Bvh2::default(),
-                tris: Vec::new(),
-                prim_of: Vec::new(),
-            };
-        }
         let mut build_time = std::time::Duration::ZERO;
         let mut bvh =
             build_bvh2_from_tris(&obvhs_tris, BvhBuildParams::medium_build(), &mut build_time);
-        // obvhs's slab test is exact, so a ray through a vertex or an edge lying on a node's
-        // boundary can be rejected by rounding. Padding every box by a little more than the
-        // rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray Traversal").
+        // The slab test is exact up to rounding, so a ray through a vertex or an edge lying on
+        // a node's boundary could be rejected by rounding. Padding every box by a little more
+        // than the rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray
+        // Traversal").
         for node in &mut bvh.nodes {
             let (lo, hi) = (node.aabb.min, node.aabb.max);
             let pad = (hi - lo).max_element() * 1e-5 + lo.abs().max(hi.abs()).max_element() * 1e-6;
             node.aabb.min -= Vec3A::splat(pad);
             node.aabb.max += Vec3A::splat(pad);
         }
-        let prim_of = bvh.primitive_indices.clone();
-        let tris = prim_of
-            .iter()
-            .map(|&i| {
-                let t = &triangles[i as usize];
-                TriAccel {
-                    v: t.map(Vec3A::from),
+        accel.collapse(&bvh, triangles);
+        accel
+    }
+
+    /// Collapses the BVH2 into BVH4 nodes: each node takes its two children and keeps opening
+    /// the inner child of largest surface area until it has four. Subtrees of at most four
+    /// triangles become one leaf block.
+    fn collapse(&mut self, bvh: &Bvh2, triangles: &[[Vec3; 3]]) {
+        let b2 = &bvh.nodes;
+        // Triangles under each BVH2 node (children come after their parent in obvhs's order
+        // is not guaranteed, so count with an explicit post-order).
+        let mut count = vec![0u32; b2.len()];
+        let mut order = Vec::with_capacity(b2.len());
+        let mut todo = vec![0usize];
+        while let Some(n) = todo.pop() {
+            order.push(n);
+            if b2[n].prim_count == 0 {
+                let f = b2[n].first_index as usize;
+                todo.extend([f, f + 1]);
+            }
+        }
+        for &n in order.iter().rev() {
+            count[n] = if b2[n].prim_count > 0 {
+                b2[n].prim_count
+            } else {
+                let f = b2[n].first_index as usize;
+                count[f] + count[f + 1]
+            };
+        }
+        let area = |n: usize| {
+            let e = b2[n].aabb.max - b2[n].aabb.min;
+            e.x * e.y + e.y * e.z + e.z * e.x
+        };
+        // Scene triangles of a subtree, in leaf order.
+        let gather = |n: usize, out: &mut Vec<u32>| {
+            let mut todo = vec![n];
+            while let Some(n) = todo.pop() {
+                let f = b2[n].first_index as usize;
+                if b2[n].prim_count > 0 {
+                    out.extend(&bvh.primitive_indices[f..f + b2[n].prim_count as usize]);
+                } else {
+                    todo.extend([f + 1, f]);
                 }
-            })
-            .collect();
-        Accel { bvh, tris, prim_of }
+            }
+        };
+        self.nodes.push(Node4::EMPTY);
+        let mut queue = vec![(0usize, 0usize, 1usize)];
+        let mut depth = 1;
+        let mut prims = Vec::new();
+        while let Some((n2, n4, d)) = queue.pop() {
+            depth = depth.max(d);
+            let mut kids: Vec<usize> = if b2[n2].prim_count > 0 || count[n2] <= 4 {
+                // Only at the root: a tree of one leaf.
+                vec![n2]
+            } else {
+                let f = b2[n2].first_index as usize;
+                vec![f, f + 1]
+            };
+            while kids.len() < 4 {
+                let open = kids
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &k)| b2[k].prim_count == 0 && count[k] > 4)
+                    .max_by(|a, b| area(*a.1).total_cmp(&area(*b.1)));
+                let Some((j, &k)) = open else { break };
+                let f = b2[k].first_index as usize;
+                kids[j] = f;
+                kids.push(f + 1);
+            }
+            for (slot, &k) in kids.iter().enumerate() {
+                let (lo, hi) = (b2[k].aabb.min, b2[k].aabb.max);
+                for a in 0..3 {
+                    self.nodes[n4].bounds[2 * a][slot] = lo[a];
+                    self.nodes[n4].bounds[2 * a + 1][slot] = hi[a];
+                }
+                if b2[k].prim_count > 0 || count[k] <= 4 {
+                    prims.clear();
+                    gather(k, &mut prims);
+                    let first = self.blocks.len() as u32;
+                    for chunk in prims.chunks(4) {
+                        let mut block = Tri4 {
+                            v: [[[0.0; 4]; 3]; 3],
+                            prim: [0; 4],
+                        };
+                        for lane in 0..4 {
+                            let p = chunk[lane.min(chunk.len() - 1)];
+                            block.prim[lane] = p;
+                            for (vi, v) in triangles[p as usize].iter().enumerate() {
+                                for a in 0..3 {
+                                    block.v[vi][a][lane] = v[a];
+                                }
+                            }
+                        }
+                        self.blocks.push(block);
+                    }
+                    self.nodes[n4].child[slot] = LEAF | first;
+                    self.nodes[n4].blocks[slot] = self.blocks.len() as u32 - first;
+                } else {
+                    let i = self.nodes.len();
+                    self.nodes.push(Node4::EMPTY);
+                    self.nodes[n4].child[slot] = i as u32;
+                    queue.push((k, i, d + 1));
+                }
+            }
+        }
+        assert!(self.blocks.len() < LEAF as usize, "too many triangles");
+        // Each visit pops one slot and pushes at most four.
+        self.stack_need = 3 * depth + 2;
     }
 
     /// The watertight test: (t, u, v) of the hit, t = inf for a miss. Rays through an edge or
     /// a vertex hit at least one of the triangles sharing it (no cracks), because the edge
     /// functions are evaluated exactly the same way for both neighbours, with a double-precision
-    /// fallback when one of them is exactly zero.
-    #[inline(always)]
+    /// fallback when one of them is exactly zero. The traversal runs the same operations on
+    /// four triangles at once ([`tri4_test`]); this scalar form is the reference of the tests.
+    #[cfg(test)]
     fn intersect(tri: &TriAccel, r: &RaySetup, tmax: f32) -> (f32, f32, f32) {
         const MISS: (f32, f32, f32) = (f32::INFINITY, 0.0, 0.0);
         let [kx, ky, kz] = r.k;
@@ -167,93 +529,388 @@ impl Accel {
         }
     }
 
-    /// Closest hit of the ray (origin, direction) with t in (0, t_max). A zero or non-finite
-    /// direction is a miss.
-    #[inline]
-    pub fn closest(&self, origin: Vec3, direction: Vec3, t_max: f32) -> Option<Hit> {
-        if direction == Vec3::ZERO || !direction.is_finite() || !origin.is_finite() {
-            return None;
-        }
-        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
-        let ray = Ray::new(o, d, 0.0, t_max);
-        let setup = RaySetup::new(o, d);
-        let mut hit = RayHit::none();
-        let (mut best_u, mut best_v) = (0.0, 0.0);
-        let mut best_t = t_max;
-        let found = self.bvh.ray_traverse(ray, &mut hit, |_ray, id| {
-            let (t, u, v) = Self::intersect(&self.tris[id], &setup, best_t);
-            if t < best_t {
-                best_t = t;
-                best_u = u;
-                best_v = v;
+    /// The node `i` (indices come from the build, so they are in range).
+    #[inline(always)]
+    fn node(&self, i: u32) -> &Node4 {
+        debug_assert!((i as usize) < self.nodes.len());
+        // SAFETY: every inner child reference was pushed by `collapse` as an index of `nodes`.
+        unsafe { self.nodes.get_unchecked(i as usize) }
+    }
+
+    /// The leaf blocks of child reference `child` with `count` blocks.
+    #[inline(always)]
+    fn leaf(&self, child: u32, count: u32) -> &[Tri4] {
+        let first = (child & !LEAF) as usize;
+        debug_assert!(first + count as usize <= self.blocks.len());
+        // SAFETY: `collapse` stores `first` and `count` of blocks it pushed.
+        unsafe { self.blocks.get_unchecked(first..first + count as usize) }
+    }
+
+    /// Intersects one ray with a leaf, keeping the smallest (t, triangle).
+    #[inline(always)]
+    fn leaf_closest<S: Lanes>(&self, blocks: &[Tri4], r: &RaySetup, best: &mut Best) {
+        for b in blocks {
+            let (mut ok, t, v, w, det) = tri4_test::<S>(b, r, best.t);
+            if ok == 0 {
+                continue;
             }
-            t
+            let (t, v, w, det) = (t.to_array(), v.to_array(), w.to_array(), det.to_array());
+            while ok != 0 {
+                let l = ok.trailing_zeros() as usize;
+                ok &= ok - 1;
+                if t[l] < best.t || (t[l] == best.t && b.prim[l] < best.prim) {
+                    *best = Best {
+                        t: t[l],
+                        prim: b.prim[l],
+                        u: v[l] / det[l],
+                        v: w[l] / det[l],
+                    };
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn closest_impl<S: Lanes>(&self, o: Vec3A, d: Vec3A, t_max: f32) -> Option<Hit> {
+        let setup = RaySetup::new(o, d);
+        let ray = BoxRay::<S>::new(o, d);
+        let mut best = Best::none(t_max);
+        with_stack::<(u32, f32), _>(self.stack_need, |stack| {
+            stack[0].write((0, 0.0));
+            let mut sp = 1;
+            while sp > 0 {
+                sp -= 1;
+                // SAFETY: slots below `sp` were written.
+                let (node, tn) = unsafe { stack.get_unchecked(sp).assume_init() };
+                if tn > best.t {
+                    continue;
+                }
+                let n = self.node(node);
+                let (mut hits, tn) = node_test(n, &ray, best.t);
+                let tn = tn.to_array();
+                let mut inner = [(0u32, 0.0f32); 4];
+                let mut k = 0;
+                while hits != 0 {
+                    let c = hits.trailing_zeros() as usize;
+                    hits &= hits - 1;
+                    let child = n.child[c];
+                    if child & LEAF != 0 {
+                        self.leaf_closest::<S>(self.leaf(child, n.blocks[c]), &setup, &mut best);
+                    } else {
+                        inner[k] = (child, tn[c]);
+                        k += 1;
+                    }
+                }
+                // Farthest first onto the stack, so the nearest is visited next.
+                sort_far_first(&mut inner[..k]);
+                for &e in &inner[..k] {
+                    debug_assert!(sp < stack.len());
+                    // SAFETY: `stack_need` bounds the depth of the traversal.
+                    unsafe { stack.get_unchecked_mut(sp).write(e) };
+                    sp += 1;
+                }
+            }
         });
-        (found && best_t < t_max).then(|| Hit {
-            t: best_t,
-            prim: self.prim_of[hit.primitive_id as usize],
-            u: best_u,
-            v: best_v,
+        best.hit(t_max)
+    }
+
+    #[inline(always)]
+    fn occluded_impl<S: Lanes, const SKIP: bool>(
+        &self,
+        o: Vec3A,
+        d: Vec3A,
+        t_max: f32,
+        skip: u32,
+    ) -> bool {
+        let setup = RaySetup::new(o, d);
+        let ray = BoxRay::<S>::new(o, d);
+        // Strictly before t_max.
+        let t_inside = if t_max > 0.0 {
+            f32::from_bits(t_max.to_bits() - 1).min(t_max)
+        } else {
+            return false;
+        };
+        with_stack::<u32, _>(self.stack_need, |stack| {
+            stack[0].write(0);
+            let mut sp = 1;
+            while sp > 0 {
+                sp -= 1;
+                // SAFETY: slots below `sp` were written.
+                let node = unsafe { stack.get_unchecked(sp).assume_init() };
+                let n = self.node(node);
+                let (mut hits, _) = node_test(n, &ray, t_max);
+                while hits != 0 {
+                    let c = hits.trailing_zeros() as usize;
+                    hits &= hits - 1;
+                    let child = n.child[c];
+                    if child & LEAF != 0 {
+                        for b in self.leaf(child, n.blocks[c]) {
+                            let (mut ok, ..) = tri4_test::<S>(b, &setup, t_inside);
+                            if SKIP {
+                                for l in 0..4 {
+                                    if b.prim[l] == skip {
+                                        ok &= !(1 << l);
+                                    }
+                                }
+                            }
+                            if ok != 0 {
+                                return true;
+                            }
+                        }
+                    } else {
+                        debug_assert!(sp < stack.len());
+                        // SAFETY: `stack_need` bounds the depth of the traversal.
+                        unsafe { stack.get_unchecked_mut(sp).write(child) };
+                        sp += 1;
+                    }
+                }
+            }
+            false
         })
     }
 
-    /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack; other lanes get
-    /// `None`. The same hits as [`Accel::closest`] lane by lane.
+    #[inline(always)]
+    fn closest_pack_impl<S: Lanes>(
+        &self,
+        origins: &[Vec3; 4],
+        directions: &[Vec3; 4],
+        mask: u32,
+    ) -> [Option<Hit>; 4] {
+        let mut active = 0u32;
+        let setups: [RaySetup; 4] = std::array::from_fn(|l| {
+            let (o, d) = (origins[l], directions[l]);
+            if mask & (1 << l) != 0 && valid_ray(o, d) {
+                active |= 1 << l;
+                RaySetup::new(o.into(), d.into())
+            } else {
+                RaySetup::new(Vec3A::ZERO, Vec3A::Z)
+            }
+        });
+        let rays: [BoxRay<S>; 4] =
+            std::array::from_fn(|l| BoxRay::new(setups[l].org, Vec3A::from(directions[l])));
+        let mut best = [Best::none(f32::INFINITY); 4];
+        if active != 0 {
+            with_stack::<PackEntry, _>(self.stack_need, |stack| {
+                stack[0].write(PackEntry {
+                    node: 0,
+                    lanes: active,
+                    tn: [0.0; 4],
+                });
+                let mut sp = 1;
+                while sp > 0 {
+                    sp -= 1;
+                    // SAFETY: slots below `sp` were written.
+                    let e = unsafe { stack.get_unchecked(sp).assume_init() };
+                    let mut lanes = 0u32;
+                    for l in 0..4 {
+                        if e.lanes & (1 << l) != 0 && e.tn[l] <= best[l].t {
+                            lanes |= 1 << l;
+                        }
+                    }
+                    if lanes == 0 {
+                        continue;
+                    }
+                    let n = self.node(e.node);
+                    let mut child_lanes = [0u32; 4];
+                    let mut child_tn = [[f32::INFINITY; 4]; 4];
+                    let mut ls = lanes;
+                    while ls != 0 {
+                        let l = ls.trailing_zeros() as usize;
+                        ls &= ls - 1;
+                        let (mut hits, tn) = node_test(n, &rays[l], best[l].t);
+                        let tn = tn.to_array();
+                        while hits != 0 {
+                            let c = hits.trailing_zeros() as usize;
+                            hits &= hits - 1;
+                            child_lanes[c] |= 1 << l;
+                            child_tn[c][l] = tn[c];
+                        }
+                    }
+                    let mut inner = [(0u32, 0.0f32); 4];
+                    let mut k = 0;
+                    for c in 0..4 {
+                        let lanes = child_lanes[c];
+                        if lanes == 0 {
+                            continue;
+                        }
+                        let child = n.child[c];
+                        if child & LEAF != 0 {
+                            let blocks = self.leaf(child, n.blocks[c]);
+                            let mut ls = lanes;
+                            while ls != 0 {
+                                let l = ls.trailing_zeros() as usize;
+                                ls &= ls - 1;
+                                self.leaf_closest::<S>(blocks, &setups[l], &mut best[l]);
+                            }
+                        } else {
+                            let near = child_tn[c].iter().fold(f32::INFINITY, |a, &b| a.min(b));
+                            inner[k] = (c as u32, near);
+                            k += 1;
+                        }
+                    }
+                    sort_far_first(&mut inner[..k]);
+                    for &(c, _) in &inner[..k] {
+                        let c = c as usize;
+                        debug_assert!(sp < stack.len());
+                        // SAFETY: `stack_need` bounds the depth of the traversal.
+                        unsafe {
+                            stack.get_unchecked_mut(sp).write(PackEntry {
+                                node: n.child[c],
+                                lanes: child_lanes[c],
+                                tn: child_tn[c],
+                            })
+                        };
+                        sp += 1;
+                    }
+                }
+            });
+        }
+        std::array::from_fn(|l| {
+            if active & (1 << l) != 0 {
+                best[l].hit(f32::INFINITY)
+            } else {
+                None
+            }
+        })
+    }
+
+    /// Closest hit of the ray (origin, direction) with t in (0, t_max). A zero or non-finite
+    /// direction is a miss. Of several hits at the same t, the lowest scene triangle wins.
+    #[inline]
+    pub fn closest(&self, origin: Vec3, direction: Vec3, t_max: f32) -> Option<Hit> {
+        if self.nodes.is_empty() || !valid_ray(origin, direction) {
+            return None;
+        }
+        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
+        match self.level {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
+            SimdLevel::Avx2 => unsafe { x86::closest_avx2(self, o, d, t_max) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Sse => self.closest_impl::<Sse>(o, d, t_max),
+            _ => self.closest_impl::<Portable>(o, d, t_max),
+        }
+    }
+
+    /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack, traversing the BVH
+    /// together; other lanes get `None`. Exactly the hits of [`Accel::closest`] lane by lane.
     pub fn closest_pack(
         &self,
         origins: &[Vec3; 4],
         directions: &[Vec3; 4],
         mask: u32,
     ) -> [Option<Hit>; 4] {
-        std::array::from_fn(|i| {
-            if mask & (1 << i) == 0 {
-                return None;
-            }
-            self.closest(origins[i], directions[i], f32::INFINITY)
-        })
+        if self.nodes.is_empty() {
+            return [None; 4];
+        }
+        match self.level {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
+            SimdLevel::Avx2 => unsafe { x86::closest_pack_avx2(self, origins, directions, mask) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Sse => self.closest_pack_impl::<Sse>(origins, directions, mask),
+            _ => self.closest_pack_impl::<Portable>(origins, directions, mask),
+        }
+    }
+
+    #[inline]
+    fn occluded_dispatch<const SKIP: bool>(
+        &self,
+        origin: Vec3,
+        direction: Vec3,
+        t_max: f32,
+        skip: u32,
+    ) -> bool {
+        if self.nodes.is_empty() || !valid_ray(origin, direction) {
+            return false;
+        }
+        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
+        match self.level {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
+            SimdLevel::Avx2 => unsafe { x86::occluded_avx2::<SKIP>(self, o, d, t_max, skip) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Sse => self.occluded_impl::<Sse, SKIP>(o, d, t_max, skip),
+            _ => self.occluded_impl::<Portable, SKIP>(o, d, t_max, skip),
+        }
     }
 
     /// Whether anything blocks the ray before `t_max`.
     #[inline]
     pub fn occluded(&self, origin: Vec3, direction: Vec3, t_max: f32) -> bool {
-        if direction == Vec3::ZERO || !direction.is_finite() || !origin.is_finite() {
-            return false;
-        }
-        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
-        let ray = Ray::new(o, d, 0.0, t_max);
-        let setup = RaySetup::new(o, d);
-        !self.bvh.ray_traverse_miss(ray, |_ray, id| {
-            Self::intersect(&self.tris[id], &setup, t_max).0
-        })
+        self.occluded_dispatch::<false>(origin, direction, t_max, 0)
     }
 
     /// Whether anything but scene triangle `skip` blocks the ray before `t_max` (shadow rays
     /// leaving a point lifted off its own triangle, see `engine::light`).
     #[inline]
     pub fn occluded_except(&self, origin: Vec3, direction: Vec3, t_max: f32, skip: u32) -> bool {
-        if direction == Vec3::ZERO || !direction.is_finite() || !origin.is_finite() {
-            return false;
-        }
-        let (o, d) = (Vec3A::from(origin), Vec3A::from(direction));
-        let ray = Ray::new(o, d, 0.0, t_max);
-        let setup = RaySetup::new(o, d);
-        !self.bvh.ray_traverse_miss(ray, |_ray, id| {
-            if self.prim_of[id] == skip {
-                f32::INFINITY
-            } else {
-                Self::intersect(&self.tris[id], &setup, t_max).0
-            }
-        })
+        self.occluded_dispatch::<true>(origin, direction, t_max, skip)
     }
 
     /// Number of triangles.
     pub fn len(&self) -> usize {
-        self.tris.len()
+        self.triangles
     }
 
     /// Whether the structure holds no triangle.
     pub fn is_empty(&self) -> bool {
-        self.tris.is_empty()
+        self.triangles == 0
+    }
+
+    /// The instruction level the traversal runs on.
+    pub fn simd_level(&self) -> SimdLevel {
+        self.level
+    }
+}
+
+/// Whether a ray can hit anything: finite origin, finite non-zero direction.
+#[inline(always)]
+fn valid_ray(o: Vec3, d: Vec3) -> bool {
+    d != Vec3::ZERO && d.is_finite() && o.is_finite()
+}
+
+/// Sorts (reference, distance) pairs by decreasing distance (at most four: insertion sort).
+#[inline(always)]
+fn sort_far_first(v: &mut [(u32, f32)]) {
+    for i in 1..v.len() {
+        let mut j = i;
+        while j > 0 && v[j - 1].1 < v[j].1 {
+            v.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+}
+
+/// The traversal compiled with AVX2 enabled (picked at run time by `SimdLevel::detect`).
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{Accel, Hit, Sse, Vec3, Vec3A};
+
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn closest_avx2(a: &Accel, o: Vec3A, d: Vec3A, t: f32) -> Option<Hit> {
+        a.closest_impl::<Sse>(o, d, t)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn occluded_avx2<const SKIP: bool>(
+        a: &Accel,
+        o: Vec3A,
+        d: Vec3A,
+        t: f32,
+        skip: u32,
+    ) -> bool {
+        a.occluded_impl::<Sse, SKIP>(o, d, t, skip)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn closest_pack_avx2(
+        a: &Accel,
+        origins: &[Vec3; 4],
+        directions: &[Vec3; 4],
+        mask: u32,
+    ) -> [Option<Hit>; 4] {
+        a.closest_pack_impl::<Sse>(origins, directions, mask)
     }
 }
 
@@ -372,6 +1029,104 @@ mod tests {
         eprintln!("watertightness: {escaped} of {rays} rays escaped");
         assert!(rays > 1_000_000, "only {rays} rays");
         assert_eq!(escaped, 0, "{escaped} of {rays} rays escaped");
+    }
+
+    /// Random rays through the bunny: from outside aimed inside its box, and from inside.
+    fn bunny_rays() -> (Vec<[Vec3; 3]>, Vec<(Vec3, Vec3)>) {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/meshes");
+        let mesh = crate::scene::off::load_off(&dir.join("bunny00.off")).unwrap();
+        let tris: Vec<[Vec3; 3]> = mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| Vec3::from(mesh.positions[i as usize])))
+            .collect();
+        let (lo, hi) = tris.iter().flatten().fold(
+            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+            |(lo, hi), v| (lo.min(*v), hi.max(*v)),
+        );
+        let rays = (0..4000u32)
+            .map(|i| {
+                let r = |d| tessera_sdk::sampler::sample_1d(5, i, 0, d);
+                let p = |k| lo + (hi - lo) * Vec3::new(r(k), r(k + 1), r(k + 2));
+                let o = if i % 2 == 0 {
+                    p(0)
+                } else {
+                    p(0) * 3.0 - lo - hi
+                };
+                (o, p(3) - o)
+            })
+            .collect();
+        (tris, rays)
+    }
+
+    /// The portable, SSE and AVX2 traversals give bit-identical hits (same t, triangle and
+    /// barycentrics) and occlusion, so the level a CPU picks never changes an image.
+    #[test]
+    fn every_simd_level_gives_identical_hits() {
+        let (tris, rays) = bunny_rays();
+        let levels = [SimdLevel::Portable, SimdLevel::Sse, SimdLevel::Avx2];
+        let accels: Vec<Accel> = levels
+            .iter()
+            .map(|&l| Accel::build_with(&tris, l))
+            .collect();
+        let mut hits = 0;
+        for &(o, d) in &rays {
+            let reference = accels[0].closest(o, d, f32::INFINITY);
+            hits += usize::from(reference.is_some());
+            let t_half = reference.map_or(1.0, |h| h.t * 0.5);
+            for a in &accels[1..] {
+                assert_eq!(a.closest(o, d, f32::INFINITY), reference, "{:?}", a.level);
+                assert_eq!(
+                    a.occluded(o, d, t_half),
+                    accels[0].occluded(o, d, t_half),
+                    "{:?}",
+                    a.level
+                );
+            }
+        }
+        assert!(hits > 1000 && hits < rays.len(), "{hits} hits");
+    }
+
+    /// A 2x2 pack traversed together gets exactly the hits of its rays traced one by one, for
+    /// every lane mask.
+    #[test]
+    fn packs_agree_exactly_with_single_rays() {
+        let (tris, rays) = bunny_rays();
+        let accel = Accel::build(&tris);
+        for (k, pack) in rays.chunks_exact(4).enumerate() {
+            let origins = std::array::from_fn(|l| pack[l].0);
+            let directions = std::array::from_fn(|l| pack[l].1);
+            let mask = (k % 16) as u32;
+            let got = accel.closest_pack(&origins, &directions, mask);
+            for l in 0..4 {
+                let want = (mask & (1 << l) != 0)
+                    .then(|| accel.closest(origins[l], directions[l], f32::INFINITY))
+                    .flatten();
+                assert_eq!(got[l], want, "pack {k} lane {l}");
+            }
+        }
+    }
+
+    /// Occlusion honours t_max strictly and `occluded_except` ignores exactly its triangle.
+    #[test]
+    fn occlusion_respects_t_max_and_the_skipped_triangle() {
+        let tri = [
+            Vec3::new(-1.0, -1.0, 2.0),
+            Vec3::new(1.0, -1.0, 2.0),
+            Vec3::new(0.0, 1.0, 2.0),
+        ];
+        let accel = Accel::build(&[tri]);
+        let (o, d) = (Vec3::ZERO, Vec3::Z);
+        assert_eq!(accel.closest(o, d, f32::INFINITY).map(|h| h.t), Some(2.0));
+        assert!(accel.occluded(o, d, 2.5));
+        assert!(
+            !accel.occluded(o, d, 2.0),
+            "a hit at t_max is not before t_max"
+        );
+        assert!(!accel.occluded(o, d, 1.5));
+        assert_eq!(accel.closest(o, d, 2.0), None);
+        assert!(!accel.occluded_except(o, d, 2.5, 0));
+        assert!(accel.occluded_except(o, d, 2.5, 1));
     }
 
     #[test]

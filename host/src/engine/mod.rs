@@ -18,6 +18,7 @@ pub mod bvh;
 pub mod effects;
 pub mod kernel;
 mod light;
+mod simd;
 pub mod whitted;
 
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -211,17 +212,15 @@ impl Engine {
         &self.accel
     }
 
-    /// Closest hits of the lanes in `mask`; other lanes get no hit.
+    /// Closest hits of the lanes in `mask`; other lanes get no hit. The pack traverses the
+    /// BVH together (see [`Accel::closest_pack`]).
     pub fn trace_pack(&self, rays: &RayPack, hits: &mut HitPack, mask: u32) {
         *hits = HitPack::default();
-        for lane in 0..LANES {
-            if mask & (1 << lane) == 0 {
-                continue;
-            }
-            if let Some(h) =
-                self.accel
-                    .closest(rays.origin(lane), rays.direction(lane), f32::INFINITY)
-            {
+        let origins = std::array::from_fn(|lane| rays.origin(lane));
+        let directions = std::array::from_fn(|lane| rays.direction(lane));
+        let found = self.accel.closest_pack(&origins, &directions, mask);
+        for (lane, h) in found.into_iter().enumerate() {
+            if let Some(h) = h {
                 hits.t[lane] = h.t;
                 hits.prim[lane] = h.prim;
                 hits.u[lane] = h.u;
