@@ -73,8 +73,8 @@ pub struct BenchRay {
     pub direction: Vec3,
 }
 
-/// A named ray set; `coherent` sets are traced in 2x2 packs of consecutive rays, as the
-/// renderer traces primary rays, the others one ray at a time, as the kernel traces bounces.
+/// A named ray set; in `coherent` sets consecutive groups of four rays are 2x2 pixel packs,
+/// which the benchmark also traces as packs traversing the BVH together.
 pub struct RaySet {
     /// Name (primary, incoherent, bounce or the loaded file's stem).
     pub name: String,
@@ -270,10 +270,11 @@ fn timed(
     start.elapsed().as_secs_f64()
 }
 
-/// The engine's closest hits: 2x2 packs for coherent sets, single rays otherwise.
-fn tessera_closest(accel: &Accel, coherent: bool, rays: &[BenchRay], out: &mut [f32]) {
+/// The engine's closest hits: one ray at a time (as `Engine::trace_pack` and the kernel trace
+/// them), or 2x2 packs of consecutive rays traversing the BVH together.
+fn tessera_closest(accel: &Accel, packs: bool, rays: &[BenchRay], out: &mut [f32]) {
     let t = |h: Option<Hit>| h.map_or(f32::INFINITY, |h| h.t);
-    if coherent {
+    if packs {
         for (r, o) in rays.chunks(4).zip(out.chunks_mut(4)) {
             let mut origins = [Vec3::ZERO; 4];
             let mut directions = [Vec3::ZERO; 4];
@@ -442,9 +443,7 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
         let mut closest: Vec<Variant<'_>> = vec![
             (
                 "tessera",
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| {
-                    tessera_closest(accel, coherent, r, o)
-                }),
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, false, r, o)),
             ),
             #[cfg(feature = "embree")]
             (
@@ -458,10 +457,10 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             ),
         ];
         if coherent {
-            // What the packs gain: the same rays one at a time.
+            // What traversing the 2x2 packs together would gain.
             closest.push((
-                "tessera single rays",
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, false, r, o)),
+                "tessera 2x2 packs traversed together",
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, true, r, o)),
             ));
         }
         let occluded: Vec<Variant<'_>> = vec![
@@ -485,9 +484,9 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             set.name,
             set.rays.len(),
             if coherent {
-                "tessera traces 2x2 packs"
+                "2x2 packs of pixels"
             } else {
-                "tessera traces single rays"
+                "incoherent"
             }
         );
         for &threads in &args.threads {
@@ -523,9 +522,9 @@ fn report(
         if name.starts_with("tessera") {
             let (hit_miss, t_off) = agreement(&m[0].1, &m[i].1);
             println!(
-                "    {name}: {peer:.2} Mrays/s (packs {:.2}x); {hit_miss} differ in hit/miss, \
-                 {t_off} in t",
-                tessera / peer
+                "    {name}: {peer:.2} Mrays/s ({:.2}x single rays); {hit_miss} differ in \
+                 hit/miss, {t_off} in t",
+                peer / tessera
             );
             continue;
         }
