@@ -69,7 +69,7 @@ pub struct BenchArgs {
 pub enum BenchMode {
     /// Mrays/s of the engine's traversal alone (closest hit, occlusion) on fixed ray sets:
     /// primary, incoherent, bounce; with `--features embree`, Embree on the same rays.
-    Rays(super::bench_rays::RaysArgs),
+    Rays(Box<super::bench_rays::RaysArgs>),
 }
 
 /// Runs `f` on every tile of every frame on a pool of `threads` threads, over the executor's
@@ -378,7 +378,7 @@ fn evaluation_cost(
 /// Runs `tessera bench`.
 pub fn run(args: BenchArgs) -> Result<(), CliError> {
     if let Some(BenchMode::Rays(rays)) = args.mode {
-        return super::bench_rays::run(rays);
+        return super::bench_rays::run(*rays);
     }
     if args.threads.contains(&0) {
         return Err(CliError::input("--threads: 0 is not a thread count"));

@@ -702,8 +702,8 @@ impl Accel {
                     // SAFETY: slots below `sp` were written.
                     let e = unsafe { stack.get_unchecked(sp).assume_init() };
                     let mut lanes = 0u32;
-                    for l in 0..4 {
-                        if e.lanes & (1 << l) != 0 && e.tn[l] <= best[l].t {
+                    for (l, (tn, b)) in e.tn.iter().zip(&best).enumerate() {
+                        if e.lanes & (1 << l) != 0 && *tn <= b.t {
                             lanes |= 1 << l;
                         }
                     }
