@@ -8,6 +8,7 @@
 
 pub mod ab;
 pub mod bench;
+pub mod bench_rays;
 pub mod farm;
 pub mod merge;
 pub mod outputs;

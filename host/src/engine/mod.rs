@@ -18,6 +18,7 @@ pub mod bvh;
 pub mod effects;
 pub mod kernel;
 mod light;
+mod simd;
 pub mod whitted;
 
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -211,7 +212,9 @@ impl Engine {
         &self.accel
     }
 
-    /// Closest hits of the lanes in `mask`; other lanes get no hit.
+    /// Closest hits of the lanes in `mask`; other lanes get no hit. Lane by lane: on this
+    /// machine single rays through the BVH4 beat the pack traversed together
+    /// ([`Accel::closest_pack`], same hits), see `tessera bench rays`.
     pub fn trace_pack(&self, rays: &RayPack, hits: &mut HitPack, mask: u32) {
         *hits = HitPack::default();
         for lane in 0..LANES {
