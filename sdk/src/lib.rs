@@ -61,6 +61,7 @@ pub mod abi_v0;
 pub mod geometry;
 pub mod prelude;
 pub mod sampler;
+pub mod sobol;
 // Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without
 // turning the feature on for every crate of the workspace.
 #[cfg(any(feature = "testing", test))]

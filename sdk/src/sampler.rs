@@ -65,6 +65,62 @@ pub fn sample_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] 
     ]
 }
 
+/// Which sequence a call site draws its numbers from. Both are pure functions of (seed,
+/// pixel, frame, dimension), so determinism, splits and resume hold for either.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum SamplerKind {
+    /// Independent uniform numbers ([`sample_1d`], [`sample_2d`]): the thesis's jitter.
+    Independent,
+    /// Padded, shuffled, Owen-scrambled Sobol points ([`crate::sobol`]): every power-of-two
+    /// prefix of a pixel's frames is stratified.
+    #[default]
+    Sobol,
+}
+
+impl SamplerKind {
+    /// The names [`SamplerKind::parse`] accepts.
+    pub const NAMES: [&'static str; 2] = ["independent", "sobol"];
+
+    /// The sampler named `name`.
+    #[must_use]
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "independent" => Some(SamplerKind::Independent),
+            "sobol" => Some(SamplerKind::Sobol),
+            _ => None,
+        }
+    }
+
+    /// Its name, as [`SamplerKind::parse`] takes it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplerKind::Independent => "independent",
+            SamplerKind::Sobol => "sobol",
+        }
+    }
+
+    /// A number in [0, 1) for (seed, pixel, frame, dimension).
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_1d(self, seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
+        match self {
+            SamplerKind::Independent => sample_1d(seed, pixel, frame, dimension),
+            SamplerKind::Sobol => crate::sobol::sobol_1d(seed, pixel, frame, dimension),
+        }
+    }
+
+    /// A point in [0, 1)^2 for (seed, pixel, frame) and dimensions `dimension`, `dimension + 1`.
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_2d(self, seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
+        match self {
+            SamplerKind::Independent => sample_2d(seed, pixel, frame, dimension),
+            SamplerKind::Sobol => crate::sobol::sobol_2d(seed, pixel, frame, dimension),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

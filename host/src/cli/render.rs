@@ -12,6 +12,7 @@ use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
+use crate::engine::SamplerKind;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
@@ -27,6 +28,7 @@ pub const HOST_KEYS: &[&str] = &[
     "integrator",
     "engine.max_depth",
     "engine.rr_depth",
+    "engine.sampler",
     "effects.shadows",
     "effects.glossy",
     "effects.mirror",
@@ -151,6 +153,15 @@ pub fn apply_host_keys(
                 CliError::input(format!(
                     "--set integrator={v}: unknown integrator (known: {})",
                     crate::scene::Integrator::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
+        if k == "engine.sampler" {
+            settings.sampler = SamplerKind::parse(v).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set engine.sampler={v}: unknown sampler (known: {})",
+                    SamplerKind::NAMES.join(", ")
                 ))
             })?;
             continue;
@@ -435,6 +446,10 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     );
     params.insert("engine.max_depth".into(), json!(engine.settings.max_depth));
     params.insert("engine.rr_depth".into(), json!(engine.settings.rr_depth));
+    params.insert(
+        "engine.sampler".into(),
+        json!(engine.settings.sampler.name()),
+    );
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),
         width,

@@ -182,6 +182,10 @@ pub fn identity(
         "engine.rr_depth".into(),
         engine.settings.rr_depth.to_string(),
     ));
+    id.push((
+        "engine.sampler".into(),
+        engine.settings.sampler.name().to_string(),
+    ));
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),

@@ -236,6 +236,7 @@ mod tests {
             max_depth,
             rr_depth: 3,
             integrator: crate::scene::Integrator::Path,
+            ..EngineSettings::default()
         }
     }
 

@@ -10,7 +10,7 @@
 //! variants once per scene, so a switched-off effect costs nothing (no branch, no lookup).
 
 use glam::Vec3;
-use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
+use tessera_sdk::sampler::DIM_PATH_BASE;
 use tessera_sdk::warp;
 
 use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
@@ -122,6 +122,7 @@ pub fn radiance<
 ) -> (Vec3, u64) {
     let scene = &engine.scene;
     let seed = engine.settings.seed;
+    let sampler = engine.settings.sampler;
     let max_depth = if INDIRECT {
         engine.settings.max_depth
     } else {
@@ -213,10 +214,10 @@ pub fn radiance<
             break;
         }
         // Bounce.
-        let u = sample_2d(seed, pixel, frame, dim + 3);
+        let u = sampler.sample_2d(seed, pixel, frame, dim + 3);
         let (wi, weight, pdf, delta) = if GENERAL {
             count!(engine, general);
-            let uc = sample_1d(seed, pixel, frame, dim + 5);
+            let uc = sampler.sample_1d(seed, pixel, frame, dim + 5);
             let Some(bs) = material.bsdf.sample(wo, u, uc) else {
                 break;
             };
@@ -241,7 +242,7 @@ pub fn radiance<
         beta *= weight;
         if depth >= rr_depth {
             let q = beta.max_element().min(0.95);
-            if q <= 0.0 || sample_1d(seed, pixel, frame, dim + 6) >= q {
+            if q <= 0.0 || sampler.sample_1d(seed, pixel, frame, dim + 6) >= q {
                 break;
             }
             beta /= q;
@@ -276,6 +277,7 @@ pub fn radiance<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tessera_sdk::sampler::sample_2d;
     use crate::engine::EngineSettings;
     use crate::scene::{builtin, Material, Scene};
     use tessera_sdk::abi::HEADLIGHT;
@@ -320,6 +322,7 @@ mod tests {
                 max_depth: depth,
                 rr_depth: 100,
                 integrator: crate::scene::Integrator::Path,
+                ..EngineSettings::default()
             };
             let engine = Engine::new(scene.clone(), settings);
             let expected: f32 = (0..=depth).map(|k| 0.5f32.powi(k as i32)).sum();
@@ -376,6 +379,7 @@ mod tests {
                         max_depth: 0,
                         rr_depth: 3,
                         integrator: crate::scene::Integrator::Path,
+                        ..EngineSettings::default()
                     },
                 );
                 let expected = 0.5 * std::f32::consts::FRAC_1_PI * t.cos();
@@ -437,6 +441,7 @@ mod tests {
             // No roulette: its decision would amplify rounding differences of the weights.
             rr_depth: 100,
             integrator: crate::scene::Integrator::Path,
+            ..EngineSettings::default()
         };
         let engine = Engine::new(scene, settings);
         assert!(!engine.flags.general && engine.flags.indirect);

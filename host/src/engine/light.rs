@@ -15,7 +15,6 @@
 
 use glam::Vec3;
 use tessera_sdk::abi::HEADLIGHT;
-use tessera_sdk::sampler::{sample_1d, sample_2d};
 
 use super::{offset_ray_origin, Engine, Surface};
 use crate::scene::{Light, Material};
@@ -213,9 +212,10 @@ pub(super) fn direct_light<
     q: &NeeQuery<'_>,
 ) -> (Vec3, u64) {
     let seed = engine.settings.seed;
+    let sampler = engine.settings.sampler;
     let s = q.surface;
-    let u = sample_2d(seed, q.pixel, q.frame_index, q.dim);
-    let uc = sample_1d(seed, q.pixel, q.frame_index, q.dim + 2);
+    let u = sampler.sample_2d(seed, q.pixel, q.frame_index, q.dim);
+    let uc = sampler.sample_1d(seed, q.pixel, q.frame_index, q.dim + 2);
     let origin = offset_ray_origin(s.position, s.geometric_normal);
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
         return (Vec3::ZERO, 0);
@@ -314,6 +314,7 @@ mod tests {
                 max_depth: 0,
                 rr_depth: 3,
                 integrator: Integrator::Whitted,
+                ..EngineSettings::default()
             },
         )
     }
@@ -412,6 +413,7 @@ mod tests {
                     max_depth: 2,
                     rr_depth: 3,
                     integrator,
+                    ..EngineSettings::default()
                 },
             );
             let cam = engine.scene.camera.info(48, 48).unwrap();

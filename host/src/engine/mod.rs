@@ -31,6 +31,7 @@ pub use bvh::{Accel, Hit};
 pub use effects::Effects;
 use kernel::{KernelFlags, KernelFn};
 pub use tessera_sdk::geometry::offset_ray_origin;
+pub use tessera_sdk::sampler::SamplerKind;
 
 /// Engine settings that are not part of the scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,6 +44,8 @@ pub struct EngineSettings {
     pub rr_depth: u32,
     /// The integrator.
     pub integrator: Integrator,
+    /// The sequence the kernels draw their bounce, light and roulette numbers from.
+    pub sampler: SamplerKind,
 }
 
 impl Default for EngineSettings {
@@ -52,6 +55,7 @@ impl Default for EngineSettings {
             max_depth: 5,
             rr_depth: 3,
             integrator: Integrator::Path,
+            sampler: SamplerKind::default(),
         }
     }
 }

@@ -16,7 +16,7 @@
 //! per scene, as for the path tracer.
 
 use glam::Vec3;
-use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
+use tessera_sdk::sampler::DIM_PATH_BASE;
 
 use super::kernel::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
 use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
@@ -57,6 +57,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
 ) -> (Vec3, u64) {
     let scene = &engine.scene;
     let seed = engine.settings.seed;
+    let sampler = engine.settings.sampler;
     let max_depth = engine.settings.max_depth;
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
@@ -121,8 +122,8 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
         if !(GENERAL && (delta_only || gather || material.bsdf.transmits())) {
             break;
         }
-        let u = sample_2d(seed, pixel, frame, dim + 3);
-        let uc = sample_1d(seed, pixel, frame, dim + 5);
+        let u = sampler.sample_2d(seed, pixel, frame, dim + 3);
+        let uc = sampler.sample_1d(seed, pixel, frame, dim + 5);
         count!(engine, general);
         let Some(bs) = material.bsdf.sample(wo, u, uc) else {
             break;
@@ -205,6 +206,7 @@ mod tests {
             max_depth,
             rr_depth: 100,
             integrator,
+            ..EngineSettings::default()
         }
     }
 

@@ -1,0 +1,275 @@
+//! Provides the low-discrepancy sampler: padded, shuffled, Owen-scrambled Sobol points that
+//! stay a pure function of (seed, pixel, frame, dimension).
+//!
+//! Each call site draws from its own 2D (or 1D) sequence: the first two Sobol dimensions (van der
+//! Corput and its (0,2) partner), Owen-scrambled with a seed hashed from (seed, pixel,
+//! dimension), and indexed by the frame after a nested uniform shuffle of the frame index with
+//! another such seed (Burley, "Practical Hash-based Owen Scrambling", JCGT 2020; pbrt-v4's
+//! `PaddedSobolSampler` and `FastOwenScrambler`). So:
+//! - the first 2^k frames of any pixel and dimension pair form a (0,k,2)-net: every
+//!   elementary interval of area 2^-k holds exactly one point, whatever k (a progressive
+//!   render stays stratified at every power of two);
+//! - different pixels and different dimension pairs are decorrelated like independent
+//!   samples (the padding), so no structure appears across the image;
+//! - no table of samples per pixel, no sample count fixed in advance, and any frame range can
+//!   be evaluated on its own (farm splits, resume).
+//!
+//! The cost is four 32-bit hash rounds per 2D sample, about that of the independent sampler.
+
+/// The generator matrix of Sobol dimension 1 (primitive polynomial x + 1): column `k` is
+/// `v_k = v_{k-1} ^ (v_{k-1} >> 1)` from `v_0 = 1 << 31`, Pascal's triangle mod 2.
+const SOBOL_DIM1: [u32; 32] = {
+    let mut m = [0u32; 32];
+    m[0] = 1 << 31;
+    let mut k = 1;
+    while k < 32 {
+        m[k] = m[k - 1] ^ (m[k - 1] >> 1);
+        k += 1;
+    }
+    m
+};
+
+/// Sobol dimension 0 of index `i`: the base-2 radical inverse.
+#[inline(always)]
+fn sobol0(i: u32) -> u32 {
+    i.reverse_bits()
+}
+
+/// Sobol dimension 1 of index `i`.
+#[inline(always)]
+fn sobol1(mut i: u32) -> u32 {
+    let mut v = 0u32;
+    let mut k = 0;
+    while i != 0 {
+        if i & 1 != 0 {
+            v ^= SOBOL_DIM1[k];
+        }
+        i >>= 1;
+        k += 1;
+    }
+    v
+}
+
+/// A hash-based Owen scramble of the 32-bit fraction `v` (pbrt-v4's `FastOwenScrambler`,
+/// after Laine and Karras 2011): each bit is flipped depending only on the bits above it and
+/// the seed, so every elementary interval is mapped onto one of the same size.
+#[inline(always)]
+#[must_use]
+pub fn owen_scramble(v: u32, seed: u32) -> u32 {
+    let mut v = v.reverse_bits();
+    v ^= v.wrapping_mul(0x3d20_adea);
+    v = v.wrapping_add(seed);
+    v = v.wrapping_mul((seed >> 16) | 1);
+    v ^= v.wrapping_mul(0x0552_6c56);
+    v ^= v.wrapping_mul(0x53a2_2864);
+    v.reverse_bits()
+}
+
+/// 32 random bits naming the sequence of (seed, pixel, dimension) and a role tag.
+#[inline(always)]
+fn seed_of(seed: u64, pixel: u32, dimension: u32, tag: u32) -> u64 {
+    crate::sampler::hash4(seed ^ 0x5bd1_e995_0000_0000, pixel, tag, dimension)
+}
+
+/// The frame's index in the pixel's sequence after the nested uniform shuffle: the first 2^k
+/// frames map onto one aligned block of 2^k Sobol indices, in scrambled order.
+#[inline(always)]
+fn shuffled_index(frame: u32, seeds: u64) -> u32 {
+    // Each bit of the index is flipped depending only on the bits above it, so the indices
+    // below 2^k keep one common high part and permute their low k bits (Burley 2020, 4).
+    owen_scramble(frame, seeds as u32)
+}
+
+#[inline(always)]
+fn to_unit(v: u32) -> f32 {
+    (v >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// A Sobol number in [0, 1) for (seed, pixel, frame, dimension), 24 bits of precision; its
+/// sequence is distinct from that of [`sobol_2d`] at the same dimension.
+#[inline(always)]
+#[must_use]
+pub fn sobol_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
+    let s = seed_of(seed, pixel, dimension, 1);
+    let i = shuffled_index(frame, s);
+    to_unit(owen_scramble(sobol0(i), (s >> 32) as u32))
+}
+
+/// A 2D Sobol point in [0, 1)^2 for (seed, pixel, frame) and the dimension pair
+/// (`dimension`, `dimension + 1`).
+#[inline(always)]
+#[must_use]
+pub fn sobol_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
+    let s = seed_of(seed, pixel, dimension, 2);
+    let i = shuffled_index(frame, s);
+    let t = crate::sampler::hash4(s, pixel, 0, dimension);
+    [
+        to_unit(owen_scramble(sobol0(i), (s >> 32) as u32)),
+        to_unit(owen_scramble(sobol1(i), t as u32)),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampler::sample_2d;
+
+    /// pbrt-v4 `sampling_test.cpp` (RadicalInverse): dimension 0 is the base-2 radical
+    /// inverse, exactly.
+    #[test]
+    fn dimension_0_is_the_radical_inverse() {
+        for i in 0..4096u32 {
+            let mut expect = 0.0f64;
+            let mut f = 0.5;
+            let mut n = i;
+            while n > 0 {
+                expect += f * f64::from(n & 1);
+                n >>= 1;
+                f *= 0.5;
+            }
+            assert_eq!(f64::from(sobol0(i)) / 2f64.powi(32), expect, "index {i}");
+        }
+    }
+
+    /// Counts of points per cell of the 2^a x 2^b grid, for every a + b = k.
+    fn net_violations(points: &[[f32; 2]], k: u32) -> usize {
+        let mut bad = 0;
+        for a in 0..=k {
+            let b = k - a;
+            let mut cells = vec![0u32; 1 << k];
+            for p in points {
+                let x = (p[0] * (1u32 << a) as f32) as usize;
+                let y = (p[1] * (1u32 << b) as f32) as usize;
+                cells[(y << a) | x] += 1;
+            }
+            bad += cells.iter().filter(|&&c| c != 1).count();
+        }
+        bad
+    }
+
+    /// The unscrambled and the scrambled, shuffled points of the first 2^k frames are
+    /// (0,k,2)-nets: exactly one point in every elementary interval of area 2^-k, for every
+    /// shape (pbrt-v4's `sampling_test.cpp`, "Sobol, ElementaryIntervals"), for k up to 8,
+    /// for many pixels, seeds and dimensions. No tolerance: the property is exact.
+    #[test]
+    fn every_power_of_two_prefix_is_a_0_k_2_net() {
+        for k in 1..=8u32 {
+            let plain: Vec<[f32; 2]> = (0..1u32 << k)
+                .map(|i| [to_unit(sobol0(i)), to_unit(sobol1(i))])
+                .collect();
+            assert_eq!(net_violations(&plain, k), 0, "unscrambled, k = {k}");
+            for (seed, pixel, dim) in [(0u64, 0u32, 0u32), (7, 12345, 16), (99, 7, 63)] {
+                let pts: Vec<[f32; 2]> = (0..1u32 << k)
+                    .map(|f| sobol_2d(seed, pixel, f, dim))
+                    .collect();
+                assert_eq!(
+                    net_violations(&pts, k),
+                    0,
+                    "seed {seed} pixel {pixel} dim {dim}, k = {k}"
+                );
+            }
+        }
+    }
+
+    /// 1D: the first 2^k frames put exactly one point in each interval [j/2^k, (j+1)/2^k).
+    #[test]
+    fn one_d_prefixes_are_stratified() {
+        for k in 1..=10u32 {
+            let mut cells = vec![0u32; 1 << k];
+            for f in 0..1u32 << k {
+                cells[(sobol_1d(3, 77, f, 21) * (1u32 << k) as f32) as usize] += 1;
+            }
+            assert!(cells.iter().all(|&c| c == 1), "k = {k}");
+        }
+    }
+
+    /// Star discrepancy (over anchored boxes at a 64x64 grid of corners) of 256 points.
+    fn discrepancy(points: &[[f32; 2]]) -> f64 {
+        let n = points.len() as f64;
+        let mut worst = 0.0f64;
+        for gx in 1..=64 {
+            for gy in 1..=64 {
+                let (x, y) = (gx as f32 / 64.0, gy as f32 / 64.0);
+                let inside = points.iter().filter(|p| p[0] < x && p[1] < y).count() as f64;
+                worst = worst.max((inside / n - f64::from(x) * f64::from(y)).abs());
+            }
+        }
+        worst
+    }
+
+    /// The 2D discrepancy of 256 Sobol points is far below that of 256 independent ones:
+    /// averaged over 20 pixels, at most a third (a (0,8,2)-net has D* below about
+    /// (log2 N)/N, ~0.03; independent points have ~1/sqrt(N), ~0.06-0.1).
+    #[test]
+    fn discrepancy_is_well_below_the_independent_samplers() {
+        let (mut sobol, mut indep) = (0.0, 0.0);
+        for pixel in 0..20u32 {
+            let s: Vec<_> = (0..256).map(|f| sobol_2d(5, pixel, f, 16)).collect();
+            let i: Vec<_> = (0..256).map(|f| sample_2d(5, pixel, f, 16)).collect();
+            sobol += discrepancy(&s);
+            indep += discrepancy(&i);
+        }
+        assert!(
+            sobol < indep / 3.0,
+            "mean D*: sobol {} vs independent {}",
+            sobol / 20.0,
+            indep / 20.0
+        );
+    }
+
+    /// Different pixels and dimension pairs draw decorrelated sequences: the correlation of
+    /// the same frame's first coordinate between neighbouring pixels, and between dimension
+    /// pairs, is near 0 (|r| < 0.02 over 50,000 pairs).
+    #[test]
+    fn pixels_and_dimensions_are_decorrelated() {
+        let corr = |f: &dyn Fn(u32) -> (f32, f32)| {
+            let n = 50_000u32;
+            let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+            for i in 0..n {
+                let (x, y) = f(i);
+                let (x, y) = (f64::from(x), f64::from(y));
+                sx += x;
+                sy += y;
+                sxy += x * y;
+                sxx += x * x;
+                syy += y * y;
+            }
+            let nf = f64::from(n);
+            let cov = sxy / nf - sx / nf * sy / nf;
+            cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt()
+        };
+        let r_pixel = corr(&|i| {
+            (
+                sobol_2d(1, i % 1000, i / 1000, 16)[0],
+                sobol_2d(1, i % 1000 + 1, i / 1000, 16)[0],
+            )
+        });
+        let r_dim = corr(&|i| {
+            (
+                sobol_2d(1, i % 1000, i / 1000, 16)[0],
+                sobol_2d(1, i % 1000, i / 1000, 24)[0],
+            )
+        });
+        let r_1d_2d = corr(&|i| {
+            (
+                sobol_2d(1, i % 1000, i / 1000, 16)[0],
+                sobol_1d(1, i % 1000, i / 1000, 16),
+            )
+        });
+        for (name, r) in [("pixel", r_pixel), ("dimension", r_dim), ("1d/2d", r_1d_2d)] {
+            assert!(r.abs() < 0.02, "{name} correlation {r}");
+        }
+    }
+
+    /// Pure and in [0, 1).
+    #[test]
+    fn values_are_pure_and_in_the_unit_square() {
+        for i in 0..20_000u32 {
+            let p = sobol_2d(9, i, i / 7, i % 11);
+            assert!(p.iter().all(|v| (0.0..1.0).contains(v)));
+            assert_eq!(p, sobol_2d(9, i, i / 7, i % 11));
+            let q = sobol_1d(9, i, i / 7, i % 11);
+            assert!((0.0..1.0).contains(&q));
+        }
+    }
+}
