@@ -62,6 +62,7 @@ pub mod geometry;
 pub mod prelude;
 pub mod sampler;
 pub mod sobol;
+pub mod spherical;
 // Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without
 // turning the feature on for every crate of the workspace.
 #[cfg(any(feature = "testing", test))]

@@ -12,7 +12,7 @@ pub use crate::abi::{
     ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
 };
 pub use crate::geometry::offset_ray_origin;
-pub use crate::sampler::{sample_1d, sample_2d, stage_dimension};
+pub use crate::sampler::{sample_1d, sample_2d, stage_dimension, SamplerKind};
 pub use crate::value::parse_bool;
 pub use glam::{Vec3, Vec3A};
 
@@ -352,6 +352,21 @@ impl Params<'_> {
             _ => Err(Self::wrong(name, "a string")),
         }
     }
+
+    /// Text parameter `name` naming a sampler (`independent` or `sobol`); any other value is
+    /// an invalid-parameter error naming the key.
+    pub fn sampler(&self, name: &str) -> Result<crate::sampler::SamplerKind, PluginError> {
+        let text = self.text(name)?;
+        crate::sampler::SamplerKind::parse(text).ok_or_else(|| {
+            PluginError::invalid(
+                name,
+                format!(
+                    "unknown sampler '{text}' (known: {})",
+                    crate::sampler::SamplerKind::NAMES.join(", ")
+                ),
+            )
+        })
+    }
 }
 
 impl PluginError {
@@ -549,10 +564,30 @@ impl FrameInfo {
     /// Every RayGeneration that wants the same samples as the stock one uses this.
     #[inline(always)]
     pub fn jittered_primary_ray(&self, x: u32, y: u32) -> (Vec3, Vec3) {
-        use crate::sampler::{DIM_JITTER_X, DIM_JITTER_Y};
+        self.jittered_primary_ray_with(crate::sampler::SamplerKind::Independent, x, y)
+    }
+
+    /// Like [`FrameInfo::jittered_primary_ray`] with the jitter drawn from `sampler`: with
+    /// [`SamplerKind::Sobol`](crate::sampler::SamplerKind::Sobol) a pixel's first 2^k frames
+    /// cover it as a (0,k,2)-net. `Independent` gives exactly `jittered_primary_ray`.
+    #[inline(always)]
+    pub fn jittered_primary_ray_with(
+        &self,
+        sampler: crate::sampler::SamplerKind,
+        x: u32,
+        y: u32,
+    ) -> (Vec3, Vec3) {
+        use crate::sampler::{SamplerKind, DIM_JITTER_X, DIM_JITTER_Y};
         let pixel = y * self.width + x;
-        let jx = sample_1d(self.seed, pixel, self.frame, DIM_JITTER_X);
-        let jy = sample_1d(self.seed, pixel, self.frame, DIM_JITTER_Y);
+        let [jx, jy] = match sampler {
+            SamplerKind::Independent => [
+                sample_1d(self.seed, pixel, self.frame, DIM_JITTER_X),
+                sample_1d(self.seed, pixel, self.frame, DIM_JITTER_Y),
+            ],
+            SamplerKind::Sobol => {
+                crate::sobol::sobol_2d(self.seed, pixel, self.frame, DIM_JITTER_X)
+            }
+        };
         self.camera.primary_ray(x as f32 + jx, y as f32 + jy)
     }
 }

@@ -12,7 +12,7 @@ use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
-use crate::engine::SamplerKind;
+use crate::engine::{LightSelection, SamplerKind};
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
@@ -29,6 +29,7 @@ pub const HOST_KEYS: &[&str] = &[
     "engine.max_depth",
     "engine.rr_depth",
     "engine.sampler",
+    "engine.lights",
     "effects.shadows",
     "effects.glossy",
     "effects.mirror",
@@ -162,6 +163,15 @@ pub fn apply_host_keys(
                 CliError::input(format!(
                     "--set engine.sampler={v}: unknown sampler (known: {})",
                     SamplerKind::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
+        if k == "engine.lights" {
+            settings.lights = LightSelection::parse(v).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set engine.lights={v}: unknown light selection (known: {})",
+                    LightSelection::NAMES.join(", ")
                 ))
             })?;
             continue;
@@ -449,6 +459,10 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     params.insert(
         "engine.sampler".into(),
         json!(engine.settings.sampler.name()),
+    );
+    params.insert(
+        "engine.lights".into(),
+        json!(engine.settings.lights.name()),
     );
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),

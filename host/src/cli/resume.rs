@@ -186,6 +186,10 @@ pub fn identity(
         "engine.sampler".into(),
         engine.settings.sampler.name().to_string(),
     ));
+    id.push((
+        "engine.lights".into(),
+        engine.settings.lights.name().to_string(),
+    ));
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),

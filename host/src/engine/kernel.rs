@@ -13,7 +13,7 @@ use glam::Vec3;
 use tessera_sdk::sampler::DIM_PATH_BASE;
 use tessera_sdk::warp;
 
-use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
+use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit};
 use crate::scene::Bsdf;
 
@@ -132,13 +132,17 @@ pub fn radiance<
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
     };
-    let l_count = engine.light_count().max(1) as f32;
+    let select = engine.light_selection_pdf();
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
     let mut hit = first;
-    // pdf of the BSDF sample that led here (0 = camera ray or delta: no MIS).
+    // pdf of the BSDF sample that led here (0 = camera ray or delta: no MIS), and where it
+    // started (the light-sampling pdf depends on the point: solid angle).
     let mut prev_pdf = 0.0f32;
+    let mut prev_origin = Vec3::ZERO;
+    // Product of the radiance scalings in beta from refractions (see `BsdfSample`).
+    let mut radiance_scale = 1.0f32;
     let mut depth = 0u32;
     loop {
         let Some(h) = hit else {
@@ -150,7 +154,7 @@ pub fn radiance<
                         radiance += beta * env.radiance(dir);
                     } else {
                         let w = if prev_pdf > 0.0 && engine.env_light.is_some() {
-                            power_heuristic(prev_pdf, env.pdf(dir) / l_count)
+                            power_heuristic(prev_pdf, env.pdf(dir) * select)
                         } else {
                             1.0
                         };
@@ -169,7 +173,7 @@ pub fn radiance<
         if material.emission != Vec3::ZERO && s.front_face {
             let w = if AREA && prev_pdf > 0.0 {
                 count!(engine, area);
-                power_heuristic(prev_pdf, area_pdf(engine, h.prim, dir, h.t))
+                power_heuristic(prev_pdf, area_pdf(engine, prev_origin, h.prim, dir, h.t))
             } else {
                 1.0
             };
@@ -205,7 +209,7 @@ pub fn radiance<
                 dim,
                 mis: depth < max_depth,
             };
-            let (l, n_rays) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
+            let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
             radiance += beta * l;
             rays += n_rays;
         }
@@ -221,6 +225,7 @@ pub fn radiance<
             let Some(bs) = material.bsdf.sample(wo, u, uc) else {
                 break;
             };
+            radiance_scale *= bs.radiance_scale;
             (frame_l.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
         } else {
             // The same warp and frame as the Lambert lobe of the general kernel, so both
@@ -241,7 +246,9 @@ pub fn radiance<
         }
         beta *= weight;
         if depth >= rr_depth {
-            let q = beta.max_element().min(0.95);
+            // Survival probability: the throughput without the refractions' radiance
+            // scaling (which leaving the glass undoes), capped at 0.95, as Mitsuba 3's.
+            let q = (beta.max_element() / radiance_scale).min(0.95);
             if q <= 0.0 || sampler.sample_1d(seed, pixel, frame, dim + 6) >= q {
                 break;
             }
@@ -265,6 +272,7 @@ pub fn radiance<
         rays += 1;
         hit = engine.accel().closest(origin, wi, f32::INFINITY);
         prev_pdf = if delta { 0.0 } else { pdf };
+        prev_origin = origin;
         dir = wi;
         depth += 1;
     }

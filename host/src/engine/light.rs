@@ -16,6 +16,8 @@
 use glam::Vec3;
 use tessera_sdk::abi::HEADLIGHT;
 
+use tessera_sdk::spherical;
+
 use super::{offset_ray_origin, Engine, Surface};
 use crate::scene::{Light, Material};
 
@@ -54,7 +56,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
     uc: f32,
 ) -> Option<LightSample> {
     let scene = &engine.scene;
-    let l_count = engine.light_count().max(1) as f32;
+    let select = engine.light_selection_pdf();
     let point = |pos: Vec3, intensity: Vec3| {
         let d = pos - p;
         let dist2 = d.length_squared();
@@ -101,19 +103,42 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
             let tri = &scene.triangles[triangles[i] as usize];
-            let bary = tessera_sdk::warp::square_to_uniform_triangle(u);
-            let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
             let n = crate::scene::face_normal(tri);
-            let d = q - p;
-            let dist2 = d.length_squared();
-            let dist = dist2.sqrt();
-            let wi = d / dist;
             // Emitters are one-sided: they emit on the side their winding faces.
-            let cos_l = -n.dot(wi);
-            if !(dist2 > 0.0 && cos_l > 1e-7) {
+            if n.dot(p - tri[0]) <= 0.0 {
                 return None;
             }
-            let pdf = dist2 / (cos_l * total) / l_count;
+            let (wi, dist) = match solid_angle_of(tri, p) {
+                Some(sa) => {
+                    // By solid angle: uniform over the spherical triangle, pdf P(tri) / Ω.
+                    let wi = spherical::square_to_spherical_triangle(tri, p, u)?;
+                    let denom = wi.dot(n);
+                    let dist = n.dot(tri[0] - p) / denom;
+                    if !(denom < 0.0 && dist > 0.0 && dist.is_finite()) {
+                        return None;
+                    }
+                    let pdf = triangle_area(tri) / total / sa * select;
+                    return Some(LightSample {
+                        wi,
+                        li: *emission,
+                        dist: dist * (1.0 - 1e-4),
+                        pdf,
+                    });
+                }
+                None => {
+                    let bary = tessera_sdk::warp::square_to_uniform_triangle(u);
+                    let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
+                    let d = q - p;
+                    let dist = d.length();
+                    (d / dist, dist)
+                }
+            };
+            // By area (tiny or huge solid angles): pdf r² / (cos_l A_total).
+            let cos_l = -n.dot(wi);
+            if !(dist > 0.0 && cos_l > 1e-7) {
+                return None;
+            }
+            let pdf = dist * dist / (cos_l * total) * select;
             Some(LightSample {
                 wi,
                 li: *emission,
@@ -129,17 +154,34 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 wi,
                 li,
                 dist: f32::INFINITY,
-                pdf: pdf / l_count,
+                pdf: pdf * select,
             })
         }
         _ => None,
     }
 }
 
-/// Solid-angle pdf (divided by L) with which NEE would have sampled the emissive triangle
-/// `prim` hit at distance `t` along unit `dir`.
+/// Area of triangle `tri`: its probability of being picked is this over the light's total.
 #[inline]
-pub(super) fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
+fn triangle_area(tri: &[Vec3; 3]) -> f32 {
+    (tri[1] - tri[0]).cross(tri[2] - tri[0]).length() * 0.5
+}
+
+/// The solid angle of triangle `tri` seen from `p` if light sampling goes by solid angle
+/// there, `None` where it goes by area (too small or too large to sample stably). NEE and
+/// [`area_pdf`] both decide with this, from the same point, so their pdfs agree.
+#[inline]
+fn solid_angle_of(tri: &[Vec3; 3], p: Vec3) -> Option<f32> {
+    let sa = spherical::triangle_solid_angle(tri, p);
+    (spherical::MIN_SOLID_ANGLE..=spherical::MAX_SOLID_ANGLE)
+        .contains(&sa)
+        .then_some(sa)
+}
+
+/// Solid-angle pdf (times the light-selection probability) with which NEE from `origin`
+/// would have sampled the emissive triangle `prim` hit at distance `t` along unit `dir`.
+#[inline]
+pub(super) fn area_pdf(engine: &Engine, origin: Vec3, prim: u32, dir: Vec3, t: f32) -> f32 {
     let Some(&light) = engine.tri_light.get(prim as usize) else {
         return 0.0;
     };
@@ -147,12 +189,17 @@ pub(super) fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
         return 0.0;
     };
     let total = cdf.last().copied().unwrap_or(0.0);
-    let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
+    let tri = &engine.scene.triangles[prim as usize];
+    let n = crate::scene::face_normal(tri);
     let cos_l = -n.dot(dir);
     if total <= 0.0 || cos_l <= 1e-7 {
         return 0.0;
     }
-    t * t / (cos_l * total) / engine.light_count().max(1) as f32
+    let select = engine.light_selection_pdf();
+    match solid_angle_of(tri, origin) {
+        Some(sa) => triangle_area(tri) / total / sa * select,
+        None => t * t / (cos_l * total) * select,
+    }
 }
 
 /// The local shading frame at a surface: tangent, bitangent and normal.
@@ -182,6 +229,7 @@ impl ShadingFrame {
 }
 
 /// Where one next-event estimate is taken.
+#[derive(Clone, Copy)]
 pub(super) struct NeeQuery<'a> {
     pub surface: &'a Surface,
     pub material: &'a Material,
@@ -197,6 +245,38 @@ pub(super) struct NeeQuery<'a> {
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
     pub mis: bool,
+}
+
+/// Next-event estimation towards the frame's light, or towards every light when the settings
+/// say so (each light with its own random dimensions): as [`direct_light`].
+#[inline]
+pub(super) fn direct_lights<
+    const SHADOWS: bool,
+    const ENV: bool,
+    const AREA: bool,
+    const GENERAL: bool,
+>(
+    engine: &Engine,
+    q: &NeeQuery<'_>,
+) -> (Vec3, u64) {
+    let count = engine.light_count();
+    if engine.settings.lights == crate::engine::LightSelection::OnePerFrame || count <= 1 {
+        return direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, q);
+    }
+    let (mut sum, mut rays) = (Vec3::ZERO, 0);
+    for light in 0..count {
+        let qi = NeeQuery {
+            light,
+            // Light j draws from dimensions offset by j * 2^13, above every bounce's own
+            // (8 per bounce, depth <= 1000) and below the plugins' range.
+            dim: q.dim + ((light & 127) << 13),
+            ..*q
+        };
+        let (l, r) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &qi);
+        sum += l;
+        rays += r;
+    }
+    (sum, rays)
 }
 
 /// Next-event estimation towards the frame's light: the contribution leaving towards `wo`
@@ -275,8 +355,8 @@ pub(super) fn direct_light<
     } else if q.light == HEADLIGHT {
         1.0
     } else {
-        // Delta light: one light per frame, weighted by L.
-        engine.light_count().max(1) as f32
+        // Delta light: one light per frame, weighted by L (1 when every light is sampled).
+        1.0 / engine.light_selection_pdf()
     };
     (contrib * weight, rays)
 }

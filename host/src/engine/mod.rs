@@ -46,6 +46,42 @@ pub struct EngineSettings {
     pub integrator: Integrator,
     /// The sequence the kernels draw their bounce, light and roulette numbers from.
     pub sampler: SamplerKind,
+    /// Which lights next-event estimation samples at each vertex.
+    pub lights: LightSelection,
+}
+
+/// Which lights next-event estimation samples at each path vertex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LightSelection {
+    /// Light `frame % L` only, its contribution weighted by L: RenderGin's rotation (thesis
+    /// 6.2), which the adaptive criterion's light gating relies on.
+    #[default]
+    OnePerFrame,
+    /// Every light at every vertex, each with its own shadow ray: L times the shadow rays,
+    /// no selection noise.
+    All,
+}
+
+impl LightSelection {
+    /// The names [`LightSelection::parse`] accepts.
+    pub const NAMES: [&'static str; 2] = ["one", "all"];
+
+    /// The selection named `name`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "one" => Some(LightSelection::OnePerFrame),
+            "all" => Some(LightSelection::All),
+            _ => None,
+        }
+    }
+
+    /// Its name, as [`LightSelection::parse`] takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            LightSelection::OnePerFrame => "one",
+            LightSelection::All => "all",
+        }
+    }
 }
 
 impl Default for EngineSettings {
@@ -56,6 +92,7 @@ impl Default for EngineSettings {
             rr_depth: 3,
             integrator: Integrator::Path,
             sampler: SamplerKind::default(),
+            lights: LightSelection::default(),
         }
     }
 }
@@ -188,6 +225,16 @@ impl Engine {
     /// Number of scene lights L (the headlight is not counted).
     pub fn light_count(&self) -> u32 {
         self.scene.lights.len() as u32
+    }
+
+    /// Probability with which next-event estimation picks a given light: 1/L for one light
+    /// per frame, 1 when every light is sampled.
+    #[inline]
+    pub fn light_selection_pdf(&self) -> f32 {
+        match self.settings.lights {
+            LightSelection::OnePerFrame => 1.0 / self.light_count().max(1) as f32,
+            LightSelection::All => 1.0,
+        }
     }
 
     /// The light used in frame `frame`: `frame % L`, or the headlight when L = 0 (thesis 6.2).

@@ -19,7 +19,7 @@ use glam::Vec3;
 use tessera_sdk::sampler::DIM_PATH_BASE;
 
 use super::kernel::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
-use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
+use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit};
 use crate::scene::Bsdf;
 
@@ -62,7 +62,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
     };
-    let l_count = engine.light_count().max(1) as f32;
+    let select = engine.light_selection_pdf();
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
@@ -115,7 +115,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 dim,
                 mis: gather,
             };
-            let (l, n_rays) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
+            let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
             radiance += beta * l;
             rays += n_rays;
         }
@@ -163,7 +163,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 count!(engine, env);
                 match (&scene.environment, engine.env_light) {
                     (Some(env), Some(_)) => {
-                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) / l_count)
+                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) * select)
                     }
                     (Some(env), None) => env.radiance_nearest(wi),
                     _ => Vec3::ZERO,
@@ -175,7 +175,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                     crate::scene::face_normal(&scene.triangles[h2.prim as usize]).dot(wi) < 0.0;
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
-                    m2.emission * power_heuristic(bs.pdf, area_pdf(engine, h2.prim, wi, h2.t))
+                    m2.emission * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }

@@ -18,7 +18,8 @@
 //! makes P a candidate; a candidate stays active if its left and right, or its upper and lower,
 //! neighbours are active (inside the tile: active and not a candidate; other tiles: last frame's
 //! mask; outside the image: inactive). All other candidates are deactivated for the rest of the
-//! render. Rays of active pixels are exactly the stock RayGeneration's (same jitter numbers).
+//! render. Rays of active pixels are exactly the stock RayGeneration's (same jitter numbers,
+//! for either `jitter_sampler`).
 
 use adaptive_common::{
     deactivate, mask_copy_written, mask_position, mask_words, phase, rgb_distance,
@@ -39,6 +40,8 @@ struct Buffers {
 pub struct AdaptiveRayGen {
     params: AdaptiveParams,
     buffers: Option<Buffers>,
+    /// Sequence of the primary-ray jitter (the thesis's independent Rand() by default).
+    jitter: SamplerKind,
 }
 
 impl AdaptiveRayGen {
@@ -47,6 +50,7 @@ impl AdaptiveRayGen {
         AdaptiveRayGen {
             params,
             buffers: None,
+            jitter: SamplerKind::Independent,
         }
     }
 }
@@ -189,7 +193,7 @@ impl TileStage for AdaptiveRayGen {
                     rays.set_null(lane);
                     continue;
                 }
-                let (o, d) = info.jittered_primary_ray(x, y);
+                let (o, d) = info.jittered_primary_ray_with(self.jitter, x, y);
                 rays.set(lane, o, d);
             }
         }
@@ -240,6 +244,12 @@ pub fn manifest() -> PluginManifest {
         f64::from(MAX_N_EPS),
         "Minimum criterion fulfilments: a pixel is a candidate once K > n_eps (K is stored in \
          16 bits).",
+    )
+    .param(
+        "jitter_sampler",
+        Value::Text("independent".into()),
+        "Sequence of the jitter, as the stock RayGeneration's: independent (the thesis) or \
+         sobol.",
     )
     .aov(
         AOV_MASK,
@@ -332,11 +342,13 @@ impl AdaptiveRayGen {
 
 /// Builds the stage from its parameters (their ranges are checked by the host).
 pub fn create(params: &Params<'_>) -> Result<AdaptiveRayGen, PluginError> {
-    Ok(AdaptiveRayGen::new(AdaptiveParams {
+    let mut stage = AdaptiveRayGen::new(AdaptiveParams {
         epsilon: params.float("epsilon")? as f32,
         n: params.int_as("n")?,
         n_eps: params.int_as("n_eps")?,
-    }))
+    });
+    stage.jitter = params.sampler("jitter_sampler")?;
+    Ok(stage)
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);

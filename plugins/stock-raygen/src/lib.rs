@@ -6,6 +6,7 @@
 //!
 //! ```text
 //! tessera render --raygen stock-raygen --set raygen.jitter=false
+//! tessera render assets/scenes/cornell.toml --set jitter_sampler=sobol
 //! ```
 //!
 //! Deviation from the thesis's printed formulas: they add `Rand() * 2 * v_X` (and
@@ -18,6 +19,7 @@ use tessera_sdk::prelude::*;
 /// The stock RayGeneration.
 pub struct StockRayGen {
     jitter: bool,
+    sequence: SamplerKind,
 }
 
 impl TileStage for StockRayGen {
@@ -33,7 +35,7 @@ impl TileStage for StockRayGen {
                 }
                 let (x, y) = lane_pixel(tile.x0, tile.y0, pack, lane);
                 let (origin, direction) = if self.jitter {
-                    info.jittered_primary_ray(x, y)
+                    info.jittered_primary_ray_with(self.sequence, x, y)
                 } else {
                     info.camera.primary_ray(x as f32 + 0.5, y as f32 + 0.5)
                 };
@@ -57,6 +59,12 @@ pub fn manifest() -> PluginManifest {
         Value::Bool(true),
         "Jitter each ray uniformly inside its pixel; false shoots through pixel centres.",
     )
+    .param(
+        "jitter_sampler",
+        Value::Text("independent".into()),
+        "Sequence of the jitter: independent (the thesis's Rand()) or sobol (stratified: \
+         a pixel's first 2^k frames cover it as a (0,k,2)-net).",
+    )
     .build()
 }
 
@@ -64,6 +72,7 @@ pub fn manifest() -> PluginManifest {
 pub fn create(params: &Params<'_>) -> Result<StockRayGen, PluginError> {
     Ok(StockRayGen {
         jitter: params.bool("jitter")?,
+        sequence: params.sampler("jitter_sampler")?,
     })
 }
 

@@ -26,7 +26,10 @@ pub(super) fn sample_dielectric(eta: f32, wo: Vec3, uc: f32) -> Option<BsdfSampl
                 let wi = safe_normalize(wi)?;
                 // (1-F)/(1-F) times the radiance scaling (eta_o/eta_i)².
                 let scale = 1.0 / (eta_rel * eta_rel);
-                make_sample(wi, Vec3::splat(scale), 1.0 - fresnel, true)
+                make_sample(wi, Vec3::splat(scale), 1.0 - fresnel, true).map(|s| BsdfSample {
+                    radiance_scale: scale,
+                    ..s
+                })
             }
         }
     }

@@ -144,6 +144,11 @@ pub struct BsdfSample {
     /// True for delta lobes (mirror, glass, Phong transparency): eval/pdf of
     /// such a wi are 0.
     pub delta: bool,
+    /// The radiance scaling `(eta_i/eta_t)²` that `weight` carries across a refracting
+    /// interface (1 otherwise). Russian roulette divides it out, as pbrt-v4's `etaScale` and
+    /// Mitsuba's `eta`, so a path inside glass is not killed for a factor that the way out
+    /// gives back.
+    pub radiance_scale: f32,
 }
 
 impl Bsdf {
@@ -359,6 +364,7 @@ fn make_sample(wi: Vec3, weight: Vec3, pdf: f32, delta: bool) -> Option<BsdfSamp
         weight,
         pdf,
         delta,
+        radiance_scale: 1.0,
     })
 }
 
