@@ -102,10 +102,11 @@ pub fn sobol_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
 pub fn sobol_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
     let s = seed_of(seed, pixel, dimension, 2);
     let i = shuffled_index(frame, s);
-    let t = crate::sampler::hash4(s, pixel, 0, dimension);
+    // A third 32-bit seed from the same 64 bits, by one more multiply-xorshift round.
+    let t = (s ^ (s >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     [
         to_unit(owen_scramble(sobol0(i), (s >> 32) as u32)),
-        to_unit(owen_scramble(sobol1(i), t as u32)),
+        to_unit(owen_scramble(sobol1(i), (t >> 32) as u32)),
     ]
 }
 

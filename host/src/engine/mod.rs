@@ -40,7 +40,9 @@ pub struct EngineSettings {
     pub seed: u64,
     /// Maximum number of bounces after the primary hit (0 = direct light only).
     pub max_depth: u32,
-    /// Bounce from which Russian roulette may end paths.
+    /// Bounce from which Russian roulette may end paths: after the bounce sampled at path
+    /// vertex `rr_depth` (0 = the primary hit) the path survives with probability
+    /// min(0.95, max(throughput) / refraction scaling) and is reweighted by its inverse.
     pub rr_depth: u32,
     /// The integrator.
     pub integrator: Integrator,
@@ -89,7 +91,9 @@ impl Default for EngineSettings {
         EngineSettings {
             seed: 0,
             max_depth: 5,
-            rr_depth: 3,
+            // Mitsuba 3's default (its rr_depth 5 counts the camera vertex): roulette decides
+            // from the fifth path vertex on.
+            rr_depth: 4,
             integrator: Integrator::Path,
             sampler: SamplerKind::default(),
             lights: LightSelection::default(),
