@@ -298,3 +298,57 @@ fn integrator_is_chosen_with_set_and_named_in_the_stats() {
     assert_one_line_error(&o, 2, &["integrator", "photons", "whitted, path"]);
     assert!(!dir.path().join("x.exr").exists());
 }
+
+/// The samplers are host and stage keys: `engine.sampler` and `jitter_sampler` change the image
+/// but not its mean (the default scene at 48x32, 64 frames: the means agree within 2%), the
+/// stats name both, Sobol is the engine's default, and each render is bit-identical for one and
+/// two threads; an unknown sampler is refused before any work, naming the key.
+#[test]
+fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
+    let base = ["--resolution", "48x32", "--frames", "64"];
+    let (_d, sobol, stats) = render(&base);
+    assert_eq!(stats["params"]["engine.sampler"], "sobol");
+    assert_eq!(stats["params"]["raygen.jitter_sampler"], "independent");
+    assert_eq!(stats["params"]["engine.lights"], "one");
+    let mut ind = base.to_vec();
+    ind.extend_from_slice(&["--set", "engine.sampler=independent"]);
+    let (_d, indep, stats) = render(&ind);
+    assert_eq!(stats["params"]["engine.sampler"], "independent");
+    assert_ne!(sobol.rgb, indep.rgb);
+    let mut ld = base.to_vec();
+    ld.extend_from_slice(&["--set", "jitter_sampler=sobol", "--set", "engine.lights=all"]);
+    let (_d, ld_img, stats) = render(&ld);
+    assert_eq!(stats["params"]["raygen.jitter_sampler"], "sobol");
+    assert_eq!(stats["params"]["engine.lights"], "all");
+    let mut one_thread = ld.clone();
+    one_thread.extend_from_slice(&["--threads", "1"]);
+    let mut two_threads = ld.clone();
+    two_threads.extend_from_slice(&["--threads", "2"]);
+    let (_d, a, _) = render(&one_thread);
+    let (_d, b, _) = render(&two_threads);
+    assert_eq!(a.rgb, b.rgb, "thread count changed the image");
+    assert_eq!(a.rgb, ld_img.rgb);
+    let mean = |img: &ExrImage| {
+        img.rgb.iter().map(|p| f64::from(p[0] + p[1] + p[2])).sum::<f64>() / img.rgb.len() as f64
+    };
+    for (name, img) in [("independent", &indep), ("sobol jitter, all lights", &ld_img)] {
+        let r = mean(img) / mean(&sobol);
+        assert!((r - 1.0).abs() < 0.02, "{name}: mean ratio {r}");
+    }
+    for (set, needles) in [
+        (
+            "engine.sampler=halton",
+            &["engine.sampler", "halton", "independent, sobol"][..],
+        ),
+        (
+            "jitter_sampler=halton",
+            &["jitter_sampler", "halton", "independent, sobol"][..],
+        ),
+        ("engine.lights=some", &["engine.lights", "some", "one, all"][..]),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let o = run_in(dir.path(), &["render", "--set", set, "--out", "x.exr"]);
+        assert_one_line_error(&o, 2, needles);
+        assert!(!dir.path().join("x.exr").exists());
+    }
+}

@@ -265,18 +265,32 @@ pub(super) fn direct_lights<
     }
     let (mut sum, mut rays) = (Vec3::ZERO, 0);
     for light in 0..count {
-        let qi = NeeQuery {
-            light,
-            // Light j draws from dimensions offset by j * 2^13, above every bounce's own
-            // (8 per bounce, depth <= 1000) and below the plugins' range.
-            dim: q.dim + ((light & 127) << 13),
-            ..*q
-        };
+        let qi = NeeQuery { light, ..*q };
         let (l, r) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &qi);
         sum += l;
         rays += r;
     }
     (sum, rays)
+}
+
+/// The sample index and first dimension of light `q.light`'s numbers at this vertex.
+///
+/// Light j draws from dimensions offset by j * 2^13 (above every bounce's own, 8 per bounce
+/// for depth <= 1000, and below the plugins' range), so lights never share numbers. With one
+/// light per frame, light j is sampled in the frames f = m L + j only; its index is then m,
+/// so that each light sees consecutive indices. A stratified sequence (Sobol) restricted to
+/// every L-th index is no longer stratified, and its error does not vanish like 1/N.
+#[inline]
+fn light_sample_index(engine: &Engine, q: &NeeQuery<'_>) -> (u32, u32) {
+    let count = engine.light_count();
+    let dim = q.dim + ((q.light & 127) << 13);
+    if q.light == HEADLIGHT {
+        return (q.frame_index, q.dim);
+    }
+    match engine.settings.lights {
+        crate::engine::LightSelection::OnePerFrame if count > 1 => (q.frame_index / count, dim),
+        _ => (q.frame_index, dim),
+    }
 }
 
 /// Next-event estimation towards the frame's light: the contribution leaving towards `wo`
@@ -294,8 +308,9 @@ pub(super) fn direct_light<
     let seed = engine.settings.seed;
     let sampler = engine.settings.sampler;
     let s = q.surface;
-    let u = sampler.sample_2d(seed, q.pixel, q.frame_index, q.dim);
-    let uc = sampler.sample_1d(seed, q.pixel, q.frame_index, q.dim + 2);
+    let (index, dim) = light_sample_index(engine, q);
+    let u = sampler.sample_2d(seed, q.pixel, index, dim);
+    let uc = sampler.sample_1d(seed, q.pixel, index, dim + 2);
     let origin = offset_ray_origin(s.position, s.geometric_normal);
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
         return (Vec3::ZERO, 0);
@@ -506,4 +521,134 @@ mod tests {
             }
         }
     }
+
+    /// A 2x2 emitter in the plane y = 1 facing down (-Y), over a grey floor at y = 0, plus
+    /// optionally a point light; Lambert floor.
+    fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
+        let mut scene = Scene::empty("lit-floor");
+        let floor = scene.add_material(Material::lambert("floor", Vec3::splat(0.5)));
+        let mut emitter = Material::lambert("light", Vec3::ZERO);
+        emitter.emission = Vec3::splat(3.0);
+        let light = scene.add_material(emitter);
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-5.0, 0.0, -5.0], [0.0, 0.0, 10.0], [10.0, 0.0, 0.0]),
+                floor,
+            )
+            .unwrap();
+        // Edges a = +X, b = +Z: normal a x b = -Y, facing the floor.
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-1.0, 1.0, -1.0], [2.0, 0.0, 0.0], [0.0, 0.0, 2.0]),
+                light,
+            )
+            .unwrap();
+        if point_light {
+            scene.lights.push(Light::Point {
+                position: Vec3::new(2.0, 2.0, 0.5),
+                intensity: Vec3::splat(4.0),
+            });
+        }
+        scene.background = Vec3::ZERO;
+        scene.finish_lights();
+        Engine::new(
+            scene,
+            EngineSettings {
+                seed: 3,
+                max_depth: 0,
+                rr_depth: 4,
+                integrator: Integrator::Path,
+                lights,
+                ..EngineSettings::default()
+            },
+        )
+    }
+
+    /// The pdf a light sample reports is the pdf MIS computes for the same direction when a
+    /// BSDF ray from the same point hits the emitter (`area_pdf`), within 0.1%, both where the
+    /// light is sampled by solid angle (near) and where by area (far: solid angle below
+    /// 3e-4 sr), so the MIS weights of the two strategies sum to 1.
+    #[test]
+    fn light_sample_pdf_is_the_mis_pdf_by_solid_angle_and_by_area() {
+        let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        let area_light = engine
+            .scene
+            .lights
+            .iter()
+            .position(|l| matches!(l, Light::Area { .. }))
+            .unwrap() as u32;
+        let mut checked = [0u32; 2];
+        let mut rng = crate::test_rng::Rng::new(5);
+        for (k, p) in [
+            Vec3::new(0.1, 0.5, 0.2),
+            Vec3::new(1.5, 0.01, -1.2),
+            Vec3::new(0.0, 0.99, 0.0),
+            Vec3::new(300.0, 0.5, 0.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let far = k == 3;
+            for _ in 0..500u32 {
+                let (u, uc) = (rng.u2(), rng.f32());
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc)
+                    .expect("the point sees the emitter's front");
+                let h = engine
+                    .accel()
+                    .closest(p, ls.wi, f32::INFINITY)
+                    .expect("a light sample points at the light");
+                assert_ne!(engine.tri_light[h.prim as usize], u32::MAX, "occluded");
+                assert!(
+                    (h.t - ls.dist / (1.0 - 1e-4)).abs() <= 1e-3 * h.t,
+                    "distance {} vs {}",
+                    h.t,
+                    ls.dist
+                );
+                let mis = area_pdf(&engine, p, h.prim, ls.wi, h.t);
+                assert!(
+                    (mis / ls.pdf - 1.0).abs() < 1e-3,
+                    "point {p}: sampled pdf {} vs MIS pdf {mis}",
+                    ls.pdf
+                );
+                checked[usize::from(far)] += 1;
+            }
+        }
+        assert_eq!(checked, [1500, 500]);
+    }
+
+    /// Sampling every light at every vertex and RenderGin's one light per frame (weighted by
+    /// L) estimate the same image: the mean over 2,048 frames of a floor lit by an area and a
+    /// point light agrees within 1% at each of 16 pixels, and the one-light-per-frame estimate
+    /// is noisier.
+    #[test]
+    fn all_lights_and_one_light_per_frame_agree_in_the_mean() {
+        use crate::engine::LightSelection;
+        let one = lit_floor(true, LightSelection::OnePerFrame);
+        let all = lit_floor(true, LightSelection::All);
+        assert_eq!(one.light_count(), 2);
+        let (mut var_one, mut var_all) = (0.0f64, 0.0f64);
+        for k in 0..16u32 {
+            // From below the emitter towards floor points around it.
+            let p = Vec3::new(-4.5, 0.5, -4.5);
+            let d = (Vec3::new(-3.0 + 0.4 * k as f32, 0.0, -2.0 + 0.25 * k as f32) - p).normalize();
+            let stats = |e: &Engine| {
+                let h = e.accel().closest(p, d, f32::INFINITY);
+                let (mut sum, mut sq) = (0.0f64, 0.0f64);
+                for f in 0..2048u32 {
+                    let (l, _) = (e.kernel)(e, k, f, e.light_for_frame(f), d, h);
+                    sum += f64::from(l.x);
+                    sq += f64::from(l.x) * f64::from(l.x);
+                }
+                let mean = sum / 2048.0;
+                (mean, sq / 2048.0 - mean * mean)
+            };
+            let (m1, v1) = stats(&one);
+            let (ma, va) = stats(&all);
+            assert!(m1 > 0.0 && (m1 / ma - 1.0).abs() < 0.01, "pixel {k}: {m1} vs {ma}");
+            var_one += v1;
+            var_all += va;
+        }
+        assert!(var_all < var_one, "variance: all {var_all} vs one {var_one}");
+    }
+
 }
