@@ -210,9 +210,10 @@ def segment_seconds(stats: dict, before: float) -> float:
     return before + s
 
 
-def render_mitsuba_levels(scene_dict, levels, seed, threads):
+def render_mitsuba_levels(scene_dict, levels, seed, threads, pass_spp):
     """Mitsuba at each spp of `levels`, each image rendered on its own with its own seed."""
-    return [(spp, *mc.render_mitsuba(scene_dict, spp, seed + spp, threads)) for spp in levels]
+    return [(spp, *mc.render_mitsuba(scene_dict, spp, seed + spp, threads, pass_spp))
+            for spp in levels]
 
 
 # ----------------------------------------------------------------------------- report
@@ -252,6 +253,8 @@ def main():
     ap.add_argument("--reference-spp", type=int, default=16384)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variant", default="llvm_ad_rgb")
+    ap.add_argument("--pass-spp", type=int, default=512,
+                    help="Mitsuba samples per render call (memory: pixels x this)")
     ap.add_argument("--workdir", default=None, help="keep images here (default: a temp dir)")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.split("x"))
@@ -276,7 +279,7 @@ def main():
             ref = np.load(ref_file)
         else:
             t0 = time.perf_counter()
-            ref, _ = mc.render_mitsuba(d, args.reference_spp, 1, args.threads)
+            ref, _ = mc.render_mitsuba(d, args.reference_spp, 1, args.threads, args.pass_spp)
             np.save(ref_file, ref)
             print(f"{name}: reference in {time.perf_counter() - t0:.0f} s")
         runs = {
@@ -286,7 +289,8 @@ def main():
             "tessera sobol": render_tessera_levels(
                 scene, res, levels, 2, args.threads,
                 ["engine.sampler=sobol", "jitter_sampler=sobol"], sdir),
-            f"mitsuba {args.variant}": render_mitsuba_levels(d, levels, 2, args.threads),
+            f"mitsuba {args.variant}": render_mitsuba_levels(d, levels, 2, args.threads,
+                                                             args.pass_spp),
         }
         report(name, ref, runs)
 

@@ -316,7 +316,12 @@ fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
     assert_eq!(stats["params"]["engine.sampler"], "independent");
     assert_ne!(sobol.rgb, indep.rgb);
     let mut ld = base.to_vec();
-    ld.extend_from_slice(&["--set", "jitter_sampler=sobol", "--set", "engine.lights=all"]);
+    ld.extend_from_slice(&[
+        "--set",
+        "jitter_sampler=sobol",
+        "--set",
+        "engine.lights=all",
+    ]);
     let (_d, ld_img, stats) = render(&ld);
     assert_eq!(stats["params"]["raygen.jitter_sampler"], "sobol");
     assert_eq!(stats["params"]["engine.lights"], "all");
@@ -329,9 +334,16 @@ fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
     assert_eq!(a.rgb, b.rgb, "thread count changed the image");
     assert_eq!(a.rgb, ld_img.rgb);
     let mean = |img: &ExrImage| {
-        img.rgb.iter().map(|p| f64::from(p[0] + p[1] + p[2])).sum::<f64>() / img.rgb.len() as f64
+        img.rgb
+            .iter()
+            .map(|p| f64::from(p[0] + p[1] + p[2]))
+            .sum::<f64>()
+            / img.rgb.len() as f64
     };
-    for (name, img) in [("independent", &indep), ("sobol jitter, all lights", &ld_img)] {
+    for (name, img) in [
+        ("independent", &indep),
+        ("sobol jitter, all lights", &ld_img),
+    ] {
         let r = mean(img) / mean(&sobol);
         assert!((r - 1.0).abs() < 0.02, "{name}: mean ratio {r}");
     }
@@ -344,7 +356,10 @@ fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
             "jitter_sampler=halton",
             &["jitter_sampler", "halton", "independent, sobol"][..],
         ),
-        ("engine.lights=some", &["engine.lights", "some", "one, all"][..]),
+        (
+            "engine.lights=some",
+            &["engine.lights", "some", "one, all"][..],
+        ),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let o = run_in(dir.path(), &["render", "--set", set, "--out", "x.exr"]);

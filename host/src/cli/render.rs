@@ -12,11 +12,11 @@ use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
-use crate::engine::{LightSelection, SamplerKind};
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
+use crate::engine::{LightSelection, SamplerKind};
 use crate::film::Framebuffer;
 use crate::scene;
 
@@ -460,10 +460,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         "engine.sampler".into(),
         json!(engine.settings.sampler.name()),
     );
-    params.insert(
-        "engine.lights".into(),
-        json!(engine.settings.lights.name()),
-    );
+    params.insert("engine.lights".into(), json!(engine.settings.lights.name()));
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),
         width,

@@ -285,10 +285,10 @@ pub fn radiance<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tessera_sdk::sampler::sample_2d;
     use crate::engine::EngineSettings;
     use crate::scene::{builtin, Material, Scene};
     use tessera_sdk::abi::HEADLIGHT;
+    use tessera_sdk::sampler::sample_2d;
 
     /// A cosine-distributed world direction around unit `n`, as the kernels draw bounces.
     fn cosine_around(n: Vec3, u: [f32; 2]) -> Vec3 {

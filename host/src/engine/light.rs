@@ -644,11 +644,16 @@ mod tests {
             };
             let (m1, v1) = stats(&one);
             let (ma, va) = stats(&all);
-            assert!(m1 > 0.0 && (m1 / ma - 1.0).abs() < 0.01, "pixel {k}: {m1} vs {ma}");
+            assert!(
+                m1 > 0.0 && (m1 / ma - 1.0).abs() < 0.01,
+                "pixel {k}: {m1} vs {ma}"
+            );
             var_one += v1;
             var_all += va;
         }
-        assert!(var_all < var_one, "variance: all {var_all} vs one {var_one}");
+        assert!(
+            var_all < var_one,
+            "variance: all {var_all} vs one {var_one}"
+        );
     }
-
 }

@@ -175,7 +175,8 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                     crate::scene::face_normal(&scene.triangles[h2.prim as usize]).dot(wi) < 0.0;
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
-                    m2.emission * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
+                    m2.emission
+                        * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }
