@@ -16,6 +16,7 @@ use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
+use crate::engine::{LightSelection, SamplerKind};
 use crate::film::Framebuffer;
 use crate::scene;
 
@@ -27,6 +28,8 @@ pub const HOST_KEYS: &[&str] = &[
     "integrator",
     "engine.max_depth",
     "engine.rr_depth",
+    "engine.sampler",
+    "engine.lights",
     "effects.shadows",
     "effects.glossy",
     "effects.mirror",
@@ -168,6 +171,24 @@ pub fn apply_host_keys(
                 CliError::input(format!(
                     "--set integrator={v}: unknown integrator (known: {})",
                     crate::scene::Integrator::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
+        if k == "engine.sampler" {
+            settings.sampler = SamplerKind::parse(v).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set engine.sampler={v}: unknown sampler (known: {})",
+                    SamplerKind::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
+        if k == "engine.lights" {
+            settings.lights = LightSelection::parse(v).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set engine.lights={v}: unknown light selection (known: {})",
+                    LightSelection::NAMES.join(", ")
                 ))
             })?;
             continue;
@@ -483,6 +504,11 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     );
     params.insert("engine.max_depth".into(), json!(engine.settings.max_depth));
     params.insert("engine.rr_depth".into(), json!(engine.settings.rr_depth));
+    params.insert(
+        "engine.sampler".into(),
+        json!(engine.settings.sampler.name()),
+    );
+    params.insert("engine.lights".into(), json!(engine.settings.lights.name()));
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),
         width,

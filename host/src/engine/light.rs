@@ -15,7 +15,8 @@
 
 use glam::Vec3;
 use tessera_sdk::abi::HEADLIGHT;
-use tessera_sdk::sampler::{sample_1d, sample_2d};
+
+use tessera_sdk::spherical;
 
 use super::{offset_ray_origin, Engine, Surface};
 use crate::scene::{Light, Material};
@@ -55,7 +56,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
     uc: f32,
 ) -> Option<LightSample> {
     let scene = &engine.scene;
-    let l_count = engine.light_count().max(1) as f32;
+    let select = engine.light_selection_pdf();
     let point = |pos: Vec3, intensity: Vec3| {
         let d = pos - p;
         let dist2 = d.length_squared();
@@ -102,19 +103,42 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
             let tri = &scene.triangles[triangles[i] as usize];
-            let bary = tessera_sdk::warp::square_to_uniform_triangle(u);
-            let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
             let n = crate::scene::face_normal(tri);
-            let d = q - p;
-            let dist2 = d.length_squared();
-            let dist = dist2.sqrt();
-            let wi = d / dist;
             // Emitters are one-sided: they emit on the side their winding faces.
-            let cos_l = -n.dot(wi);
-            if !(dist2 > 0.0 && cos_l > 1e-7) {
+            if n.dot(p - tri[0]) <= 0.0 {
                 return None;
             }
-            let pdf = dist2 / (cos_l * total) / l_count;
+            let (wi, dist) = match solid_angle_of(tri, p) {
+                Some(sa) => {
+                    // By solid angle: uniform over the spherical triangle, pdf P(tri) / Ω.
+                    let wi = spherical::square_to_spherical_triangle(tri, p, u)?;
+                    let denom = wi.dot(n);
+                    let dist = n.dot(tri[0] - p) / denom;
+                    if !(denom < 0.0 && dist > 0.0 && dist.is_finite()) {
+                        return None;
+                    }
+                    let pdf = triangle_area(tri) / total / sa * select;
+                    return Some(LightSample {
+                        wi,
+                        li: *emission,
+                        dist: dist * (1.0 - 1e-4),
+                        pdf,
+                    });
+                }
+                None => {
+                    let bary = tessera_sdk::warp::square_to_uniform_triangle(u);
+                    let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
+                    let d = q - p;
+                    let dist = d.length();
+                    (d / dist, dist)
+                }
+            };
+            // By area (tiny or huge solid angles): pdf r² / (cos_l A_total).
+            let cos_l = -n.dot(wi);
+            if !(dist > 0.0 && cos_l > 1e-7) {
+                return None;
+            }
+            let pdf = dist * dist / (cos_l * total) * select;
             Some(LightSample {
                 wi,
                 li: *emission,
@@ -130,17 +154,34 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 wi,
                 li,
                 dist: f32::INFINITY,
-                pdf: pdf / l_count,
+                pdf: pdf * select,
             })
         }
         _ => None,
     }
 }
 
-/// Solid-angle pdf (divided by L) with which NEE would have sampled the emissive triangle
-/// `prim` hit at distance `t` along unit `dir`.
+/// Area of triangle `tri`: its probability of being picked is this over the light's total.
 #[inline]
-pub(super) fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
+fn triangle_area(tri: &[Vec3; 3]) -> f32 {
+    (tri[1] - tri[0]).cross(tri[2] - tri[0]).length() * 0.5
+}
+
+/// The solid angle of triangle `tri` seen from `p` if light sampling goes by solid angle
+/// there, `None` where it goes by area (too small or too large to sample stably). NEE and
+/// [`area_pdf`] both decide with this, from the same point, so their pdfs agree.
+#[inline]
+fn solid_angle_of(tri: &[Vec3; 3], p: Vec3) -> Option<f32> {
+    let sa = spherical::triangle_solid_angle(tri, p);
+    (spherical::MIN_SOLID_ANGLE..=spherical::MAX_SOLID_ANGLE)
+        .contains(&sa)
+        .then_some(sa)
+}
+
+/// Solid-angle pdf (times the light-selection probability) with which NEE from `origin`
+/// would have sampled the emissive triangle `prim` hit at distance `t` along unit `dir`.
+#[inline]
+pub(super) fn area_pdf(engine: &Engine, origin: Vec3, prim: u32, dir: Vec3, t: f32) -> f32 {
     let Some(&light) = engine.tri_light.get(prim as usize) else {
         return 0.0;
     };
@@ -148,12 +189,17 @@ pub(super) fn area_pdf(engine: &Engine, prim: u32, dir: Vec3, t: f32) -> f32 {
         return 0.0;
     };
     let total = cdf.last().copied().unwrap_or(0.0);
-    let n = crate::scene::face_normal(&engine.scene.triangles[prim as usize]);
+    let tri = &engine.scene.triangles[prim as usize];
+    let n = crate::scene::face_normal(tri);
     let cos_l = -n.dot(dir);
     if total <= 0.0 || cos_l <= 1e-7 {
         return 0.0;
     }
-    t * t / (cos_l * total) / engine.light_count().max(1) as f32
+    let select = engine.light_selection_pdf();
+    match solid_angle_of(tri, origin) {
+        Some(sa) => triangle_area(tri) / total / sa * select,
+        None => t * t / (cos_l * total) * select,
+    }
 }
 
 /// The local shading frame at a surface: tangent, bitangent and normal.
@@ -183,6 +229,7 @@ impl ShadingFrame {
 }
 
 /// Where one next-event estimate is taken.
+#[derive(Clone, Copy)]
 pub(super) struct NeeQuery<'a> {
     pub surface: &'a Surface,
     pub material: &'a Material,
@@ -200,6 +247,52 @@ pub(super) struct NeeQuery<'a> {
     pub mis: bool,
 }
 
+/// Next-event estimation towards the frame's light, or towards every light when the settings
+/// say so (each light with its own random dimensions): as [`direct_light`].
+#[inline]
+pub(super) fn direct_lights<
+    const SHADOWS: bool,
+    const ENV: bool,
+    const AREA: bool,
+    const GENERAL: bool,
+>(
+    engine: &Engine,
+    q: &NeeQuery<'_>,
+) -> (Vec3, u64) {
+    let count = engine.light_count();
+    if engine.settings.lights == crate::engine::LightSelection::OnePerFrame || count <= 1 {
+        return direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, q);
+    }
+    let (mut sum, mut rays) = (Vec3::ZERO, 0);
+    for light in 0..count {
+        let qi = NeeQuery { light, ..*q };
+        let (l, r) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &qi);
+        sum += l;
+        rays += r;
+    }
+    (sum, rays)
+}
+
+/// The sample index and first dimension of light `q.light`'s numbers at this vertex.
+///
+/// Light j draws from dimensions offset by j * 2^13 (above every bounce's own, 8 per bounce
+/// for depth <= 1000, and below the plugins' range), so lights never share numbers. With one
+/// light per frame, light j is sampled in the frames f = m L + j only; its index is then m,
+/// so that each light sees consecutive indices. A stratified sequence (Sobol) restricted to
+/// every L-th index is no longer stratified, and its error does not vanish like 1/N.
+#[inline]
+fn light_sample_index(engine: &Engine, q: &NeeQuery<'_>) -> (u32, u32) {
+    let count = engine.light_count();
+    let dim = q.dim + ((q.light & 127) << 13);
+    if q.light == HEADLIGHT {
+        return (q.frame_index, q.dim);
+    }
+    match engine.settings.lights {
+        crate::engine::LightSelection::OnePerFrame if count > 1 => (q.frame_index / count, dim),
+        _ => (q.frame_index, dim),
+    }
+}
+
 /// Next-event estimation towards the frame's light: the contribution leaving towards `wo`
 /// (before the path throughput) and the number of shadow rays traced.
 #[inline]
@@ -213,9 +306,11 @@ pub(super) fn direct_light<
     q: &NeeQuery<'_>,
 ) -> (Vec3, u64) {
     let seed = engine.settings.seed;
+    let sampler = engine.settings.sampler;
     let s = q.surface;
-    let u = sample_2d(seed, q.pixel, q.frame_index, q.dim);
-    let uc = sample_1d(seed, q.pixel, q.frame_index, q.dim + 2);
+    let (index, dim) = light_sample_index(engine, q);
+    let u = sampler.sample_2d(seed, q.pixel, index, dim);
+    let uc = sampler.sample_1d(seed, q.pixel, index, dim + 2);
     let origin = offset_ray_origin(s.position, s.geometric_normal);
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
         return (Vec3::ZERO, 0);
@@ -275,8 +370,8 @@ pub(super) fn direct_light<
     } else if q.light == HEADLIGHT {
         1.0
     } else {
-        // Delta light: one light per frame, weighted by L.
-        engine.light_count().max(1) as f32
+        // Delta light: one light per frame, weighted by L (1 when every light is sampled).
+        1.0 / engine.light_selection_pdf()
     };
     (contrib * weight, rays)
 }
@@ -314,6 +409,7 @@ mod tests {
                 max_depth: 0,
                 rr_depth: 3,
                 integrator: Integrator::Whitted,
+                ..EngineSettings::default()
             },
         )
     }
@@ -412,6 +508,7 @@ mod tests {
                     max_depth: 2,
                     rr_depth: 3,
                     integrator,
+                    ..EngineSettings::default()
                 },
             );
             let cam = engine.scene.camera.info(48, 48).unwrap();
@@ -423,5 +520,140 @@ mod tests {
                 assert_eq!(l, Vec3::ZERO, "{integrator:?}: light leaked into pixel {i}");
             }
         }
+    }
+
+    /// A 2x2 emitter in the plane y = 1 facing down (-Y), over a grey floor at y = 0, plus
+    /// optionally a point light; Lambert floor.
+    fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
+        let mut scene = Scene::empty("lit-floor");
+        let floor = scene.add_material(Material::lambert("floor", Vec3::splat(0.5)));
+        let mut emitter = Material::lambert("light", Vec3::ZERO);
+        emitter.emission = Vec3::splat(3.0);
+        let light = scene.add_material(emitter);
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-5.0, 0.0, -5.0], [0.0, 0.0, 10.0], [10.0, 0.0, 0.0]),
+                floor,
+            )
+            .unwrap();
+        // Edges a = +X, b = +Z: normal a x b = -Y, facing the floor.
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-1.0, 1.0, -1.0], [2.0, 0.0, 0.0], [0.0, 0.0, 2.0]),
+                light,
+            )
+            .unwrap();
+        if point_light {
+            scene.lights.push(Light::Point {
+                position: Vec3::new(2.0, 2.0, 0.5),
+                intensity: Vec3::splat(4.0),
+            });
+        }
+        scene.background = Vec3::ZERO;
+        scene.finish_lights();
+        Engine::new(
+            scene,
+            EngineSettings {
+                seed: 3,
+                max_depth: 0,
+                rr_depth: 4,
+                integrator: Integrator::Path,
+                lights,
+                ..EngineSettings::default()
+            },
+        )
+    }
+
+    /// The pdf a light sample reports is the pdf MIS computes for the same direction when a
+    /// BSDF ray from the same point hits the emitter (`area_pdf`), within 0.1%, both where the
+    /// light is sampled by solid angle (near) and where by area (far: solid angle below
+    /// 3e-4 sr), so the MIS weights of the two strategies sum to 1.
+    #[test]
+    fn light_sample_pdf_is_the_mis_pdf_by_solid_angle_and_by_area() {
+        let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        let area_light = engine
+            .scene
+            .lights
+            .iter()
+            .position(|l| matches!(l, Light::Area { .. }))
+            .unwrap() as u32;
+        let mut checked = [0u32; 2];
+        let mut rng = crate::test_rng::Rng::new(5);
+        for (k, p) in [
+            Vec3::new(0.1, 0.5, 0.2),
+            Vec3::new(1.5, 0.01, -1.2),
+            Vec3::new(0.0, 0.99, 0.0),
+            Vec3::new(300.0, 0.5, 0.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let far = k == 3;
+            for _ in 0..500u32 {
+                let (u, uc) = (rng.u2(), rng.f32());
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc)
+                    .expect("the point sees the emitter's front");
+                let h = engine
+                    .accel()
+                    .closest(p, ls.wi, f32::INFINITY)
+                    .expect("a light sample points at the light");
+                assert_ne!(engine.tri_light[h.prim as usize], u32::MAX, "occluded");
+                assert!(
+                    (h.t - ls.dist / (1.0 - 1e-4)).abs() <= 1e-3 * h.t,
+                    "distance {} vs {}",
+                    h.t,
+                    ls.dist
+                );
+                let mis = area_pdf(&engine, p, h.prim, ls.wi, h.t);
+                assert!(
+                    (mis / ls.pdf - 1.0).abs() < 1e-3,
+                    "point {p}: sampled pdf {} vs MIS pdf {mis}",
+                    ls.pdf
+                );
+                checked[usize::from(far)] += 1;
+            }
+        }
+        assert_eq!(checked, [1500, 500]);
+    }
+
+    /// Sampling every light at every vertex and RenderGin's one light per frame (weighted by
+    /// L) estimate the same image: the mean over 2,048 frames of a floor lit by an area and a
+    /// point light agrees within 1% at each of 16 pixels, and the one-light-per-frame estimate
+    /// is noisier.
+    #[test]
+    fn all_lights_and_one_light_per_frame_agree_in_the_mean() {
+        use crate::engine::LightSelection;
+        let one = lit_floor(true, LightSelection::OnePerFrame);
+        let all = lit_floor(true, LightSelection::All);
+        assert_eq!(one.light_count(), 2);
+        let (mut var_one, mut var_all) = (0.0f64, 0.0f64);
+        for k in 0..16u32 {
+            // From below the emitter towards floor points around it.
+            let p = Vec3::new(-4.5, 0.5, -4.5);
+            let d = (Vec3::new(-3.0 + 0.4 * k as f32, 0.0, -2.0 + 0.25 * k as f32) - p).normalize();
+            let stats = |e: &Engine| {
+                let h = e.accel().closest(p, d, f32::INFINITY);
+                let (mut sum, mut sq) = (0.0f64, 0.0f64);
+                for f in 0..2048u32 {
+                    let (l, _) = (e.kernel)(e, k, f, e.light_for_frame(f), d, h);
+                    sum += f64::from(l.x);
+                    sq += f64::from(l.x) * f64::from(l.x);
+                }
+                let mean = sum / 2048.0;
+                (mean, sq / 2048.0 - mean * mean)
+            };
+            let (m1, v1) = stats(&one);
+            let (ma, va) = stats(&all);
+            assert!(
+                m1 > 0.0 && (m1 / ma - 1.0).abs() < 0.01,
+                "pixel {k}: {m1} vs {ma}"
+            );
+            var_one += v1;
+            var_all += va;
+        }
+        assert!(
+            var_all < var_one,
+            "variance: all {var_all} vs one {var_one}"
+        );
     }
 }

@@ -32,6 +32,7 @@ pub use bvh::{Accel, Hit};
 pub use effects::Effects;
 use kernel::{KernelFlags, KernelFn};
 pub use tessera_sdk::geometry::offset_ray_origin;
+pub use tessera_sdk::sampler::SamplerKind;
 
 /// Engine settings that are not part of the scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,10 +41,50 @@ pub struct EngineSettings {
     pub seed: u64,
     /// Maximum number of bounces after the primary hit (0 = direct light only).
     pub max_depth: u32,
-    /// Bounce from which Russian roulette may end paths.
+    /// Bounce from which Russian roulette may end paths: after the bounce sampled at path
+    /// vertex `rr_depth` (0 = the primary hit) the path survives with probability
+    /// min(0.95, max(throughput) / refraction scaling) and is reweighted by its inverse.
     pub rr_depth: u32,
     /// The integrator.
     pub integrator: Integrator,
+    /// The sequence the kernels draw their bounce, light and roulette numbers from.
+    pub sampler: SamplerKind,
+    /// Which lights next-event estimation samples at each vertex.
+    pub lights: LightSelection,
+}
+
+/// Which lights next-event estimation samples at each path vertex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LightSelection {
+    /// Light `frame % L` only, its contribution weighted by L: RenderGin's rotation (thesis
+    /// 6.2), which the adaptive criterion's light gating relies on.
+    #[default]
+    OnePerFrame,
+    /// Every light at every vertex, each with its own shadow ray: L times the shadow rays,
+    /// no selection noise.
+    All,
+}
+
+impl LightSelection {
+    /// The names [`LightSelection::parse`] accepts.
+    pub const NAMES: [&'static str; 2] = ["one", "all"];
+
+    /// The selection named `name`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "one" => Some(LightSelection::OnePerFrame),
+            "all" => Some(LightSelection::All),
+            _ => None,
+        }
+    }
+
+    /// Its name, as [`LightSelection::parse`] takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            LightSelection::OnePerFrame => "one",
+            LightSelection::All => "all",
+        }
+    }
 }
 
 impl Default for EngineSettings {
@@ -51,8 +92,12 @@ impl Default for EngineSettings {
         EngineSettings {
             seed: 0,
             max_depth: 5,
-            rr_depth: 3,
+            // Mitsuba 3's default (its rr_depth 5 counts the camera vertex): roulette decides
+            // from the fifth path vertex on.
+            rr_depth: 4,
             integrator: Integrator::Path,
+            sampler: SamplerKind::default(),
+            lights: LightSelection::default(),
         }
     }
 }
@@ -185,6 +230,16 @@ impl Engine {
     /// Number of scene lights L (the headlight is not counted).
     pub fn light_count(&self) -> u32 {
         self.scene.lights.len() as u32
+    }
+
+    /// Probability with which next-event estimation picks a given light: 1/L for one light
+    /// per frame, 1 when every light is sampled.
+    #[inline]
+    pub fn light_selection_pdf(&self) -> f32 {
+        match self.settings.lights {
+            LightSelection::OnePerFrame => 1.0 / self.light_count().max(1) as f32,
+            LightSelection::All => 1.0,
+        }
     }
 
     /// The light used in frame `frame`: `frame % L`, or the headlight when L = 0 (thesis 6.2).

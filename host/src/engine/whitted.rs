@@ -16,10 +16,10 @@
 //! per scene, as for the path tracer.
 
 use glam::Vec3;
-use tessera_sdk::sampler::{sample_1d, sample_2d, DIM_PATH_BASE};
+use tessera_sdk::sampler::DIM_PATH_BASE;
 
 use super::kernel::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
-use super::light::{area_pdf, direct_light, power_heuristic, NeeQuery, ShadingFrame};
+use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit};
 use crate::scene::Bsdf;
 
@@ -57,11 +57,12 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
 ) -> (Vec3, u64) {
     let scene = &engine.scene;
     let seed = engine.settings.seed;
+    let sampler = engine.settings.sampler;
     let max_depth = engine.settings.max_depth;
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
     };
-    let l_count = engine.light_count().max(1) as f32;
+    let select = engine.light_selection_pdf();
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
@@ -114,15 +115,15 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 dim,
                 mis: gather,
             };
-            let (l, n_rays) = direct_light::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
+            let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
             radiance += beta * l;
             rays += n_rays;
         }
         if !(GENERAL && (delta_only || gather || material.bsdf.transmits())) {
             break;
         }
-        let u = sample_2d(seed, pixel, frame, dim + 3);
-        let uc = sample_1d(seed, pixel, frame, dim + 5);
+        let u = sampler.sample_2d(seed, pixel, frame, dim + 3);
+        let uc = sampler.sample_1d(seed, pixel, frame, dim + 5);
         count!(engine, general);
         let Some(bs) = material.bsdf.sample(wo, u, uc) else {
             break;
@@ -162,7 +163,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 count!(engine, env);
                 match (&scene.environment, engine.env_light) {
                     (Some(env), Some(_)) => {
-                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) / l_count)
+                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) * select)
                     }
                     (Some(env), None) => env.radiance_nearest(wi),
                     _ => Vec3::ZERO,
@@ -174,7 +175,8 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                     crate::scene::face_normal(&scene.triangles[h2.prim as usize]).dot(wi) < 0.0;
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
-                    m2.emission * power_heuristic(bs.pdf, area_pdf(engine, h2.prim, wi, h2.t))
+                    m2.emission
+                        * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }
@@ -205,6 +207,7 @@ mod tests {
             max_depth,
             rr_depth: 100,
             integrator,
+            ..EngineSettings::default()
         }
     }
 
