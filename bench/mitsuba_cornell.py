@@ -141,7 +141,8 @@ def read_exr_rgb(path: Path) -> np.ndarray:
 def mitsuba_scene(scene: Scene, res, workdir: Path) -> dict:
     """Mitsuba's dict for `scene`. Depth: tessera's max_depth counts bounces after the primary
     hit (0 = direct light), Mitsuba's counts path segments (2 = direct light), so Mitsuba gets
-    max_depth + 2; Russian roulette starts at the same vertex (tessera rr_depth 3 -> 5)."""
+    max_depth + 2; Russian roulette starts at the same vertex (tessera rr_depth 4 -> Mitsuba 5:
+    Mitsuba counts the camera vertex)."""
     d = {
         "type": "scene",
         "integrator": {"type": "path", "max_depth": scene.max_depth + 2, "rr_depth": 5},
