@@ -56,10 +56,13 @@ fn overlaps(a: [u32; 4], b: [u32; 4]) -> bool {
     a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3]
 }
 
+/// A region `[x0, y0, x1, y1]` and the indices of the parts that cover it.
+type RegionParts = ([u32; 4], Vec<usize>);
+
 /// The regions of `parts` (each once, in order of first appearance) with the indices of their
 /// parts sorted by first frame; refuses overlapping regions and uncovered pixels.
-fn regions(parts: &[Named], (w, h): (u32, u32)) -> Result<Vec<([u32; 4], Vec<usize>)>, String> {
-    let mut groups: Vec<([u32; 4], Vec<usize>)> = Vec::new();
+fn regions(parts: &[Named], (w, h): (u32, u32)) -> Result<Vec<RegionParts>, String> {
+    let mut groups: Vec<RegionParts> = Vec::new();
     for (i, p) in parts.iter().enumerate() {
         let r = p.part.meta.region;
         match groups.iter_mut().find(|(g, _)| *g == r) {

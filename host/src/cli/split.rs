@@ -125,7 +125,7 @@ pub fn plan(
                     "{flag}: outside the {width}x{height} image"
                 )));
             }
-            let aligned = |v: u32, end: u32| v % TILE_SIZE == 0 || v == end;
+            let aligned = |v: u32, end: u32| v.is_multiple_of(TILE_SIZE) || v == end;
             if !(aligned(x0, 0) && aligned(y0, 0) && aligned(x1, width) && aligned(y1, height)) {
                 return Err(CliError::input(format!(
                     "{flag}: not tile-aligned (every edge a multiple of {TILE_SIZE} or the \
