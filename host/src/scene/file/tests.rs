@@ -216,7 +216,9 @@ fn every_shipped_scene_loads() {
             n += 1;
         }
     }
-    assert_eq!(n, 10, "the thesis test set has ten scenes");
+    // The thesis's test set (ten scenes) and the glass-and-mirror Cornell box of the sampler
+    // comparison (bench/sampling.py).
+    assert_eq!(n, 11, "ten thesis scenes and cornell-spheres");
 }
 
 /// The thesis's scenes are ray traced as RenderGin was; the others are path traced. Each
