@@ -44,6 +44,10 @@ fn evaluate(candidates: &[(u32, u32)], inactive: &[(u32, u32)]) -> Vec<(u32, u32
             name: "n_eps".into(),
             value: Value::Int(0),
         },
+        ParamValue {
+            name: "jitter_sampler".into(),
+            value: Value::Text("independent".into()),
+        },
     ];
     let mut stage = adaptive_raygen::create(&Params(&params)).unwrap();
     let frame = 2;
