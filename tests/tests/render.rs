@@ -183,7 +183,7 @@ fn every_shipped_scene_renders_without_non_finite_samples() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     scenes.sort();
-    assert_eq!(scenes.len(), 10);
+    assert_eq!(scenes.len(), 11, "ten thesis scenes and cornell-spheres");
     for scene in &scenes {
         let (_d, img, stats) = render(&[
             scene.to_str().unwrap(),

@@ -149,10 +149,16 @@ const NOISE_ARGS: &[&str] = &[
     "4000",
 ];
 
+/// The estimate is a sample variance, which assumes independent samples, so this test draws
+/// them with `engine.sampler=independent`. With the default Sobol sequence the true error of
+/// the stratified mean is lower than the estimate (ratio 0.66 measured here): the estimate is
+/// then an upper bound and pixels stop later, never earlier.
 #[test]
 fn estimate_agrees_with_the_true_error_and_stopped_pixels_meet_the_threshold() {
     let dir = tempfile::tempdir().unwrap();
-    let v = render(dir.path(), NOISE_ARGS);
+    let mut args = NOISE_ARGS.to_vec();
+    args.extend(["--set", "engine.sampler=independent"]);
+    let v = render(dir.path(), &args);
     let reference = reference();
     assert_eq!(v.stats["converged"], true, "{}", v.stats);
     let truth: Vec<f64> = (0..W * H)
