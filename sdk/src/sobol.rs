@@ -14,7 +14,8 @@
 //! - no table of samples per pixel, no sample count fixed in advance, and any frame range can
 //!   be evaluated on its own (farm splits, resume).
 //!
-//! The cost is four 32-bit hash rounds per 2D sample, about that of the independent sampler.
+//! The cost is four 32-bit hash rounds and four table lookups per 2D sample, about that of
+//! the independent sampler.
 
 /// The generator matrix of Sobol dimension 1 (primitive polynomial x + 1): column `k` is
 /// `v_k = v_{k-1} ^ (v_{k-1} >> 1)` from `v_0 = 1 << 31`, Pascal's triangle mod 2.
@@ -29,25 +30,55 @@ const SOBOL_DIM1: [u32; 32] = {
     m
 };
 
-/// Sobol dimension 0 of index `i`: the base-2 radical inverse.
-#[inline(always)]
+/// Sobol dimension 0 of index `i`: the base-2 radical inverse (the sampler scrambles `i`
+/// itself, see [`owen_scramble_reversed`]).
+#[cfg(test)]
 fn sobol0(i: u32) -> u32 {
     i.reverse_bits()
 }
 
-/// Sobol dimension 1 of index `i`.
-#[inline(always)]
-fn sobol1(mut i: u32) -> u32 {
-    let mut v = 0u32;
-    let mut k = 0;
-    while i != 0 {
-        if i & 1 != 0 {
-            v ^= SOBOL_DIM1[k];
+/// Sobol dimension 1 by bytes, bit-reversed: `SOBOL_DIM1_BYTES[b][x]` is the XOR of the
+/// columns `8 b .. 8 b + 8` of [`SOBOL_DIM1`] selected by the bits of `x`, each column
+/// bit-reversed (4 KiB). Bit reversal is linear over XOR, so the lookups give the reversed
+/// product, which is what the scramble works on.
+const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
+    let mut t = [[0u32; 256]; 4];
+    let mut b = 0;
+    while b < 4 {
+        let mut x = 0;
+        while x < 256 {
+            let mut v = 0u32;
+            let mut j = 0;
+            while j < 8 {
+                if x & (1 << j) != 0 {
+                    v ^= SOBOL_DIM1[8 * b + j].reverse_bits();
+                }
+                j += 1;
+            }
+            t[b][x] = v;
+            x += 1;
         }
-        i >>= 1;
-        k += 1;
+        b += 1;
     }
-    v
+    t
+};
+
+/// Sobol dimension 1 of index `i`, bit-reversed: the matrix-vector product over GF(2), one
+/// table lookup per byte of `i` (the shuffled indices use all 32 bits, so a loop over the bits
+/// would run 32 times).
+#[inline(always)]
+fn sobol1_reversed(i: u32) -> u32 {
+    let t = &SOBOL_DIM1_BYTES;
+    t[0][(i & 0xff) as usize]
+        ^ t[1][((i >> 8) & 0xff) as usize]
+        ^ t[2][((i >> 16) & 0xff) as usize]
+        ^ t[3][(i >> 24) as usize]
+}
+
+/// Sobol dimension 1 of index `i` (tests).
+#[cfg(test)]
+fn sobol1(i: u32) -> u32 {
+    sobol1_reversed(i).reverse_bits()
 }
 
 /// A hash-based Owen scramble of the 32-bit fraction `v` (pbrt-v4's `FastOwenScrambler`,
@@ -56,7 +87,15 @@ fn sobol1(mut i: u32) -> u32 {
 #[inline(always)]
 #[must_use]
 pub fn owen_scramble(v: u32, seed: u32) -> u32 {
-    let mut v = v.reverse_bits();
+    owen_scramble_reversed(v.reverse_bits(), seed)
+}
+
+/// [`owen_scramble`] of the fraction whose bit-reversal is `r`: the scramble works on reversed
+/// bits (a multiply carries from low bits to high ones, so each reversed bit depends only on
+/// those below it), so callers that have the reversed fraction skip one reversal.
+#[inline(always)]
+fn owen_scramble_reversed(r: u32, seed: u32) -> u32 {
+    let mut v = r;
     v ^= v.wrapping_mul(0x3d20_adea);
     v = v.wrapping_add(seed);
     v = v.wrapping_mul((seed >> 16) | 1);
@@ -92,7 +131,7 @@ fn to_unit(v: u32) -> f32 {
 pub fn sobol_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
     let s = seed_of(seed, pixel, dimension, 1);
     let i = shuffled_index(frame, s);
-    to_unit(owen_scramble(sobol0(i), (s >> 32) as u32))
+    to_unit(owen_scramble_reversed(i, (s >> 32) as u32))
 }
 
 /// A 2D Sobol point in [0, 1)^2 for (seed, pixel, frame) and the dimension pair
@@ -105,8 +144,8 @@ pub fn sobol_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
     // A third 32-bit seed from the same 64 bits, by one more multiply-xorshift round.
     let t = (s ^ (s >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     [
-        to_unit(owen_scramble(sobol0(i), (s >> 32) as u32)),
-        to_unit(owen_scramble(sobol1(i), (t >> 32) as u32)),
+        to_unit(owen_scramble_reversed(i, (s >> 32) as u32)),
+        to_unit(owen_scramble_reversed(sobol1_reversed(i), (t >> 32) as u32)),
     ]
 }
 
@@ -114,6 +153,35 @@ pub fn sobol_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
 mod tests {
     use super::*;
     use crate::sampler::sample_2d;
+
+    /// The byte tables give exactly the (bit-reversed) matrix-vector product of the generator
+    /// matrix.
+    #[test]
+    fn dimension_1_tables_equal_the_bitwise_product() {
+        let bitwise = |mut i: u32| {
+            let (mut v, mut k) = (0u32, 0);
+            while i != 0 {
+                if i & 1 != 0 {
+                    v ^= SOBOL_DIM1[k];
+                }
+                i >>= 1;
+                k += 1;
+            }
+            v
+        };
+        let mut x = 0x9e37_79b9u32;
+        for i in (0..70_000u32).chain([u32::MAX, 1 << 31, 0xdead_beef]) {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            assert_eq!(sobol1_reversed(i), bitwise(i).reverse_bits(), "index {i}");
+            assert_eq!(sobol1_reversed(x), bitwise(x).reverse_bits(), "index {x}");
+        }
+        // Column k alone is the generator's column k.
+        for k in 0..32 {
+            assert_eq!(sobol1_reversed(1 << k), SOBOL_DIM1[k].reverse_bits());
+        }
+    }
 
     /// pbrt-v4 `sampling_test.cpp` (RadicalInverse): dimension 0 is the base-2 radical
     /// inverse, exactly.

@@ -28,73 +28,104 @@ fn corners(tri: &[Vec3; 3], p: Vec3) -> Option<[DVec3; 3]> {
     Some(out)
 }
 
+/// The spherical triangle that triangle `tri` subtends seen from a point: its corners as unit
+/// vectors and its solid angle, computed once for both the pdf and the sample.
+#[derive(Clone, Copy, Debug)]
+pub struct SphericalTriangle {
+    corners: [DVec3; 3],
+    solid_angle: f64,
+}
+
+impl SphericalTriangle {
+    /// The spherical triangle of `tri` seen from `p`; `None` if `p` lies on a vertex.
+    #[inline]
+    #[must_use]
+    pub fn new(tri: &[Vec3; 3], p: Vec3) -> Option<Self> {
+        let [a, b, c] = corners(tri, p)?;
+        // Van Oosterom and Strackee: tan(Ω/2) = |a·(b×c)| / (1 + a·b + b·c + c·a).
+        let det = a.dot(b.cross(c)).abs();
+        let denom = 1.0 + a.dot(b) + b.dot(c) + c.dot(a);
+        Some(SphericalTriangle {
+            corners: [a, b, c],
+            solid_angle: 2.0 * det.atan2(denom),
+        })
+    }
+
+    /// Solid angle in steradians.
+    #[inline]
+    #[must_use]
+    pub fn solid_angle(&self) -> f32 {
+        self.solid_angle as f32
+    }
+
+    /// A unit direction uniformly distributed over the spherical triangle (density
+    /// 1 / [`SphericalTriangle::solid_angle`]) for `u` in [0, 1)²; `None` if it is degenerate
+    /// (then sample by area).
+    ///
+    /// Arvo's method: first the sub-triangle (a, b, c') of area u0 Ω with c' on the arc from a
+    /// to c, then a point on the arc from b to c'. Only the sine and cosine of the angle at a
+    /// are needed, and they come from the edge planes' normals directly; the area is the solid
+    /// angle (Girard's theorem), so the sample costs one `sin_cos` and no inverse
+    /// trigonometry.
+    #[must_use]
+    pub fn sample(&self, u: [f32; 2]) -> Option<Vec3> {
+        let [a, b, c] = self.corners;
+        let area = self.solid_angle;
+        if area.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let n_ab = a.cross(b).try_normalize()?;
+        let n_ca = c.cross(a).try_normalize()?;
+        // The angle at a lies between the planes (a, b) and (a, c).
+        let m = -n_ca;
+        let cos_alpha = n_ab.dot(m).clamp(-1.0, 1.0);
+        let sin_alpha = n_ab.cross(m).length().min(1.0);
+        if sin_alpha <= 0.0 {
+            return None;
+        }
+        // The sub-triangle's area is u0 Ω; sin and cos of (π + u0 Ω) are minus those of u0 Ω.
+        let (s, c0) = (f64::from(u[0]) * area).sin_cos();
+        let (sin_ap, cos_ap) = (-s, -c0);
+        let sin_phi = sin_ap * cos_alpha - cos_ap * sin_alpha;
+        let cos_phi = cos_ap * cos_alpha + sin_ap * sin_alpha;
+        let k1 = cos_phi + cos_alpha;
+        let k2 = sin_phi - sin_alpha * a.dot(b);
+        let denom = (k2 * sin_phi + k1 * cos_phi) * sin_alpha;
+        let cos_bp = if denom != 0.0 {
+            ((k2 + (k2 * cos_phi - k1 * sin_phi) * cos_alpha) / denom).clamp(-1.0, 1.0)
+        } else {
+            1.0
+        };
+        let sin_bp = (1.0 - cos_bp * cos_bp).max(0.0).sqrt();
+        let c_perp = (c - a * c.dot(a)).try_normalize()?;
+        let cp = a * cos_bp + c_perp * sin_bp;
+        // Then a point on the arc from b to c', uniform in the sub-triangle's area.
+        let cos_theta = 1.0 - f64::from(u[1]) * (1.0 - cp.dot(b));
+        let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
+        let cp_perp = (cp - b * cp.dot(b)).try_normalize();
+        let w = match cp_perp {
+            Some(perp) => b * cos_theta + perp * sin_theta,
+            None => b,
+        };
+        w.try_normalize().map(|w| w.as_vec3())
+    }
+}
+
 /// Solid angle (steradians) of triangle `tri` seen from `p`, by Van Oosterom and Strackee's
 /// formula tan(Ω/2) = |a·(b×c)| / (1 + a·b + b·c + c·a); 0 if `p` lies on a vertex.
 #[inline]
 #[must_use]
 pub fn triangle_solid_angle(tri: &[Vec3; 3], p: Vec3) -> f32 {
-    let Some([a, b, c]) = corners(tri, p) else {
-        return 0.0;
-    };
-    let det = a.dot(b.cross(c)).abs();
-    let denom = 1.0 + a.dot(b) + b.dot(c) + c.dot(a);
-    (2.0 * det.atan2(denom)) as f32
-}
-
-/// The angle between unit vectors `a` and `b`, accurate near 0 and pi.
-#[inline]
-fn angle_between(a: DVec3, b: DVec3) -> f64 {
-    if a.dot(b) < 0.0 {
-        std::f64::consts::PI - 2.0 * ((a + b).length() / 2.0).min(1.0).asin()
-    } else {
-        2.0 * ((b - a).length() / 2.0).min(1.0).asin()
-    }
+    SphericalTriangle::new(tri, p).map_or(0.0, |s| s.solid_angle())
 }
 
 /// A unit direction from `p`, uniformly distributed over the solid angle of triangle `tri`
 /// (density 1 / [`triangle_solid_angle`]), for `u` in [0, 1)²; `None` for a degenerate
-/// spherical triangle (then sample by area).
+/// spherical triangle (then sample by area). Callers that also need the solid angle build
+/// a [`SphericalTriangle`] once instead.
 #[must_use]
 pub fn square_to_spherical_triangle(tri: &[Vec3; 3], p: Vec3, u: [f32; 2]) -> Option<Vec3> {
-    let [a, b, c] = corners(tri, p)?;
-    let n_ab = a.cross(b).try_normalize()?;
-    let n_bc = b.cross(c).try_normalize()?;
-    let n_ca = c.cross(a).try_normalize()?;
-    // The spherical triangle's angles at a, b and c are those between its edges' planes.
-    let alpha = angle_between(n_ab, -n_ca);
-    let beta = angle_between(n_bc, -n_ab);
-    let gamma = angle_between(n_ca, -n_bc);
-    let pi = std::f64::consts::PI;
-    let area = alpha + beta + gamma - pi;
-    if area <= 0.0 {
-        return None;
-    }
-    // First choose the sub-triangle (a, b, c') of area u0 * area: c' on the arc from a to c.
-    let area_p = pi + f64::from(u[0]) * area;
-    let (sin_ap, cos_ap) = area_p.sin_cos();
-    let (sin_alpha, cos_alpha) = alpha.sin_cos();
-    let sin_phi = sin_ap * cos_alpha - cos_ap * sin_alpha;
-    let cos_phi = cos_ap * cos_alpha + sin_ap * sin_alpha;
-    let k1 = cos_phi + cos_alpha;
-    let k2 = sin_phi - sin_alpha * a.dot(b);
-    let denom = (k2 * sin_phi + k1 * cos_phi) * sin_alpha;
-    let cos_bp = if denom != 0.0 {
-        ((k2 + (k2 * cos_phi - k1 * sin_phi) * cos_alpha) / denom).clamp(-1.0, 1.0)
-    } else {
-        1.0
-    };
-    let sin_bp = (1.0 - cos_bp * cos_bp).max(0.0).sqrt();
-    let c_perp = (c - a * c.dot(a)).try_normalize()?;
-    let cp = a * cos_bp + c_perp * sin_bp;
-    // Then a point on the arc from b to c', uniform in the sub-triangle's area.
-    let cos_theta = 1.0 - f64::from(u[1]) * (1.0 - cp.dot(b));
-    let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
-    let cp_perp = (cp - b * cp.dot(b)).try_normalize();
-    let w = match cp_perp {
-        Some(perp) => b * cos_theta + perp * sin_theta,
-        None => b,
-    };
-    w.try_normalize().map(|w| w.as_vec3())
+    SphericalTriangle::new(tri, p)?.sample(u)
 }
 
 #[cfg(test)]

@@ -39,6 +39,11 @@ pub struct BenchArgs {
     /// Frames per measurement.
     #[arg(long, value_name = "N", default_value_t = 8)]
     pub frames: u32,
+    /// Throughput only: interleaved repeats of the four measurements per thread count; the
+    /// median of each is printed, and the chain's overhead as the median of the per-repeat
+    /// ratios with their range.
+    #[arg(long, value_name = "N", default_value_t = 7)]
+    pub repeats: u32,
     /// Thread counts to measure, comma-separated.
     #[arg(
         long,
@@ -231,7 +236,10 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
 /// The chain preset `name` (`stock` or `adaptive`), loaded and checked.
 fn load_preset(registry: &Registry, name: &str) -> Result<LoadedChain, CliError> {
     let spec = ChainSpec::preset(name).ok_or_else(|| {
-        CliError::input(format!("{name}: unknown chain (known: stock, adaptive)"))
+        CliError::input(format!(
+            "{name}: unknown chain (known: {})",
+            ChainSpec::PRESETS.join(", ")
+        ))
     })?;
     Ok(LoadedChain::load(registry, &spec)
         .map_err(CliError::input)?
@@ -383,6 +391,9 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     if args.threads.contains(&0) {
         return Err(CliError::input("--threads: 0 is not a thread count"));
     }
+    if args.repeats == 0 {
+        return Err(CliError::input("--repeats: give at least 1"));
+    }
     check_repeats(&args.set).map_err(CliError::input)?;
     if let Some(list) = &args.adaptive {
         return bench_adaptive(&args, list);
@@ -399,7 +410,30 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     bench_throughput(&args)
 }
 
-/// Primary-ray and full-path throughput, through the stock chain and direct.
+/// The median of `v` (not empty).
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The chain's overhead over direct code from paired timings: the median of the per-repeat
+/// ratios chain/direct - 1 (pairs run back to back, so drift between repeats cancels), and the
+/// smallest and largest of them.
+fn overhead(chain: &[f64], direct: &[f64]) -> (f64, f64, f64) {
+    let r: Vec<f64> = chain.iter().zip(direct).map(|(c, d)| c / d - 1.0).collect();
+    let lo = r.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (median(&r), lo, hi)
+}
+
+/// Primary-ray and full-path throughput, through the stock chain and direct: every
+/// measurement `--repeats` times, interleaved, medians printed.
 fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let t0 = Instant::now();
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
@@ -408,9 +442,11 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let camera = scene.camera.info(width, height).map_err(CliError::input)?;
     let engine = Engine::new(scene, EngineSettings::default());
     println!(
-        "scene {} ({triangles} triangles), {width}x{height}, {} frames per run, setup {:.2} s",
+        "scene {} ({triangles} triangles), {width}x{height}, {} frames per run, {} interleaved \
+         repeats (medians), setup {:.2} s",
         args.scene,
         args.frames,
+        args.repeats,
         t0.elapsed().as_secs_f64()
     );
     let registry = Registry::new(&args.dirs.plugin_dir);
@@ -422,66 +458,127 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let env = Frames::new(&engine, &buffers, fb.shared().view(), camera);
     let rays = f64::from(width) * f64::from(height) * f64::from(args.frames);
     println!(
-        "{:>7} | {:>14} {:>14} {:>8} | {:>16} {:>16} {:>8}",
+        "{:>7} | {:>14} {:>14} {:>22} | {:>12} {:>12} {:>22}",
         "threads",
         "primary chain",
         "primary direct",
-        "chain/",
+        "chain overhead",
         "paths chain",
         "paths direct",
-        "chain/"
+        "chain overhead"
     );
     println!(
-        "{:>7} | {:>14} {:>14} {:>8} | {:>16} {:>16} {:>8}",
-        "", "Mrays/s", "Mrays/s", "direct", "Msamples/s", "Msamples/s", "direct"
+        "{:>7} | {:>14} {:>14} {:>22} | {:>12} {:>12} {:>22}",
+        "",
+        "Mrays/s",
+        "Mrays/s",
+        "median [min, max]",
+        "Msamples/s",
+        "Msamples/s",
+        "median [min, max]"
     );
     let mut base: Option<(f64, f64)> = None;
     for &threads in &args.threads {
-        let (raygen, trace) = (&chain.raygen.stage, &chain.trace.stage);
-        let plugin_primary = time_tiles(threads, width, height, args.frames, |tile, frame| {
-            let ctx = env.ctx(frame);
-            let _ = raygen.process_tile(&ctx, tile);
-            let _ = trace.process_tile(&ctx, tile);
-        })?;
-        let direct_primary = time_tiles(threads, width, height, args.frames, |tile, frame| {
-            direct_rays(&env.ctx(frame).info, tile);
-            for p in 0..PACKS_PER_TILE {
-                let mask = tile.inside_mask(p);
-                engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
+        // [chain primary, direct primary, chain paths, direct paths] per repeat.
+        let mut t: [Vec<f64>; 4] = Default::default();
+        for repeat in 0..args.repeats {
+            let (raygen, trace) = (&chain.raygen.stage, &chain.trace.stage);
+            let chain_primary = || {
+                time_tiles(threads, width, height, args.frames, |tile, frame| {
+                    let ctx = env.ctx(frame);
+                    let _ = raygen.process_tile(&ctx, tile);
+                    let _ = trace.process_tile(&ctx, tile);
+                })
+            };
+            let direct_primary = || {
+                time_tiles(threads, width, height, args.frames, |tile, frame| {
+                    direct_rays(&env.ctx(frame).info, tile);
+                    for p in 0..PACKS_PER_TILE {
+                        let mask = tile.inside_mask(p);
+                        engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
+                    }
+                })
+            };
+            // Alternate which of a pair runs first, so a warm-up or a trend in the machine's
+            // speed does not favour one side.
+            let first = repeat % 2 == 0;
+            if first {
+                t[0].push(chain_primary()?);
+                t[1].push(direct_primary()?);
+            } else {
+                t[1].push(direct_primary()?);
+                t[0].push(chain_primary()?);
             }
-        })?;
-        let direct_paths = direct_paths(&env, threads, args.frames)?;
-        let outcome = render_frames(
-            &engine,
-            &mut chain,
-            (width, height),
-            threads,
-            args.frames,
-            |_, _| {},
-        )?;
-        let chain_paths = outcome.seconds;
-        let mp = |s: f64| rays / s / 1e6;
+            let mut chain_paths = || {
+                render_frames(
+                    &engine,
+                    &mut chain,
+                    (width, height),
+                    threads,
+                    args.frames,
+                    |_, _| {},
+                )
+                .map(|o| o.seconds)
+            };
+            if first {
+                t[2].push(chain_paths()?);
+                t[3].push(direct_paths(&env, threads, args.frames)?);
+            } else {
+                t[3].push(direct_paths(&env, threads, args.frames)?);
+                t[2].push(chain_paths()?);
+            }
+        }
+        let mp = |v: &[f64]| rays / median(v) / 1e6;
+        let pct = |(m, lo, hi): (f64, f64, f64)| {
+            format!(
+                "{:+.1}% [{:+.1}, {:+.1}]",
+                100.0 * m,
+                100.0 * lo,
+                100.0 * hi
+            )
+        };
         println!(
-            "{threads:>7} | {:>14.2} {:>14.2} {:>7.1}% | {:>16.3} {:>16.3} {:>7.1}%",
-            mp(plugin_primary),
-            mp(direct_primary),
-            100.0 * direct_primary / plugin_primary,
-            mp(chain_paths),
-            mp(direct_paths),
-            100.0 * direct_paths / chain_paths,
+            "{threads:>7} | {:>14.2} {:>14.2} {:>22} | {:>12.3} {:>12.3} {:>22}",
+            mp(&t[0]),
+            mp(&t[1]),
+            pct(overhead(&t[0], &t[1])),
+            mp(&t[2]),
+            mp(&t[3]),
+            pct(overhead(&t[2], &t[3])),
         );
+        let (p, c) = (median(&t[0]), median(&t[2]));
         match base {
-            None => base = Some((plugin_primary, chain_paths)),
+            None => base = Some((p, c)),
             Some((p1, c1)) => println!(
                 "{:>7} | scaling vs first row: primary {:.2}x, paths {:.2}x",
                 "",
-                p1 / plugin_primary,
-                c1 / chain_paths
+                p1 / p,
+                c1 / c
             ),
         }
     }
     println!(
-        "(chain/direct = direct time / chain time; 100% means the plugin chain costs nothing)"
+        "(chain overhead = chain time / direct time - 1 per repeat; the chain's paths include \
+         accumulation into the framebuffer)"
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overhead_is_the_median_of_paired_ratios() {
+        // Pairs drift together; the ratios are 1.02, 1.10, 1.04 whatever the drift.
+        let chain = [1.02, 2.2, 1.04];
+        let direct = [1.0, 2.0, 1.0];
+        let (m, lo, hi) = overhead(&chain, &direct);
+        assert!((m - 0.04).abs() < 1e-12, "{m}");
+        assert!(
+            (lo - 0.02).abs() < 1e-12 && (hi - 0.10).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        assert_eq!(median(&[3.0, 1.0, 2.0, 10.0]), 2.5);
+    }
 }

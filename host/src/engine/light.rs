@@ -108,10 +108,11 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             if n.dot(p - tri[0]) <= 0.0 {
                 return None;
             }
-            let (wi, dist) = match solid_angle_of(tri, p) {
-                Some(sa) => {
+            let (wi, dist) = match spherical_of(tri, p) {
+                Some(st) => {
                     // By solid angle: uniform over the spherical triangle, pdf P(tri) / Ω.
-                    let wi = spherical::square_to_spherical_triangle(tri, p, u)?;
+                    let sa = st.solid_angle();
+                    let wi = st.sample(u)?;
                     let denom = wi.dot(n);
                     let dist = n.dot(tri[0] - p) / denom;
                     if !(denom < 0.0 && dist > 0.0 && dist.is_finite()) {
@@ -167,15 +168,14 @@ fn triangle_area(tri: &[Vec3; 3]) -> f32 {
     (tri[1] - tri[0]).cross(tri[2] - tri[0]).length() * 0.5
 }
 
-/// The solid angle of triangle `tri` seen from `p` if light sampling goes by solid angle
+/// The spherical triangle of `tri` seen from `p` if light sampling goes by solid angle
 /// there, `None` where it goes by area (too small or too large to sample stably). NEE and
 /// [`area_pdf`] both decide with this, from the same point, so their pdfs agree.
 #[inline]
-fn solid_angle_of(tri: &[Vec3; 3], p: Vec3) -> Option<f32> {
-    let sa = spherical::triangle_solid_angle(tri, p);
-    (spherical::MIN_SOLID_ANGLE..=spherical::MAX_SOLID_ANGLE)
-        .contains(&sa)
-        .then_some(sa)
+fn spherical_of(tri: &[Vec3; 3], p: Vec3) -> Option<spherical::SphericalTriangle> {
+    spherical::SphericalTriangle::new(tri, p).filter(|st| {
+        (spherical::MIN_SOLID_ANGLE..=spherical::MAX_SOLID_ANGLE).contains(&st.solid_angle())
+    })
 }
 
 /// Solid-angle pdf (times the light-selection probability) with which NEE from `origin`
@@ -196,8 +196,8 @@ pub(super) fn area_pdf(engine: &Engine, origin: Vec3, prim: u32, dir: Vec3, t: f
         return 0.0;
     }
     let select = engine.light_selection_pdf();
-    match solid_angle_of(tri, origin) {
-        Some(sa) => triangle_area(tri) / total / sa * select,
+    match spherical_of(tri, origin) {
+        Some(st) => triangle_area(tri) / total / st.solid_angle() * select,
         None => t * t / (cos_l * total) * select,
     }
 }
