@@ -320,3 +320,90 @@ fn cornell_box_obj_keeps_its_objects_and_maps_its_materials() {
         .unwrap();
     assert_eq!(red.albedo(), Vec3::new(0.63, 0.065, 0.05));
 }
+
+/// Pairs of triangles of `tris` that lie in one plane and overlap with positive area (two
+/// surfaces at the same place: which one a ray hits depends on rounding, and renderers that
+/// break the tie differently disagree). Triangles are grouped by their plane; within a
+/// group, a separating-axis test on the six edge normals with a tolerance, so triangles that
+/// only share an edge or a vertex do not count.
+fn overlapping_coplanar_pairs(tris: &[[glam::Vec3; 3]]) -> usize {
+    use std::collections::HashMap;
+    let mut planes: HashMap<(i64, i64, i64, i64), Vec<usize>> = HashMap::new();
+    for (i, t) in tris.iter().enumerate() {
+        let Some(mut n) = (t[1] - t[0]).cross(t[2] - t[0]).try_normalize() else {
+            continue;
+        };
+        // One key for both orientations.
+        if n.x < 0.0 || (n.x == 0.0 && (n.y < 0.0 || (n.y == 0.0 && n.z < 0.0))) {
+            n = -n;
+        }
+        let d = n.dot(t[0]);
+        let q = |x: f32, s: f32| (x * s).round() as i64;
+        let key = (q(n.x, 1e4), q(n.y, 1e4), q(n.z, 1e4), q(d, 1e2));
+        planes.entry(key).or_default().push(i);
+    }
+    let overlap = |a: &[glam::Vec3; 3], b: &[glam::Vec3; 3]| {
+        let n = (a[1] - a[0]).cross(a[2] - a[0]).normalize();
+        let scale = (a[1] - a[0]).length().max((b[1] - b[0]).length());
+        let eps = 1e-4 * scale;
+        for t in [a, b] {
+            for k in 0..3 {
+                let axis = n.cross(t[(k + 1) % 3] - t[k]);
+                let Some(axis) = axis.try_normalize() else {
+                    continue;
+                };
+                let span = |t: &[glam::Vec3; 3]| {
+                    let p = t.map(|v| axis.dot(v));
+                    (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]))
+                };
+                let ((a0, a1), (b0, b1)) = (span(a), span(b));
+                if a1.min(b1) - a0.max(b0) <= eps {
+                    return false;
+                }
+            }
+        }
+        true
+    };
+    let mut pairs = 0;
+    for group in planes.values() {
+        for (k, &i) in group.iter().enumerate() {
+            for &j in &group[k + 1..] {
+                if overlap(&tris[i], &tris[j]) {
+                    pairs += 1;
+                }
+            }
+        }
+    }
+    pairs
+}
+
+/// The overlap check finds a coplanar overlap and ignores shared edges (a square as two
+/// triangles; the square's other diagonal half, flipped, overlaps both).
+#[test]
+fn overlap_check_finds_coplanar_overlaps_only() {
+    use glam::Vec3;
+    let (a, b, c, d) = (Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y);
+    let square = vec![[a, b, c], [a, c, d]];
+    assert_eq!(overlapping_coplanar_pairs(&square), 0);
+    let mut twice = square.clone();
+    twice.push([a, d, b]);
+    assert_eq!(overlapping_coplanar_pairs(&twice), 2);
+    let mut apart = square;
+    apart.push([a + Vec3::Z, b + Vec3::Z, c + Vec3::Z]);
+    assert_eq!(overlapping_coplanar_pairs(&apart), 0);
+}
+
+/// No modelled scene puts two surfaces at one place. The empty Cornell box once kept the
+/// blocks' footprints on its floor: Mitsuba shaded them black from above (one-sided diffuse)
+/// where tessera showed the floor, and the two renderers disagreed by 2% on the mean.
+/// (`cornell.toml` keeps the original OBJ, whose footprints lie under its blocks, and the
+/// Menger sponge is a union of cubes whose shared faces coincide: both pairs are inside
+/// solids, where no ray from outside reaches them.)
+#[test]
+fn modelled_scenes_have_no_coplanar_overlaps() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    for name in ["cornell-spheres", "materials"] {
+        let s = load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(overlapping_coplanar_pairs(&s.triangles), 0, "{name}");
+    }
+}
