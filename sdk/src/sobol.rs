@@ -178,8 +178,8 @@ mod tests {
             assert_eq!(sobol1_reversed(x), bitwise(x).reverse_bits(), "index {x}");
         }
         // Column k alone is the generator's column k.
-        for k in 0..32 {
-            assert_eq!(sobol1_reversed(1 << k), SOBOL_DIM1[k].reverse_bits());
+        for (k, column) in SOBOL_DIM1.iter().enumerate() {
+            assert_eq!(sobol1_reversed(1 << k), column.reverse_bits());
         }
     }
 
