@@ -127,9 +127,17 @@ def render_tessera(scene: Scene, res, spp, seed, threads, workdir: Path):
 
 
 def read_exr_rgb(path: Path) -> np.ndarray:
+    import drjit as dr
     import mitsuba as mi
 
-    bmp = mi.Bitmap(str(path))
+    # Loading a Bitmap with Dr.Jit's pool at one thread (--threads 1) never returns (futex
+    # wait), so load with two and restore the count.
+    threads = dr.thread_count()
+    dr.set_thread_count(max(threads, 2))
+    try:
+        bmp = mi.Bitmap(str(path))
+    finally:
+        dr.set_thread_count(threads)
     names = list(bmp.channel_names()) if hasattr(bmp, "channel_names") else None
     arr = np.array(bmp)
     if names and all(c in names for c in "RGB"):

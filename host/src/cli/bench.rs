@@ -40,8 +40,8 @@ pub struct BenchArgs {
     #[arg(long, value_name = "N", default_value_t = 8)]
     pub frames: u32,
     /// Throughput only: interleaved repeats of the four measurements per thread count; the
-    /// median of each is printed, and the chain's overhead as the median of the per-repeat
-    /// ratios with their range.
+    /// fastest run of each is printed, the chain's overhead between the fastest runs, and the
+    /// median and range of the per-repeat ratios.
     #[arg(long, value_name = "N", default_value_t = 7)]
     pub repeats: u32,
     /// Thread counts to measure, comma-separated.
@@ -433,7 +433,7 @@ fn overhead(chain: &[f64], direct: &[f64]) -> (f64, f64, f64) {
 }
 
 /// Primary-ray and full-path throughput, through the stock chain and direct: every
-/// measurement `--repeats` times, interleaved, medians printed.
+/// measurement `--repeats` times, interleaved; the fastest runs and the paired ratios printed.
 fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let t0 = Instant::now();
     let scene = scene::load(&args.scene).map_err(CliError::input)?;
@@ -443,7 +443,7 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let engine = Engine::new(scene, EngineSettings::default());
     println!(
         "scene {} ({triangles} triangles), {width}x{height}, {} frames per run, {} interleaved \
-         repeats (medians), setup {:.2} s",
+         repeats, setup {:.2} s",
         args.scene,
         args.frames,
         args.repeats,
@@ -458,23 +458,27 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let env = Frames::new(&engine, &buffers, fb.shared().view(), camera);
     let rays = f64::from(width) * f64::from(height) * f64::from(args.frames);
     println!(
-        "{:>7} | {:>14} {:>14} {:>22} | {:>12} {:>12} {:>22}",
+        "{:>7} | {:>13} {:>14} {:>9} {:>22} | {:>11} {:>12} {:>9} {:>22}",
         "threads",
         "primary chain",
         "primary direct",
-        "chain overhead",
+        "overhead",
+        "paired overhead",
         "paths chain",
         "paths direct",
-        "chain overhead"
+        "overhead",
+        "paired overhead"
     );
     println!(
-        "{:>7} | {:>14} {:>14} {:>22} | {:>12} {:>12} {:>22}",
+        "{:>7} | {:>13} {:>14} {:>9} {:>22} | {:>11} {:>12} {:>9} {:>22}",
         "",
         "Mrays/s",
         "Mrays/s",
+        "fastest",
         "median [min, max]",
         "Msamples/s",
         "Msamples/s",
+        "fastest",
         "median [min, max]"
     );
     let mut base: Option<(f64, f64)> = None;
@@ -528,7 +532,12 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
                 t[2].push(chain_paths()?);
             }
         }
-        let mp = |v: &[f64]| rays / median(v) / 1e6;
+        // The fastest run of each: interference from the rest of the machine only ever adds
+        // time, so the minima are the most stable figures (the paired ratios show the spread).
+        let fastest = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+        let mp = |v: &[f64]| rays / fastest(v) / 1e6;
+        let best =
+            |c: &[f64], d: &[f64]| format!("{:+.1}%", 100.0 * (fastest(c) / fastest(d) - 1.0));
         let pct = |(m, lo, hi): (f64, f64, f64)| {
             format!(
                 "{:+.1}% [{:+.1}, {:+.1}]",
@@ -538,15 +547,17 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
             )
         };
         println!(
-            "{threads:>7} | {:>14.2} {:>14.2} {:>22} | {:>12.3} {:>12.3} {:>22}",
+            "{threads:>7} | {:>13.2} {:>14.2} {:>9} {:>22} | {:>11.3} {:>12.3} {:>9} {:>22}",
             mp(&t[0]),
             mp(&t[1]),
+            best(&t[0], &t[1]),
             pct(overhead(&t[0], &t[1])),
             mp(&t[2]),
             mp(&t[3]),
+            best(&t[2], &t[3]),
             pct(overhead(&t[2], &t[3])),
         );
-        let (p, c) = (median(&t[0]), median(&t[2]));
+        let (p, c) = (fastest(&t[0]), fastest(&t[2]));
         match base {
             None => base = Some((p, c)),
             Some((p1, c1)) => println!(
@@ -558,8 +569,9 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
         }
     }
     println!(
-        "(chain overhead = chain time / direct time - 1 per repeat; the chain's paths include \
-         accumulation into the framebuffer)"
+        "(overhead fastest = fastest chain run / fastest direct run - 1; paired = chain / direct - 1 \
+         per repeat; rates are of the fastest runs; the chain's paths include accumulation into \
+         the framebuffer)"
     );
     Ok(())
 }
