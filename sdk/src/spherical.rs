@@ -4,9 +4,11 @@
 //! `SampleSphericalTriangle`).
 //!
 //! Sampling an area light by solid angle instead of by area removes the 1/r² of the area pdf,
-//! which dominates the noise of surfaces close to a light. Both functions compute in f64: the
-//! f32 formulation loses the triangle's area for small solid angles. Callers fall back to area
-//! sampling outside [`MIN_SOLID_ANGLE`, `MAX_SOLID_ANGLE`], as pbrt-v4 does.
+//! which dominates the noise of surfaces close to a light. [`SphericalTriangle`] holds the
+//! corners and the solid angle, so a light sample that needs both (the pdf and the direction)
+//! computes them once. Everything is computed in f64: the f32 formulation loses the triangle's
+//! area for small solid angles. Callers fall back to area sampling outside
+//! [`MIN_SOLID_ANGLE`, `MAX_SOLID_ANGLE`], as pbrt-v4 does.
 
 use glam::{DVec3, Vec3};
 
