@@ -410,26 +410,14 @@ pub fn run(args: BenchArgs) -> Result<(), CliError> {
     bench_throughput(&args)
 }
 
-/// The median of `v` (not empty).
-fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// The chain's overhead over direct code from paired timings: the median of the per-repeat
 /// ratios chain/direct - 1 (pairs run back to back, so drift between repeats cancels), and the
 /// smallest and largest of them.
 fn overhead(chain: &[f64], direct: &[f64]) -> (f64, f64, f64) {
-    let r: Vec<f64> = chain.iter().zip(direct).map(|(c, d)| c / d - 1.0).collect();
+    let mut r: Vec<f64> = chain.iter().zip(direct).map(|(c, d)| c / d - 1.0).collect();
     let lo = r.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    (median(&r), lo, hi)
+    (super::bench_rays::median(&mut r), lo, hi)
 }
 
 /// Primary-ray and full-path throughput, through the stock chain and direct: every
@@ -591,6 +579,9 @@ mod tests {
             (lo - 0.02).abs() < 1e-12 && (hi - 0.10).abs() < 1e-12,
             "{lo} {hi}"
         );
-        assert_eq!(median(&[3.0, 1.0, 2.0, 10.0]), 2.5);
+        assert_eq!(
+            super::super::bench_rays::median(&mut [3.0, 1.0, 2.0, 10.0]),
+            2.5
+        );
     }
 }

@@ -312,7 +312,7 @@ fn tessera_occluded(accel: &Accel, rays: &[BenchRay], out: &mut [f32]) {
 }
 
 /// The median of `v` (not empty).
-fn median(v: &mut [f64]) -> f64 {
+pub(super) fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n % 2 == 1 {
