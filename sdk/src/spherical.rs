@@ -35,6 +35,8 @@ fn corners(tri: &[Vec3; 3], p: Vec3) -> Option<[DVec3; 3]> {
 #[derive(Clone, Copy, Debug)]
 pub struct SphericalTriangle {
     corners: [DVec3; 3],
+    /// |a · (b × c)| of the corners, which the sample reuses for the angle at a.
+    det: f64,
     solid_angle: f64,
 }
 
@@ -49,6 +51,7 @@ impl SphericalTriangle {
         let denom = 1.0 + a.dot(b) + b.dot(c) + c.dot(a);
         Some(SphericalTriangle {
             corners: [a, b, c],
+            det,
             solid_angle: 2.0 * det.atan2(denom),
         })
     }
@@ -76,12 +79,18 @@ impl SphericalTriangle {
         if area.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
-        let n_ab = a.cross(b).try_normalize()?;
-        let n_ca = c.cross(a).try_normalize()?;
-        // The angle at a lies between the planes (a, b) and (a, c).
-        let m = -n_ca;
-        let cos_alpha = n_ab.dot(m).clamp(-1.0, 1.0);
-        let sin_alpha = n_ab.cross(m).length().min(1.0);
+        // The angle at a lies between the planes (a, b) and (a, c), whose normals are a × b and
+        // a × c: its cosine is their normalised dot product, and its sine is
+        // |(a × b) × (a × c)| / (|a × b| |a × c|) = |a · (b × c)| / (|a × b| |a × c|), the triple
+        // product the solid angle already needed.
+        let (ab, ac) = (a.cross(b), a.cross(c));
+        let (len_ab, len_ac) = (ab.length(), ac.length());
+        if !(len_ab > 0.0 && len_ac > 0.0) {
+            return None;
+        }
+        let inv = 1.0 / (len_ab * len_ac);
+        let cos_alpha = (ab.dot(ac) * inv).clamp(-1.0, 1.0);
+        let sin_alpha = (self.det * inv).min(1.0);
         if sin_alpha <= 0.0 {
             return None;
         }
@@ -99,7 +108,9 @@ impl SphericalTriangle {
             1.0
         };
         let sin_bp = (1.0 - cos_bp * cos_bp).max(0.0).sqrt();
-        let c_perp = (c - a * c.dot(a)).try_normalize()?;
+        // The unit vector in the plane (a, c) perpendicular to a: c minus its part along a,
+        // whose length is sin(a, c) = |a × c|.
+        let c_perp = (c - a * c.dot(a)) * (1.0 / len_ac);
         let cp = a * cos_bp + c_perp * sin_bp;
         // Then a point on the arc from b to c', uniform in the sub-triangle's area.
         let cos_theta = 1.0 - f64::from(u[1]) * (1.0 - cp.dot(b));
@@ -109,7 +120,8 @@ impl SphericalTriangle {
             Some(perp) => b * cos_theta + perp * sin_theta,
             None => b,
         };
-        w.try_normalize().map(|w| w.as_vec3())
+        // w is unit up to rounding; the last renormalisation runs in f32, the output's precision.
+        w.as_vec3().try_normalize()
     }
 }
 

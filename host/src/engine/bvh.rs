@@ -313,16 +313,21 @@ pub struct Accel {
 }
 
 /// Runs `f` with an uninitialised traversal stack of at least `need` slots.
+///
+/// `f` is called from one place, so it is inlined into the caller: the traversal closures are
+/// then compiled with the caller's instructions (the AVX2 entry points in `x86`). Called from
+/// two branches, the closure stayed a function of its own, compiled for the SSE baseline.
 #[inline(always)]
 fn with_stack<T: Copy, R>(need: usize, f: impl FnOnce(&mut [MaybeUninit<T>]) -> R) -> R {
-    if need <= STACK {
-        let mut s = [const { MaybeUninit::<T>::uninit() }; STACK];
-        f(&mut s)
+    let mut small = [const { MaybeUninit::<T>::uninit() }; STACK];
+    let mut big = Vec::new();
+    let stack: &mut [MaybeUninit<T>] = if need <= STACK {
+        &mut small
     } else {
-        let mut s = Vec::with_capacity(need);
-        s.resize_with(need, MaybeUninit::uninit);
-        f(&mut s)
-    }
+        big.resize_with(need, MaybeUninit::uninit);
+        &mut big
+    };
+    f(stack)
 }
 
 impl Accel {
@@ -885,11 +890,12 @@ fn sort_far_first(v: &mut [(u32, f32)]) {
 /// The traversal compiled with AVX2 enabled (picked at run time by `SimdLevel::detect`).
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Accel, Hit, Sse, Vec3, Vec3A};
+    use super::super::simd::SseVex;
+    use super::{Accel, Hit, Vec3, Vec3A};
 
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn closest_avx2(a: &Accel, o: Vec3A, d: Vec3A, t: f32) -> Option<Hit> {
-        a.closest_impl::<Sse>(o, d, t)
+        a.closest_impl::<SseVex>(o, d, t)
     }
 
     #[target_feature(enable = "avx2")]
@@ -900,7 +906,7 @@ mod x86 {
         t: f32,
         skip: u32,
     ) -> bool {
-        a.occluded_impl::<Sse, SKIP>(o, d, t, skip)
+        a.occluded_impl::<SseVex, SKIP>(o, d, t, skip)
     }
 
     #[target_feature(enable = "avx2")]
@@ -910,7 +916,7 @@ mod x86 {
         directions: &[Vec3; 4],
         mask: u32,
     ) -> [Option<Hit>; 4] {
-        a.closest_pack_impl::<Sse>(origins, directions, mask)
+        a.closest_pack_impl::<SseVex>(origins, directions, mask)
     }
 }
 

@@ -34,6 +34,25 @@ pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
     }
 }
 
+/// An emitting triangle as a light sample needs it: vertices, unit normal (the side it emits
+/// on) and area, derived once when the engine is built.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Emitter {
+    tri: [Vec3; 3],
+    n: Vec3,
+    area: f32,
+}
+
+impl Emitter {
+    pub(crate) fn new(tri: &[Vec3; 3]) -> Self {
+        Emitter {
+            tri: *tri,
+            n: crate::scene::face_normal(tri),
+            area: triangle_area(tri),
+        }
+    }
+}
+
 /// A light sample for next-event estimation.
 pub(super) struct LightSample {
     /// Unit direction towards the light.
@@ -102,8 +121,8 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             let i = cdf
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
-            let tri = &scene.triangles[triangles[i] as usize];
-            let n = crate::scene::face_normal(tri);
+            let Emitter { tri, n, area } = engine.emitters.get(light as usize)?.get(i)?;
+            let (tri, n) = (tri, *n);
             // Emitters are one-sided: they emit on the side their winding faces.
             if n.dot(p - tri[0]) <= 0.0 {
                 return None;
@@ -118,7 +137,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                     if !(denom < 0.0 && dist > 0.0 && dist.is_finite()) {
                         return None;
                     }
-                    let pdf = triangle_area(tri) / total / sa * select;
+                    let pdf = area / total / sa * select;
                     return Some(LightSample {
                         wi,
                         li: *emission,

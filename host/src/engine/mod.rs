@@ -136,6 +136,9 @@ pub struct Engine {
     pub tri_light: Vec<u32>,
     /// Index of the environment light, if it is sampled.
     pub env_light: Option<u32>,
+    /// Per light, its emitting triangles with their normals and areas (empty for lights
+    /// other than area lights), so a light sample does not re-derive them.
+    pub(crate) emitters: Vec<Vec<light::Emitter>>,
     /// Effect code-path counters (tests only).
     #[cfg(test)]
     pub counters: kernel::Counters,
@@ -171,12 +174,17 @@ impl Engine {
         );
         let mut tri_light = vec![u32::MAX; scene.triangles.len()];
         let mut env_light = None;
+        let mut emitters = vec![Vec::new(); scene.lights.len()];
         for (i, l) in scene.lights.iter().enumerate() {
             match l {
                 Light::Area { triangles, .. } => {
                     for &t in triangles {
                         tri_light[t as usize] = i as u32;
                     }
+                    emitters[i] = triangles
+                        .iter()
+                        .map(|&t| light::Emitter::new(&scene.triangles[t as usize]))
+                        .collect();
                 }
                 Light::Environment => env_light = Some(i as u32),
                 _ => {}
@@ -204,6 +212,7 @@ impl Engine {
             kernel: kernel::select(flags),
             tri_light,
             env_light,
+            emitters,
             #[cfg(test)]
             counters: kernel::Counters::default(),
         }

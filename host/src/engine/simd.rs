@@ -108,7 +108,7 @@ impl Lanes for Portable {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use sse::Sse;
+pub(crate) use sse::{Sse, SseVex};
 
 #[cfg(target_arch = "x86_64")]
 mod sse {
@@ -188,5 +188,46 @@ mod sse {
             // SAFETY: SSE is part of the x86_64 baseline.
             (unsafe { _mm_movemask_ps(_mm_cmpeq_ps(self.0, o.0)) }) as u32
         }
+    }
+
+    /// The same operations as [`Sse`], as a type of its own for the traversal that `bvh`
+    /// compiles with AVX2 enabled: generic code (the traversal closures) monomorphised for it
+    /// is called from the AVX2 entry points only, so it is inlined there and compiled with
+    /// VEX encodings. Shared with [`Sse`], it stayed one baseline copy called from both.
+    #[derive(Clone, Copy, Debug)]
+    pub(crate) struct SseVex(Sse);
+
+    macro_rules! delegate {
+        ($($f:ident),*) => {$(
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                SseVex(self.0.$f(o.0))
+            }
+        )*};
+    }
+    macro_rules! delegate_mask {
+        ($($f:ident),*) => {$(
+            #[inline(always)]
+            fn $f(self, o: Self) -> u32 {
+                self.0.$f(o.0)
+            }
+        )*};
+    }
+
+    impl Lanes for SseVex {
+        #[inline(always)]
+        fn splat(x: f32) -> Self {
+            SseVex(Sse::splat(x))
+        }
+        #[inline(always)]
+        fn load(a: &[f32; 4]) -> Self {
+            SseVex(Sse::load(a))
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f32; 4] {
+            self.0.to_array()
+        }
+        delegate!(add, sub, mul, div, min, max);
+        delegate_mask!(lt, le, gt, eq);
     }
 }
