@@ -270,11 +270,22 @@ fn timed(
     start.elapsed().as_secs_f64()
 }
 
-/// The engine's closest hits: one ray at a time (as `Engine::trace_pack` and the kernel trace
-/// them), or 2x2 packs of consecutive rays traversing the BVH together.
-fn tessera_closest(accel: &Accel, packs: bool, rays: &[BenchRay], out: &mut [f32]) {
+/// How the engine traces a set's closest hits.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Closest {
+    /// One ray at a time, as the kernel traces bounces ([`Accel::closest`]).
+    Single,
+    /// One ray at a time without prefetching, as `Engine::trace_pack` traces primary rays
+    /// ([`Accel::closest_coherent`]).
+    Coherent,
+    /// 2x2 packs of consecutive rays traversing the BVH together ([`Accel::closest_pack`]).
+    Packs,
+}
+
+/// The engine's closest hits, traced the way `how` says.
+fn tessera_closest(accel: &Accel, how: Closest, rays: &[BenchRay], out: &mut [f32]) {
     let t = |h: Option<Hit>| h.map_or(f32::INFINITY, |h| h.t);
-    if packs {
+    if how == Closest::Packs {
         for (r, o) in rays.chunks(4).zip(out.chunks_mut(4)) {
             let mut origins = [Vec3::ZERO; 4];
             let mut directions = [Vec3::ZERO; 4];
@@ -287,6 +298,10 @@ fn tessera_closest(accel: &Accel, packs: bool, rays: &[BenchRay], out: &mut [f32
             for (o, h) in o.iter_mut().zip(hits) {
                 *o = t(h);
             }
+        }
+    } else if how == Closest::Coherent {
+        for (r, o) in rays.iter().zip(out) {
+            *o = t(accel.closest_coherent(r.origin, r.direction, f32::INFINITY));
         }
     } else {
         for (r, o) in rays.iter().zip(out) {
@@ -440,10 +455,16 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
         }
         let coherent = set.coherent;
         let accel = &accel;
+        // Primary rays as `Engine::trace_pack` traces them, the others as the kernel does.
+        let how = if coherent {
+            Closest::Coherent
+        } else {
+            Closest::Single
+        };
         let mut closest: Vec<Variant<'_>> = vec![
             (
                 "tessera",
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, false, r, o)),
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, how, r, o)),
             ),
             #[cfg(feature = "embree")]
             (
@@ -460,7 +481,9 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             // What traversing the 2x2 packs together would gain.
             closest.push((
                 "tessera 2x2 packs traversed together",
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, true, r, o)),
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| {
+                    tessera_closest(accel, Closest::Packs, r, o)
+                }),
             ));
         }
         let occluded: Vec<Variant<'_>> = vec![

@@ -1,10 +1,12 @@
-//! Provides the acceleration structure: a BVH4 collapsed from obvhs's BVH2 over every
-//! triangle of the scene, traversed with SIMD node tests (four child boxes at once) and
-//! triangles stored four to a block in SIMD layout, in leaf order. Single rays for bounces and
+//! Provides the acceleration structure: a BVH8 collapsed from obvhs's BVH2 over every
+//! triangle of the scene, traversed with SIMD node tests (eight child boxes at once: one AVX
+//! register, or two SSE halves) and triangles stored four to a block in SIMD layout, in leaf
+//! order. Single rays for bounces and
 //! shadow rays; [`Accel::closest_pack`] traverses a 2x2 pack of primary rays together.
 //!
 //! The instructions are picked at run time ([`SimdLevel::detect`]): SSE on any x86_64 CPU,
-//! the same code compiled with AVX2 where present, plain arrays elsewhere.
+//! 256-bit node tests and the SSE triangle test compiled with AVX2 where present, plain arrays
+//! elsewhere.
 
 use std::mem::MaybeUninit;
 
@@ -17,7 +19,7 @@ use obvhs::{
 
 #[cfg(target_arch = "x86_64")]
 use super::simd::Sse;
-use super::simd::{Lanes, Portable};
+use super::simd::{Lanes, Lanes8, Pair, Portable};
 
 /// A triangle prepared for the scalar reference test: its three vertices.
 #[cfg(test)]
@@ -88,30 +90,34 @@ const STACK: usize = 192;
 /// touches. The boxes are padded as well (see `build`).
 const ROBUST: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
 
-/// A BVH4 node: the boxes of its four children in SIMD layout and their references.
+/// Children per node.
+const WIDTH: usize = 8;
+
+/// A BVH8 node: the boxes of its eight children in SIMD layout and their references (256
+/// bytes, four cache lines).
 #[repr(C, align(64))]
 #[derive(Clone, Copy, Debug)]
-struct Node4 {
+struct Node8 {
     /// `bounds[2 * axis]`: the children's minima along `axis`; `bounds[2 * axis + 1]`: maxima.
-    bounds: [[f32; 4]; 6],
+    bounds: [[f32; WIDTH]; 6],
     /// Inner node index, `LEAF | first block`, or `EMPTY`.
-    child: [u32; 4],
+    child: [u32; WIDTH],
     /// Number of triangle blocks of a leaf child.
-    blocks: [u32; 4],
+    blocks: [u32; WIDTH],
 }
 
-impl Node4 {
-    const EMPTY: Node4 = Node4 {
+impl Node8 {
+    const EMPTY: Node8 = Node8 {
         bounds: [
-            [f32::INFINITY; 4],
-            [f32::NEG_INFINITY; 4],
-            [f32::INFINITY; 4],
-            [f32::NEG_INFINITY; 4],
-            [f32::INFINITY; 4],
-            [f32::NEG_INFINITY; 4],
+            [f32::INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
+            [f32::INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
+            [f32::INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
         ],
-        child: [EMPTY; 4],
-        blocks: [0; 4],
+        child: [EMPTY; WIDTH],
+        blocks: [0; WIDTH],
     };
 }
 
@@ -193,7 +199,7 @@ struct BoxRay<S> {
     far: [usize; 3],
 }
 
-impl<S: Lanes> BoxRay<S> {
+impl<S: Lanes8> BoxRay<S> {
     #[inline(always)]
     fn new(o: Vec3A, d: Vec3A) -> Self {
         // A zero component becomes a tiny one: the slab test stays finite (no 0 * inf).
@@ -208,25 +214,25 @@ impl<S: Lanes> BoxRay<S> {
         let near: [usize; 3] = std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0));
         BoxRay {
             o: [S::splat(o.x), S::splat(o.y), S::splat(o.z)],
-            inv: inv.map(S::splat),
+            inv: [S::splat(inv[0]), S::splat(inv[1]), S::splat(inv[2])],
             near,
-            far: near.map(|n| n ^ 1),
+            far: [near[0] ^ 1, near[1] ^ 1, near[2] ^ 1],
         }
     }
 }
 
-/// The four children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
+/// The children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
 #[inline(always)]
-fn node_test<S: Lanes>(n: &Node4, r: &BoxRay<S>, t_max: f32) -> (u32, S) {
-    let plane = |a: usize, i: usize| S::load(&n.bounds[i]).sub(r.o[a]).mul(r.inv[a]);
+fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
+    let plane = |a: usize, i: usize| W::load(&n.bounds[i]).sub(r.o[a]).mul(r.inv[a]);
     let tn = plane(0, r.near[0])
         .max(plane(1, r.near[1]))
-        .max(plane(2, r.near[2]).max(S::splat(0.0)));
+        .max(plane(2, r.near[2]).max(W::splat(0.0)));
     let tf = plane(0, r.far[0])
         .min(plane(1, r.far[1]))
         .min(plane(2, r.far[2]))
-        .mul(S::splat(ROBUST))
-        .min(S::splat(t_max));
+        .mul(W::splat(ROBUST))
+        .min(W::splat(t_max));
     (tn.le(tf), tn)
 }
 
@@ -302,15 +308,23 @@ struct PackEntry {
     tn: [f32; 4],
 }
 
-/// BVH4 collapsed from obvhs's BVH2, with the triangles in SIMD blocks in leaf order.
+/// BVH8 collapsed from obvhs's BVH2, with the triangles in SIMD blocks in leaf order.
 pub struct Accel {
-    nodes: Vec<Node4>,
+    nodes: Vec<Node8>,
     blocks: Vec<Tri4>,
     triangles: usize,
     /// Stack slots the deepest traversal can need.
     stack_need: usize,
     level: SimdLevel,
+    /// Whether incoherent queries prefetch the children they will visit: only where the
+    /// structure does not fit in the L2 cache (see [`PREFETCH_ABOVE`]).
+    prefetch: bool,
 }
+
+/// Structures larger than this (bytes of nodes and triangle blocks) prefetch children on
+/// incoherent rays. On the dragon (58 MB) that makes incoherent closest hits ~1.35x faster;
+/// on coherent rays, and on scenes that stay in cache, the prefetches only cost instructions.
+const PREFETCH_ABOVE: usize = 1 << 20;
 
 /// Runs `f` with an uninitialised traversal stack of at least `need` slots.
 ///
@@ -350,6 +364,7 @@ impl Accel {
             triangles: triangles.len(),
             stack_need: 1,
             level,
+            prefetch: false,
         };
         if triangles.is_empty() {
             return accel;
@@ -376,11 +391,14 @@ impl Accel {
             node.aabb.max += Vec3A::splat(pad);
         }
         accel.collapse(&bvh, triangles);
+        let bytes = accel.nodes.len() * std::mem::size_of::<Node8>()
+            + accel.blocks.len() * std::mem::size_of::<Tri4>();
+        accel.prefetch = bytes > PREFETCH_ABOVE;
         accel
     }
 
-    /// Collapses the BVH2 into BVH4 nodes: each node takes its two children and keeps opening
-    /// the inner child of largest surface area until it has four. Subtrees of at most four
+    /// Collapses the BVH2 into BVH8 nodes: each node takes its two children and keeps opening
+    /// the inner child of largest surface area until it has eight. Subtrees of at most four
     /// triangles become one leaf block.
     fn collapse(&mut self, bvh: &Bvh2, triangles: &[[Vec3; 3]]) {
         let b2 = &bvh.nodes;
@@ -420,7 +438,7 @@ impl Accel {
                 }
             }
         };
-        self.nodes.push(Node4::EMPTY);
+        self.nodes.push(Node8::EMPTY);
         let mut queue = vec![(0usize, 0usize, 1usize)];
         let mut depth = 1;
         let mut prims = Vec::new();
@@ -433,7 +451,7 @@ impl Accel {
                 let f = b2[n2].first_index as usize;
                 vec![f, f + 1]
             };
-            while kids.len() < 4 {
+            while kids.len() < WIDTH {
                 let open = kids
                     .iter()
                     .enumerate()
@@ -474,15 +492,15 @@ impl Accel {
                     self.nodes[n4].blocks[slot] = self.blocks.len() as u32 - first;
                 } else {
                     let i = self.nodes.len();
-                    self.nodes.push(Node4::EMPTY);
+                    self.nodes.push(Node8::EMPTY);
                     self.nodes[n4].child[slot] = i as u32;
                     queue.push((k, i, d + 1));
                 }
             }
         }
         assert!(self.blocks.len() < LEAF as usize, "too many triangles");
-        // Each visit pops one slot and pushes at most four.
-        self.stack_need = 3 * depth + 2;
+        // Each visit pops one slot and pushes at most eight.
+        self.stack_need = (WIDTH - 1) * depth + 2;
     }
 
     /// The watertight test: (t, u, v) of the hit, t = inf for a miss. Rays through an edge or
@@ -536,7 +554,7 @@ impl Accel {
 
     /// The node `i` (indices come from the build, so they are in range).
     #[inline(always)]
-    fn node(&self, i: u32) -> &Node4 {
+    fn node(&self, i: u32) -> &Node8 {
         debug_assert!((i as usize) < self.nodes.len());
         // SAFETY: every inner child reference was pushed by `collapse` as an index of `nodes`.
         unsafe { self.nodes.get_unchecked(i as usize) }
@@ -549,6 +567,40 @@ impl Accel {
         debug_assert!(first + count as usize <= self.blocks.len());
         // SAFETY: `collapse` stores `first` and `count` of blocks it pushed.
         unsafe { self.blocks.get_unchecked(first..first + count as usize) }
+    }
+
+    /// Asks the CPU to fetch the children `hits` of `n` into the cache: the traversal visits
+    /// them next, and on incoherent rays their loads miss (most of the traversal's time was
+    /// spent waiting on them). Issued together, the misses overlap.
+    #[inline(always)]
+    fn prefetch_children(&self, n: &Node8, mut hits: u32) {
+        #[cfg(target_arch = "x86_64")]
+        while hits != 0 {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let c = hits.trailing_zeros() as usize;
+            hits &= hits - 1;
+            let child = n.child[c];
+            let (start, bytes) = if child & LEAF != 0 {
+                let first = (child & !LEAF) as usize;
+                // SAFETY (of the arithmetic): `collapse` stores blocks it pushed.
+                let p = self.blocks.as_ptr().wrapping_add(first).cast::<i8>();
+                (p, n.blocks[c] as usize * std::mem::size_of::<Tri4>())
+            } else {
+                let p = self
+                    .nodes
+                    .as_ptr()
+                    .wrapping_add(child as usize)
+                    .cast::<i8>();
+                (p, std::mem::size_of::<Node8>())
+            };
+            for line in (0..bytes.min(256)).step_by(64) {
+                // SAFETY: a prefetch never faults, and the address lies inside `blocks` or
+                // `nodes`.
+                unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line)) };
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (n, hits);
     }
 
     /// Intersects one ray with a leaf, keeping the smallest (t, triangle).
@@ -576,9 +628,14 @@ impl Accel {
     }
 
     #[inline(always)]
-    fn closest_impl<S: Lanes>(&self, o: Vec3A, d: Vec3A, t_max: f32) -> Option<Hit> {
+    fn closest_impl<S: Lanes, W: Lanes8, const PREFETCH: bool>(
+        &self,
+        o: Vec3A,
+        d: Vec3A,
+        t_max: f32,
+    ) -> Option<Hit> {
         let setup = RaySetup::new(o, d);
-        let ray = BoxRay::<S>::new(o, d);
+        let ray = BoxRay::<W>::new(o, d);
         let mut best = Best::none(t_max);
         with_stack::<(u32, f32), _>(self.stack_need, |stack| {
             stack[0].write((0, 0.0));
@@ -592,8 +649,11 @@ impl Accel {
                 }
                 let n = self.node(node);
                 let (mut hits, tn) = node_test(n, &ray, best.t);
+                if PREFETCH {
+                    self.prefetch_children(n, hits);
+                }
                 let tn = tn.to_array();
-                let mut inner = [(0u32, 0.0f32); 4];
+                let mut inner = [(0u32, 0.0f32); WIDTH];
                 let mut k = 0;
                 while hits != 0 {
                     let c = hits.trailing_zeros() as usize;
@@ -620,7 +680,7 @@ impl Accel {
     }
 
     #[inline(always)]
-    fn occluded_impl<S: Lanes, const SKIP: bool>(
+    fn occluded_impl<S: Lanes, W: Lanes8, const SKIP: bool, const PREFETCH: bool>(
         &self,
         o: Vec3A,
         d: Vec3A,
@@ -628,7 +688,7 @@ impl Accel {
         skip: u32,
     ) -> bool {
         let setup = RaySetup::new(o, d);
-        let ray = BoxRay::<S>::new(o, d);
+        let ray = BoxRay::<W>::new(o, d);
         // Strictly before t_max.
         let t_inside = if t_max > 0.0 {
             f32::from_bits(t_max.to_bits() - 1).min(t_max)
@@ -644,6 +704,9 @@ impl Accel {
                 let node = unsafe { stack.get_unchecked(sp).assume_init() };
                 let n = self.node(node);
                 let (mut hits, _) = node_test(n, &ray, t_max);
+                if PREFETCH {
+                    self.prefetch_children(n, hits);
+                }
                 while hits != 0 {
                     let c = hits.trailing_zeros() as usize;
                     hits &= hits - 1;
@@ -675,7 +738,7 @@ impl Accel {
     }
 
     #[inline(always)]
-    fn closest_pack_impl<S: Lanes>(
+    fn closest_pack_impl<S: Lanes, W: Lanes8>(
         &self,
         origins: &[Vec3; 4],
         directions: &[Vec3; 4],
@@ -691,7 +754,7 @@ impl Accel {
                 RaySetup::new(Vec3A::ZERO, Vec3A::Z)
             }
         });
-        let rays: [BoxRay<S>; 4] =
+        let rays: [BoxRay<W>; 4] =
             std::array::from_fn(|l| BoxRay::new(setups[l].org, Vec3A::from(directions[l])));
         let mut best = [Best::none(f32::INFINITY); 4];
         if active != 0 {
@@ -716,8 +779,8 @@ impl Accel {
                         continue;
                     }
                     let n = self.node(e.node);
-                    let mut child_lanes = [0u32; 4];
-                    let mut child_tn = [[f32::INFINITY; 4]; 4];
+                    let mut child_lanes = [0u32; WIDTH];
+                    let mut child_tn = [[f32::INFINITY; 4]; WIDTH];
                     let mut ls = lanes;
                     while ls != 0 {
                         let l = ls.trailing_zeros() as usize;
@@ -731,9 +794,9 @@ impl Accel {
                             child_tn[c][l] = tn[c];
                         }
                     }
-                    let mut inner = [(0u32, 0.0f32); 4];
+                    let mut inner = [(0u32, 0.0f32); WIDTH];
                     let mut k = 0;
-                    for c in 0..4 {
+                    for c in 0..WIDTH {
                         let lanes = child_lanes[c];
                         if lanes == 0 {
                             continue;
@@ -781,8 +844,30 @@ impl Accel {
 
     /// Closest hit of the ray (origin, direction) with t in (0, t_max). A zero or non-finite
     /// direction is a miss. Of several hits at the same t, the lowest scene triangle wins.
+    /// For rays of any coherence (bounces); [`Accel::closest_coherent`] gives the same hit.
     #[inline]
     pub fn closest(&self, origin: Vec3, direction: Vec3, t_max: f32) -> Option<Hit> {
+        if self.prefetch {
+            self.closest_dispatch::<true>(origin, direction, t_max)
+        } else {
+            self.closest_dispatch::<false>(origin, direction, t_max)
+        }
+    }
+
+    /// [`Accel::closest`] for rays that travel together with their neighbours (primary rays of
+    /// neighbouring pixels): the nodes they visit are in cache, so it never prefetches.
+    #[inline]
+    pub fn closest_coherent(&self, origin: Vec3, direction: Vec3, t_max: f32) -> Option<Hit> {
+        self.closest_dispatch::<false>(origin, direction, t_max)
+    }
+
+    #[inline]
+    fn closest_dispatch<const PREFETCH: bool>(
+        &self,
+        origin: Vec3,
+        direction: Vec3,
+        t_max: f32,
+    ) -> Option<Hit> {
         if self.nodes.is_empty() || !valid_ray(origin, direction) {
             return None;
         }
@@ -790,10 +875,10 @@ impl Accel {
         match self.level {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
-            SimdLevel::Avx2 => unsafe { x86::closest_avx2(self, o, d, t_max) },
+            SimdLevel::Avx2 => unsafe { x86::closest_avx2::<PREFETCH>(self, o, d, t_max) },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Sse => self.closest_impl::<Sse>(o, d, t_max),
-            _ => self.closest_impl::<Portable>(o, d, t_max),
+            SimdLevel::Sse => self.closest_impl::<Sse, Pair<Sse>, PREFETCH>(o, d, t_max),
+            _ => self.closest_impl::<Portable, Pair<Portable>, PREFETCH>(o, d, t_max),
         }
     }
 
@@ -813,13 +898,13 @@ impl Accel {
             // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
             SimdLevel::Avx2 => unsafe { x86::closest_pack_avx2(self, origins, directions, mask) },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Sse => self.closest_pack_impl::<Sse>(origins, directions, mask),
-            _ => self.closest_pack_impl::<Portable>(origins, directions, mask),
+            SimdLevel::Sse => self.closest_pack_impl::<Sse, Pair<Sse>>(origins, directions, mask),
+            _ => self.closest_pack_impl::<Portable, Pair<Portable>>(origins, directions, mask),
         }
     }
 
     #[inline]
-    fn occluded_dispatch<const SKIP: bool>(
+    fn occluded_dispatch<const SKIP: bool, const PREFETCH: bool>(
         &self,
         origin: Vec3,
         direction: Vec3,
@@ -833,24 +918,36 @@ impl Accel {
         match self.level {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
-            SimdLevel::Avx2 => unsafe { x86::occluded_avx2::<SKIP>(self, o, d, t_max, skip) },
+            SimdLevel::Avx2 => unsafe {
+                x86::occluded_avx2::<SKIP, PREFETCH>(self, o, d, t_max, skip)
+            },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Sse => self.occluded_impl::<Sse, SKIP>(o, d, t_max, skip),
-            _ => self.occluded_impl::<Portable, SKIP>(o, d, t_max, skip),
+            SimdLevel::Sse => {
+                self.occluded_impl::<Sse, Pair<Sse>, SKIP, PREFETCH>(o, d, t_max, skip)
+            }
+            _ => self.occluded_impl::<Portable, Pair<Portable>, SKIP, PREFETCH>(o, d, t_max, skip),
         }
     }
 
     /// Whether anything blocks the ray before `t_max`.
     #[inline]
     pub fn occluded(&self, origin: Vec3, direction: Vec3, t_max: f32) -> bool {
-        self.occluded_dispatch::<false>(origin, direction, t_max, 0)
+        if self.prefetch {
+            self.occluded_dispatch::<false, true>(origin, direction, t_max, 0)
+        } else {
+            self.occluded_dispatch::<false, false>(origin, direction, t_max, 0)
+        }
     }
 
     /// Whether anything but scene triangle `skip` blocks the ray before `t_max` (shadow rays
     /// leaving a point lifted off its own triangle, see `engine::light`).
     #[inline]
     pub fn occluded_except(&self, origin: Vec3, direction: Vec3, t_max: f32, skip: u32) -> bool {
-        self.occluded_dispatch::<true>(origin, direction, t_max, skip)
+        if self.prefetch {
+            self.occluded_dispatch::<true, true>(origin, direction, t_max, skip)
+        } else {
+            self.occluded_dispatch::<true, false>(origin, direction, t_max, skip)
+        }
     }
 
     /// Number of triangles.
@@ -875,7 +972,7 @@ fn valid_ray(o: Vec3, d: Vec3) -> bool {
     d != Vec3::ZERO && d.is_finite() && o.is_finite()
 }
 
-/// Sorts (reference, distance) pairs by decreasing distance (at most four: insertion sort).
+/// Sorts (reference, distance) pairs by decreasing distance (at most eight: insertion sort).
 #[inline(always)]
 fn sort_far_first(v: &mut [(u32, f32)]) {
     for i in 1..v.len() {
@@ -890,23 +987,28 @@ fn sort_far_first(v: &mut [(u32, f32)]) {
 /// The traversal compiled with AVX2 enabled (picked at run time by `SimdLevel::detect`).
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::super::simd::SseVex;
+    use super::super::simd::{Avx, SseVex};
     use super::{Accel, Hit, Vec3, Vec3A};
 
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn closest_avx2(a: &Accel, o: Vec3A, d: Vec3A, t: f32) -> Option<Hit> {
-        a.closest_impl::<SseVex>(o, d, t)
+    pub(super) unsafe fn closest_avx2<const PREFETCH: bool>(
+        a: &Accel,
+        o: Vec3A,
+        d: Vec3A,
+        t: f32,
+    ) -> Option<Hit> {
+        a.closest_impl::<SseVex, Avx, PREFETCH>(o, d, t)
     }
 
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn occluded_avx2<const SKIP: bool>(
+    pub(super) unsafe fn occluded_avx2<const SKIP: bool, const PREFETCH: bool>(
         a: &Accel,
         o: Vec3A,
         d: Vec3A,
         t: f32,
         skip: u32,
     ) -> bool {
-        a.occluded_impl::<SseVex, SKIP>(o, d, t, skip)
+        a.occluded_impl::<SseVex, Avx, SKIP, PREFETCH>(o, d, t, skip)
     }
 
     #[target_feature(enable = "avx2")]
@@ -916,7 +1018,7 @@ mod x86 {
         directions: &[Vec3; 4],
         mask: u32,
     ) -> [Option<Hit>; 4] {
-        a.closest_pack_impl::<SseVex>(origins, directions, mask)
+        a.closest_pack_impl::<SseVex, Avx>(origins, directions, mask)
     }
 }
 
@@ -1091,6 +1193,32 @@ mod tests {
             }
         }
         assert!(hits > 1000 && hits < rays.len(), "{hits} hits");
+    }
+
+    /// Prefetching changes no result: on every level, closest hits with prefetching
+    /// ([`Accel::closest`] on a structure above [`PREFETCH_ABOVE`]) equal those without
+    /// ([`Accel::closest_coherent`]), and occlusion with and without agrees.
+    #[test]
+    fn prefetching_traversal_gives_identical_hits() {
+        let (tris, rays) = bunny_rays();
+        for level in [SimdLevel::Portable, SimdLevel::Sse, SimdLevel::Avx2] {
+            let with = Accel::build_with(&tris, level);
+            assert!(with.prefetch, "the bunny is above the prefetch threshold");
+            let mut without = Accel::build_with(&tris, level);
+            without.prefetch = false;
+            for &(o, d) in &rays {
+                let h = with.closest(o, d, f32::INFINITY);
+                assert_eq!(h, with.closest_coherent(o, d, f32::INFINITY), "{level:?}");
+                assert_eq!(h, without.closest(o, d, f32::INFINITY), "{level:?}");
+                let t_half = h.map_or(1.0, |h| h.t * 0.5);
+                assert_eq!(with.occluded(o, d, t_half), without.occluded(o, d, t_half));
+                let skip = h.map_or(0, |h| h.prim);
+                assert_eq!(
+                    with.occluded_except(o, d, f32::INFINITY, skip),
+                    without.occluded_except(o, d, f32::INFINITY, skip)
+                );
+            }
+        }
     }
 
     /// A 2x2 pack traversed together gets exactly the hits of its rays traced one by one, for

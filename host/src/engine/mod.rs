@@ -277,7 +277,7 @@ impl Engine {
     }
 
     /// Closest hits of the lanes in `mask`; other lanes get no hit. Lane by lane: on this
-    /// machine single rays through the BVH4 beat the pack traversed together
+    /// machine single rays through the BVH beat the pack traversed together
     /// ([`Accel::closest_pack`], same hits), see `tessera bench rays`.
     pub fn trace_pack(&self, rays: &RayPack, hits: &mut HitPack, mask: u32) {
         *hits = HitPack::default();
@@ -287,7 +287,7 @@ impl Engine {
             }
             if let Some(h) =
                 self.accel
-                    .closest(rays.origin(lane), rays.direction(lane), f32::INFINITY)
+                    .closest_coherent(rays.origin(lane), rays.direction(lane), f32::INFINITY)
             {
                 hits.t[lane] = h.t;
                 hits.prim[lane] = h.prim;

@@ -1,7 +1,8 @@
-//! Four-lane f32 vectors for the BVH4 traversal: SSE through `std::arch` on x86_64 (SSE2 is
-//! part of the x86_64 baseline, so it needs no detection; `bvh` compiles the traversal once
-//! more with AVX2 enabled and picks it at run time), and a portable array version everywhere
-//! else (also used by a test to check the SSE version against it).
+//! Four- and eight-lane f32 vectors for the BVH8 traversal: SSE through `std::arch` on x86_64
+//! (SSE2 is part of the x86_64 baseline, so it needs no detection; `bvh` compiles the traversal
+//! once more with AVX2 enabled, with 256-bit node tests, and picks it at run time), and a
+//! portable array version everywhere else (also used by a test to check the SSE version
+//! against it).
 //!
 //! Every operation is one IEEE-754 operation per lane with round-to-nearest, never fused, so
 //! both versions give bit-identical results: the watertight triangle test depends on that.
@@ -32,6 +33,68 @@ pub(crate) trait Lanes: Copy {
     fn finite(self) -> u32 {
         // x - x is 0 for finite x and NaN for inf and NaN.
         self.sub(self).eq(Self::splat(0.0))
+    }
+}
+
+/// Eight f32 lanes, for the BVH8 node test (eight child boxes at once): one AVX register
+/// where the CPU has it, two four-lane halves ([`Pair`]) elsewhere. The same IEEE-754
+/// operations as [`Lanes`], never fused.
+pub(crate) trait Lanes8: Copy {
+    fn splat(x: f32) -> Self;
+    fn load(a: &[f32; 8]) -> Self;
+    fn to_array(self) -> [f32; 8];
+    fn sub(self, o: Self) -> Self;
+    fn mul(self, o: Self) -> Self;
+    /// Lane-wise minimum; for a NaN lane the result is `o`.
+    fn min(self, o: Self) -> Self;
+    /// Lane-wise maximum; for a NaN lane the result is `o`.
+    fn max(self, o: Self) -> Self;
+    /// Bit i set where lane i of self <= o.
+    fn le(self, o: Self) -> u32;
+}
+
+/// Eight lanes as two four-lane halves: lanes 0-3, then 4-7.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Pair<S>(S, S);
+
+impl<S: Lanes> Lanes8 for Pair<S> {
+    #[inline(always)]
+    fn splat(x: f32) -> Self {
+        Pair(S::splat(x), S::splat(x))
+    }
+    #[inline(always)]
+    fn load(a: &[f32; 8]) -> Self {
+        let (lo, hi) = (a.first_chunk::<4>(), a.last_chunk::<4>());
+        // Both exist: the array has eight lanes.
+        Pair(
+            S::load(lo.unwrap_or(&[0.0; 4])),
+            S::load(hi.unwrap_or(&[0.0; 4])),
+        )
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f32; 8] {
+        let (lo, hi) = (self.0.to_array(), self.1.to_array());
+        std::array::from_fn(|i| if i < 4 { lo[i] } else { hi[i - 4] })
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        Pair(self.0.sub(o.0), self.1.sub(o.1))
+    }
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        Pair(self.0.mul(o.0), self.1.mul(o.1))
+    }
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        Pair(self.0.min(o.0), self.1.min(o.1))
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        Pair(self.0.max(o.0), self.1.max(o.1))
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> u32 {
+        self.0.le(o.0) | (self.1.le(o.1) << 4)
     }
 }
 
@@ -108,7 +171,7 @@ impl Lanes for Portable {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use sse::{Sse, SseVex};
+pub(crate) use sse::{Avx, Sse, SseVex};
 
 #[cfg(target_arch = "x86_64")]
 mod sse {
@@ -229,5 +292,55 @@ mod sse {
         }
         delegate!(add, sub, mul, div, min, max);
         delegate_mask!(lt, le, gt, eq);
+    }
+
+    /// Eight lanes in one AVX register, for the traversal compiled with AVX2 enabled (the
+    /// intrinsics below are inlined into it; the CPU must have AVX, which `bvh` checks).
+    #[derive(Clone, Copy, Debug)]
+    pub(crate) struct Avx(__m256);
+
+    impl super::Lanes8 for Avx {
+        #[inline(always)]
+        fn splat(x: f32) -> Self {
+            // SAFETY: only reached from the AVX2 entry points (see the type).
+            Avx(unsafe { _mm256_set1_ps(x) })
+        }
+        #[inline(always)]
+        fn load(a: &[f32; 8]) -> Self {
+            // SAFETY: `a` is eight readable f32; AVX as above.
+            Avx(unsafe { _mm256_loadu_ps(a.as_ptr()) })
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f32; 8] {
+            let mut a = [0.0; 8];
+            // SAFETY: `a` is eight writable f32; AVX as above.
+            unsafe { _mm256_storeu_ps(a.as_mut_ptr(), self.0) };
+            a
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            // SAFETY: AVX as above.
+            Avx(unsafe { _mm256_sub_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            // SAFETY: AVX as above.
+            Avx(unsafe { _mm256_mul_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            // SAFETY: AVX as above.
+            Avx(unsafe { _mm256_min_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            // SAFETY: AVX as above.
+            Avx(unsafe { _mm256_max_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn le(self, o: Self) -> u32 {
+            // SAFETY: AVX as above.
+            (unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(self.0, o.0)) }) as u32
+        }
     }
 }
