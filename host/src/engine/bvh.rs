@@ -284,6 +284,11 @@ fn tri4_test<S: Lanes>(b: &Tri4, r: &RaySetup, t_max: f32) -> (u32, S, S, S, S) 
     }
     let neg = u.lt(zero) | v.lt(zero) | w.lt(zero);
     let pos = u.gt(zero) | v.gt(zero) | w.gt(zero);
+    if (neg & pos) & 0xF == 0xF {
+        // Every lane misses an edge (the common case): skip the division. The lanes that
+        // pass are computed exactly as before, so the result does not change.
+        return (0, zero, zero, zero, zero);
+    }
     let det = u.add(v).add(w);
     let t_scaled = u
         .mul(sz.mul(az))
