@@ -40,20 +40,21 @@ struct RaySetup {
 impl RaySetup {
     #[inline(always)]
     fn new(org: Vec3A, d: Vec3A) -> Self {
-        let a = d.abs();
-        let kz = if a.x > a.y {
-            if a.x > a.z {
+        let d = d.to_array();
+        let a = d.map(f32::abs);
+        let kz = if a[0] > a[1] {
+            if a[0] > a[2] {
                 0
             } else {
                 2
             }
-        } else if a.y > a.z {
+        } else if a[1] > a[2] {
             1
         } else {
             2
         };
-        let mut kx = (kz + 1) % 3;
-        let mut ky = (kx + 1) % 3;
+        let mut kx = if kz == 2 { 0 } else { kz + 1 };
+        let mut ky = if kx == 2 { 0 } else { kx + 1 };
         // Keep the winding: swap x and y when the ray runs along -z.
         if d[kz] < 0.0 {
             std::mem::swap(&mut kx, &mut ky);
@@ -62,6 +63,28 @@ impl RaySetup {
             org,
             k: [kx, ky, kz],
             shear: [d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]],
+        }
+    }
+}
+
+/// A ray prepared for [`tri4_test`]: [`RaySetup`] with the permuted origin and the shear
+/// broadcast to the lanes, once per ray rather than once per triangle block.
+#[derive(Clone, Copy)]
+struct TriRay<S> {
+    k: [usize; 3],
+    o: [S; 3],
+    s: [S; 3],
+}
+
+impl<S: Lanes> TriRay<S> {
+    #[inline(always)]
+    fn new(r: &RaySetup) -> Self {
+        let o = r.org.to_array();
+        let [kx, ky, kz] = r.k;
+        TriRay {
+            k: r.k,
+            o: [S::splat(o[kx]), S::splat(o[ky]), S::splat(o[kz])],
+            s: r.shear.map(S::splat),
         }
     }
 }
@@ -79,31 +102,38 @@ pub struct Hit {
     pub v: f32,
 }
 
-/// Bit of a child reference that marks a leaf; the other bits are the first triangle block.
+/// Bit of a child reference that marks a leaf. A leaf reference holds its number of triangle
+/// blocks less one in the bits from [`COUNT_SHIFT`], and its first block below them.
 const LEAF: u32 = 1 << 31;
+/// Where a leaf reference's block count starts (three bits: one to eight blocks).
+const COUNT_SHIFT: u32 = 28;
+/// Most blocks in a leaf (obvhs leaves hold at most eight triangles: two blocks).
+const MAX_LEAF_BLOCKS: usize = 8;
+/// Subtrees of at most this many triangles become one leaf.
+const LEAF_TRIS: u32 = 4;
 /// An unused child slot (its box is empty, so no ray ever reaches it).
 const EMPTY: u32 = u32::MAX;
 /// Traversal stack entries kept on the machine stack; deeper trees use a heap stack.
 const STACK: usize = 192;
 /// Ize's bound on the rounding error of the slab test ("Robust BVH Ray Traversal", JCGT
-/// 2013): far distances are scaled by 1 + 2 gamma(3) so rounding never culls a box the ray
-/// touches. The boxes are padded as well (see `build`).
-const ROBUST: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
+/// 2013), 1 + 2 gamma(4): far distances carry four roundings (the difference, the inverse,
+/// its scaling by this factor, the product), so scaling the inverse of the far planes by it
+/// means rounding never culls a box the ray touches. The boxes are padded as well (see
+/// `build`).
+const ROBUST: f32 = 1.0 + 2.0 * (4.0 * f32::EPSILON * 0.5) / (1.0 - 4.0 * f32::EPSILON * 0.5);
 
 /// Children per node.
 const WIDTH: usize = 8;
 
-/// A BVH8 node: the boxes of its eight children in SIMD layout and their references (256
-/// bytes, four cache lines).
+/// A BVH8 node: the boxes of its eight children in SIMD layout and their references (224
+/// bytes in four cache lines).
 #[repr(C, align(64))]
 #[derive(Clone, Copy, Debug)]
 struct Node8 {
     /// `bounds[2 * axis]`: the children's minima along `axis`; `bounds[2 * axis + 1]`: maxima.
     bounds: [[f32; WIDTH]; 6],
-    /// Inner node index, `LEAF | first block`, or `EMPTY`.
+    /// Inner node index, a leaf reference (`LEAF`, block count, first block), or `EMPTY`.
     child: [u32; WIDTH],
-    /// Number of triangle blocks of a leaf child.
-    blocks: [u32; WIDTH],
 }
 
 impl Node8 {
@@ -117,7 +147,6 @@ impl Node8 {
             [f32::NEG_INFINITY; WIDTH],
         ],
         child: [EMPTY; WIDTH],
-        blocks: [0; WIDTH],
     };
 }
 
@@ -195,6 +224,8 @@ impl Best {
 struct BoxRay<S> {
     o: [S; 3],
     inv: [S; 3],
+    /// `inv` scaled by [`ROBUST`], for the far planes.
+    inv_far: [S; 3],
     near: [usize; 3],
     far: [usize; 3],
 }
@@ -203,18 +234,14 @@ impl<S: Lanes8> BoxRay<S> {
     #[inline(always)]
     fn new(o: Vec3A, d: Vec3A) -> Self {
         // A zero component becomes a tiny one: the slab test stays finite (no 0 * inf).
-        let inv = [d.x, d.y, d.z].map(|x| {
-            let x = if x.abs() < 1e-30 {
-                1e-30f32.copysign(x)
-            } else {
-                x
-            };
-            1.0 / x
-        });
-        let near: [usize; 3] = std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0));
+        let tiny = d.abs().cmplt(Vec3A::splat(1e-30));
+        let inv = Vec3A::select(tiny, Vec3A::splat(1e-30).copysign(d), d).recip();
+        let neg = inv.cmplt(Vec3A::ZERO).bitmask() as usize;
+        let near = [neg & 1, 2 + ((neg >> 1) & 1), 4 + ((neg >> 2) & 1)];
         BoxRay {
             o: [S::splat(o.x), S::splat(o.y), S::splat(o.z)],
-            inv: [S::splat(inv[0]), S::splat(inv[1]), S::splat(inv[2])],
+            inv: [S::splat(inv.x), S::splat(inv.y), S::splat(inv.z)],
+            inv_far: (inv * ROBUST).to_array().map(S::splat),
             near,
             far: [near[0] ^ 1, near[1] ^ 1, near[2] ^ 1],
         }
@@ -224,38 +251,39 @@ impl<S: Lanes8> BoxRay<S> {
 /// The children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
 #[inline(always)]
 fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
-    let plane = |a: usize, i: usize| W::load(&n.bounds[i]).sub(r.o[a]).mul(r.inv[a]);
-    let tn = plane(0, r.near[0])
-        .max(plane(1, r.near[1]))
-        .max(plane(2, r.near[2]).max(W::splat(0.0)));
-    let tf = plane(0, r.far[0])
-        .min(plane(1, r.far[1]))
-        .min(plane(2, r.far[2]))
-        .mul(W::splat(ROBUST))
-        .min(W::splat(t_max));
+    let plane = |a: usize, i: usize, inv: &[W; 3]| W::load(&n.bounds[i]).sub(r.o[a]).mul(inv[a]);
+    // Balanced trees of max and min: two steps after the planes rather than four.
+    let tn = plane(0, r.near[0], &r.inv)
+        .max(plane(1, r.near[1], &r.inv))
+        .max(plane(2, r.near[2], &r.inv).max(W::splat(0.0)));
+    let tf = plane(0, r.far[0], &r.inv_far)
+        .min(plane(1, r.far[1], &r.inv_far))
+        .min(plane(2, r.far[2], &r.inv_far).min(W::splat(t_max)));
     (tn.le(tf), tn)
 }
 
 /// The watertight test ([`Accel::intersect`], the same operations lane by lane) on four
 /// triangles: mask of lanes hit with t in (0, t_max] and (t, v, w, det) per lane.
 #[inline(always)]
-fn tri4_test<S: Lanes>(b: &Tri4, r: &RaySetup, t_max: f32) -> (u32, S, S, S, S) {
+fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S) {
     let [kx, ky, kz] = r.k;
-    let (ox, oy, oz) = (
-        S::splat(r.org[kx]),
-        S::splat(r.org[ky]),
-        S::splat(r.org[kz]),
-    );
-    let (sx, sy, sz) = (
-        S::splat(r.shear[0]),
-        S::splat(r.shear[1]),
-        S::splat(r.shear[2]),
-    );
+    let [ox, oy, oz] = r.o;
+    let [sx, sy, sz] = r.s;
     let vertex = |i: usize| {
-        let z = S::load(&b.v[i][kz]).sub(oz);
+        let v = &b.v[i];
+        debug_assert!(kx < 3 && ky < 3 && kz < 3);
+        // SAFETY: `RaySetup::new` picks each of kx, ky, kz from 0, 1, 2.
+        let (vx, vy, vz) = unsafe {
+            (
+                v.get_unchecked(kx),
+                v.get_unchecked(ky),
+                v.get_unchecked(kz),
+            )
+        };
+        let z = S::load(vz).sub(oz);
         (
-            S::load(&b.v[i][kx]).sub(ox).sub(sx.mul(z)),
-            S::load(&b.v[i][ky]).sub(oy).sub(sy.mul(z)),
+            S::load(vx).sub(ox).sub(sx.mul(z)),
+            S::load(vy).sub(oy).sub(sy.mul(z)),
             z,
         )
     };
@@ -449,7 +477,7 @@ impl Accel {
         let mut prims = Vec::new();
         while let Some((n2, n4, d)) = queue.pop() {
             depth = depth.max(d);
-            let mut kids: Vec<usize> = if b2[n2].prim_count > 0 || count[n2] <= 4 {
+            let mut kids: Vec<usize> = if b2[n2].prim_count > 0 || count[n2] <= LEAF_TRIS {
                 // Only at the root: a tree of one leaf.
                 vec![n2]
             } else {
@@ -460,7 +488,7 @@ impl Accel {
                 let open = kids
                     .iter()
                     .enumerate()
-                    .filter(|(_, &k)| b2[k].prim_count == 0 && count[k] > 4)
+                    .filter(|(_, &k)| b2[k].prim_count == 0 && count[k] > LEAF_TRIS)
                     .max_by(|a, b| area(*a.1).total_cmp(&area(*b.1)));
                 let Some((j, &k)) = open else { break };
                 let f = b2[k].first_index as usize;
@@ -473,7 +501,7 @@ impl Accel {
                     self.nodes[n4].bounds[2 * a][slot] = lo[a];
                     self.nodes[n4].bounds[2 * a + 1][slot] = hi[a];
                 }
-                if b2[k].prim_count > 0 || count[k] <= 4 {
+                if b2[k].prim_count > 0 || count[k] <= LEAF_TRIS {
                     prims.clear();
                     gather(k, &mut prims);
                     let first = self.blocks.len() as u32;
@@ -493,8 +521,13 @@ impl Accel {
                         }
                         self.blocks.push(block);
                     }
-                    self.nodes[n4].child[slot] = LEAF | first;
-                    self.nodes[n4].blocks[slot] = self.blocks.len() as u32 - first;
+                    let count = self.blocks.len() - first as usize;
+                    assert!(
+                        count <= MAX_LEAF_BLOCKS,
+                        "a BVH2 leaf of {} triangles",
+                        prims.len()
+                    );
+                    self.nodes[n4].child[slot] = LEAF | ((count as u32 - 1) << COUNT_SHIFT) | first;
                 } else {
                     let i = self.nodes.len();
                     self.nodes.push(Node8::EMPTY);
@@ -503,7 +536,7 @@ impl Accel {
                 }
             }
         }
-        assert!(self.blocks.len() < LEAF as usize, "too many triangles");
+        assert!(self.blocks.len() < 1 << COUNT_SHIFT, "too many triangles");
         // Each visit pops one slot and pushes at most eight.
         self.stack_need = (WIDTH - 1) * depth + 2;
     }
@@ -565,13 +598,21 @@ impl Accel {
         unsafe { self.nodes.get_unchecked(i as usize) }
     }
 
-    /// The leaf blocks of child reference `child` with `count` blocks.
+    /// The first block and the number of blocks of leaf reference `child`.
     #[inline(always)]
-    fn leaf(&self, child: u32, count: u32) -> &[Tri4] {
-        let first = (child & !LEAF) as usize;
-        debug_assert!(first + count as usize <= self.blocks.len());
+    fn leaf_range(child: u32) -> (usize, usize) {
+        let first = (child & ((1 << COUNT_SHIFT) - 1)) as usize;
+        let count = ((child & !LEAF) >> COUNT_SHIFT) as usize + 1;
+        (first, count)
+    }
+
+    /// The triangle blocks of leaf reference `child`.
+    #[inline(always)]
+    fn leaf(&self, child: u32) -> &[Tri4] {
+        let (first, count) = Self::leaf_range(child);
+        debug_assert!(first + count <= self.blocks.len());
         // SAFETY: `collapse` stores `first` and `count` of blocks it pushed.
-        unsafe { self.blocks.get_unchecked(first..first + count as usize) }
+        unsafe { self.blocks.get_unchecked(first..first + count) }
     }
 
     /// Asks the CPU to fetch the children `hits` of `n` into the cache: the traversal visits
@@ -586,10 +627,10 @@ impl Accel {
             hits &= hits - 1;
             let child = n.child[c];
             let (start, bytes) = if child & LEAF != 0 {
-                let first = (child & !LEAF) as usize;
+                let (first, count) = Self::leaf_range(child);
                 // SAFETY (of the arithmetic): `collapse` stores blocks it pushed.
                 let p = self.blocks.as_ptr().wrapping_add(first).cast::<i8>();
-                (p, n.blocks[c] as usize * std::mem::size_of::<Tri4>())
+                (p, count * std::mem::size_of::<Tri4>())
             } else {
                 let p = self
                     .nodes
@@ -610,7 +651,7 @@ impl Accel {
 
     /// Intersects one ray with a leaf, keeping the smallest (t, triangle).
     #[inline(always)]
-    fn leaf_closest<S: Lanes>(&self, blocks: &[Tri4], r: &RaySetup, best: &mut Best) {
+    fn leaf_closest<S: Lanes>(&self, blocks: &[Tri4], r: &TriRay<S>, best: &mut Best) {
         for b in blocks {
             let (mut ok, t, v, w, det) = tri4_test::<S>(b, r, best.t);
             if ok == 0 {
@@ -639,46 +680,76 @@ impl Accel {
         d: Vec3A,
         t_max: f32,
     ) -> Option<Hit> {
-        let setup = RaySetup::new(o, d);
+        let setup = TriRay::<S>::new(&RaySetup::new(o, d));
         let ray = BoxRay::<W>::new(o, d);
         let mut best = Best::none(t_max);
         with_stack::<(u32, f32), _>(self.stack_need, |stack| {
-            stack[0].write((0, 0.0));
-            let mut sp = 1;
-            while sp > 0 {
-                sp -= 1;
-                // SAFETY: slots below `sp` were written.
-                let (node, tn) = unsafe { stack.get_unchecked(sp).assume_init() };
-                if tn > best.t {
-                    continue;
-                }
-                let n = self.node(node);
-                let (mut hits, tn) = node_test(n, &ray, best.t);
-                if PREFETCH {
-                    self.prefetch_children(n, hits);
-                }
-                let tn = tn.to_array();
-                let mut inner = [(0u32, 0.0f32); WIDTH];
-                let mut k = 0;
-                while hits != 0 {
-                    let c = hits.trailing_zeros() as usize;
-                    hits &= hits - 1;
-                    let child = n.child[c];
+            // The entry being visited (child reference, entry distance). Leaves go on the
+            // stack like inner nodes, so they are tested nearest first and those behind the
+            // best hit so far are skipped; the nearest child hit is visited next without a
+            // trip through the stack.
+            let mut cur = (0u32, 0.0f32);
+            let mut sp = 0;
+            loop {
+                let (child, tn) = cur;
+                if tn <= best.t {
                     if child & LEAF != 0 {
-                        self.leaf_closest::<S>(self.leaf(child, n.blocks[c]), &setup, &mut best);
+                        self.leaf_closest::<S>(self.leaf(child), &setup, &mut best);
                     } else {
-                        inner[k] = (child, tn[c]);
-                        k += 1;
+                        let n = self.node(child);
+                        let (mut hits, tn) = node_test(n, &ray, best.t);
+                        if PREFETCH {
+                            self.prefetch_children(n, hits);
+                        }
+                        if hits != 0 {
+                            let tn = tn.to_array();
+                            let c = hits.trailing_zeros() as usize;
+                            hits &= hits - 1;
+                            let first = (n.child[c], tn[c]);
+                            if hits == 0 {
+                                cur = first;
+                                continue;
+                            }
+                            // Two or more: onto the stack, sorted there farthest first, and
+                            // the nearest taken off again.
+                            let base = sp;
+                            debug_assert!(sp + WIDTH <= stack.len());
+                            // SAFETY: `stack_need` bounds the depth of the traversal.
+                            unsafe { stack.get_unchecked_mut(sp).write(first) };
+                            sp += 1;
+                            while hits != 0 {
+                                let c = hits.trailing_zeros() as usize;
+                                hits &= hits - 1;
+                                let e = (n.child[c], tn[c]);
+                                // Insertion: entries nearer than `e` move up one slot.
+                                let mut j = sp;
+                                while j > base {
+                                    // SAFETY: slots `base..sp` were written.
+                                    let below = unsafe { stack.get_unchecked(j - 1).assume_init() };
+                                    if below.1 >= e.1 {
+                                        break;
+                                    }
+                                    // SAFETY: as above; `j < sp + 1 <= stack.len()`.
+                                    unsafe { stack.get_unchecked_mut(j).write(below) };
+                                    j -= 1;
+                                }
+                                // SAFETY: `j <= sp < stack.len()`.
+                                unsafe { stack.get_unchecked_mut(j).write(e) };
+                                sp += 1;
+                            }
+                            sp -= 1;
+                            // SAFETY: slot `sp` was written just now.
+                            cur = unsafe { stack.get_unchecked(sp).assume_init() };
+                            continue;
+                        }
                     }
                 }
-                // Farthest first onto the stack, so the nearest is visited next.
-                sort_far_first(&mut inner[..k]);
-                for &e in &inner[..k] {
-                    debug_assert!(sp < stack.len());
-                    // SAFETY: `stack_need` bounds the depth of the traversal.
-                    unsafe { stack.get_unchecked_mut(sp).write(e) };
-                    sp += 1;
+                if sp == 0 {
+                    break;
                 }
+                sp -= 1;
+                // SAFETY: slots below `sp` were written.
+                cur = unsafe { stack.get_unchecked(sp).assume_init() };
             }
         });
         best.hit(t_max)
@@ -692,7 +763,7 @@ impl Accel {
         t_max: f32,
         skip: u32,
     ) -> bool {
-        let setup = RaySetup::new(o, d);
+        let setup = TriRay::<S>::new(&RaySetup::new(o, d));
         let ray = BoxRay::<W>::new(o, d);
         // Strictly before t_max.
         let t_inside = if t_max > 0.0 {
@@ -701,23 +772,23 @@ impl Accel {
             return false;
         };
         with_stack::<u32, _>(self.stack_need, |stack| {
-            stack[0].write(0);
-            let mut sp = 1;
-            while sp > 0 {
-                sp -= 1;
-                // SAFETY: slots below `sp` were written.
-                let node = unsafe { stack.get_unchecked(sp).assume_init() };
-                let n = self.node(node);
+            // Leaves are tested as soon as their box is hit (any hit ends the query); the
+            // first inner child hit is visited next without a trip through the stack.
+            let mut cur = 0u32;
+            let mut sp = 0;
+            loop {
+                let n = self.node(cur);
                 let (mut hits, _) = node_test(n, &ray, t_max);
                 if PREFETCH {
                     self.prefetch_children(n, hits);
                 }
+                let mut next = EMPTY;
                 while hits != 0 {
                     let c = hits.trailing_zeros() as usize;
                     hits &= hits - 1;
                     let child = n.child[c];
                     if child & LEAF != 0 {
-                        for b in self.leaf(child, n.blocks[c]) {
+                        for b in self.leaf(child) {
                             let (mut ok, ..) = tri4_test::<S>(b, &setup, t_inside);
                             if SKIP {
                                 for l in 0..4 {
@@ -730,6 +801,8 @@ impl Accel {
                                 return true;
                             }
                         }
+                    } else if next == EMPTY {
+                        next = child;
                     } else {
                         debug_assert!(sp < stack.len());
                         // SAFETY: `stack_need` bounds the depth of the traversal.
@@ -737,8 +810,16 @@ impl Accel {
                         sp += 1;
                     }
                 }
+                if next != EMPTY {
+                    cur = next;
+                } else if sp == 0 {
+                    return false;
+                } else {
+                    sp -= 1;
+                    // SAFETY: slots below `sp` were written.
+                    cur = unsafe { stack.get_unchecked(sp).assume_init() };
+                }
             }
-            false
         })
     }
 
@@ -761,6 +842,7 @@ impl Accel {
         });
         let rays: [BoxRay<W>; 4] =
             std::array::from_fn(|l| BoxRay::new(setups[l].org, Vec3A::from(directions[l])));
+        let tri_rays: [TriRay<S>; 4] = std::array::from_fn(|l| TriRay::new(&setups[l]));
         let mut best = [Best::none(f32::INFINITY); 4];
         if active != 0 {
             with_stack::<PackEntry, _>(self.stack_need, |stack| {
@@ -808,12 +890,12 @@ impl Accel {
                         }
                         let child = n.child[c];
                         if child & LEAF != 0 {
-                            let blocks = self.leaf(child, n.blocks[c]);
+                            let blocks = self.leaf(child);
                             let mut ls = lanes;
                             while ls != 0 {
                                 let l = ls.trailing_zeros() as usize;
                                 ls &= ls - 1;
-                                self.leaf_closest::<S>(blocks, &setups[l], &mut best[l]);
+                                self.leaf_closest::<S>(blocks, &tri_rays[l], &mut best[l]);
                             }
                         } else {
                             let near = child_tn[c].iter().fold(f32::INFINITY, |a, &b| a.min(b));
