@@ -615,38 +615,33 @@ impl Accel {
         unsafe { self.blocks.get_unchecked(first..first + count) }
     }
 
-    /// Asks the CPU to fetch the children `hits` of `n` into the cache: the traversal visits
-    /// them next, and on incoherent rays their loads miss (most of the traversal's time was
-    /// spent waiting on them). Issued together, the misses overlap.
+    /// Asks the CPU to fetch child `child` (a node or a leaf's blocks) into the cache: the
+    /// traversal visits it later, and on incoherent rays its loads miss (most of the
+    /// traversal's time was spent waiting on them). Issued as the children are pushed, the
+    /// misses overlap. Always four lines (a node; up to 256 bytes of blocks), so the
+    /// prefetches need no branch.
     #[inline(always)]
-    fn prefetch_children(&self, n: &Node8, mut hits: u32) {
+    fn prefetch_child(&self, child: u32) {
         #[cfg(target_arch = "x86_64")]
-        while hits != 0 {
+        {
             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            let c = hits.trailing_zeros() as usize;
-            hits &= hits - 1;
-            let child = n.child[c];
-            let (start, bytes) = if child & LEAF != 0 {
-                let (first, count) = Self::leaf_range(child);
+            let start = if child & LEAF != 0 {
                 // SAFETY (of the arithmetic): `collapse` stores blocks it pushed.
-                let p = self.blocks.as_ptr().wrapping_add(first).cast::<i8>();
-                (p, count * std::mem::size_of::<Tri4>())
+                let (first, _) = Self::leaf_range(child);
+                self.blocks.as_ptr().wrapping_add(first).cast::<i8>()
             } else {
-                let p = self
-                    .nodes
+                self.nodes
                     .as_ptr()
                     .wrapping_add(child as usize)
-                    .cast::<i8>();
-                (p, std::mem::size_of::<Node8>())
+                    .cast::<i8>()
             };
-            for line in (0..bytes.min(256)).step_by(64) {
-                // SAFETY: a prefetch never faults, and the address lies inside `blocks` or
-                // `nodes`.
+            for line in [0, 64, 128, 192] {
+                // SAFETY: a prefetch never faults, whatever the address.
                 unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line)) };
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (n, hits);
+        let _ = child;
     }
 
     /// Intersects one ray with a leaf, keeping the smallest (t, triangle).
@@ -698,9 +693,6 @@ impl Accel {
                     } else {
                         let n = self.node(child);
                         let (mut hits, tn) = node_test(n, &ray, best.t);
-                        if PREFETCH {
-                            self.prefetch_children(n, hits);
-                        }
                         if hits != 0 {
                             let tn = tn.to_array();
                             let c = hits.trailing_zeros() as usize;
@@ -717,10 +709,16 @@ impl Accel {
                             // SAFETY: `stack_need` bounds the depth of the traversal.
                             unsafe { stack.get_unchecked_mut(sp).write(first) };
                             sp += 1;
+                            if PREFETCH {
+                                self.prefetch_child(first.0);
+                            }
                             while hits != 0 {
                                 let c = hits.trailing_zeros() as usize;
                                 hits &= hits - 1;
                                 let e = (n.child[c], tn[c]);
+                                if PREFETCH {
+                                    self.prefetch_child(e.0);
+                                }
                                 // Insertion: entries nearer than `e` move up one slot.
                                 let mut j = sp;
                                 while j > base {
@@ -779,9 +777,6 @@ impl Accel {
             loop {
                 let n = self.node(cur);
                 let (mut hits, _) = node_test(n, &ray, t_max);
-                if PREFETCH {
-                    self.prefetch_children(n, hits);
-                }
                 let mut next = EMPTY;
                 while hits != 0 {
                     let c = hits.trailing_zeros() as usize;
@@ -801,9 +796,15 @@ impl Accel {
                                 return true;
                             }
                         }
-                    } else if next == EMPTY {
-                        next = child;
                     } else {
+                        if PREFETCH {
+                            // Its loads overlap the tests of the leaves still to come.
+                            self.prefetch_child(child);
+                        }
+                        if next == EMPTY {
+                            next = child;
+                            continue;
+                        }
                         debug_assert!(sp < stack.len());
                         // SAFETY: `stack_need` bounds the depth of the traversal.
                         unsafe { stack.get_unchecked_mut(sp).write(child) };
@@ -964,9 +965,46 @@ impl Accel {
             // SAFETY: `build_with` keeps Avx2 only where the CPU has it.
             SimdLevel::Avx2 => unsafe { x86::closest_avx2::<PREFETCH>(self, o, d, t_max) },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Sse => self.closest_impl::<Sse, Pair<Sse>, PREFETCH>(o, d, t_max),
-            _ => self.closest_impl::<Portable, Pair<Portable>, PREFETCH>(o, d, t_max),
+            SimdLevel::Sse => self.closest_sse::<PREFETCH>(o, d, t_max),
+            _ => self.closest_portable::<PREFETCH>(o, d, t_max),
         }
+    }
+
+    // The traversal of each level out of line: the dispatch above stays a few instructions
+    // that inline into the caller, without the frame and saved registers of a traversal.
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(never)]
+    fn closest_sse<const PREFETCH: bool>(&self, o: Vec3A, d: Vec3A, t_max: f32) -> Option<Hit> {
+        self.closest_impl::<Sse, Pair<Sse>, PREFETCH>(o, d, t_max)
+    }
+
+    #[inline(never)]
+    fn closest_portable<const PREFETCH: bool>(&self, o: Vec3A, d: Vec3A, t: f32) -> Option<Hit> {
+        self.closest_impl::<Portable, Pair<Portable>, PREFETCH>(o, d, t)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(never)]
+    fn occluded_sse<const SKIP: bool, const PREFETCH: bool>(
+        &self,
+        o: Vec3A,
+        d: Vec3A,
+        t_max: f32,
+        skip: u32,
+    ) -> bool {
+        self.occluded_impl::<Sse, Pair<Sse>, SKIP, PREFETCH>(o, d, t_max, skip)
+    }
+
+    #[inline(never)]
+    fn occluded_portable<const SKIP: bool, const PREFETCH: bool>(
+        &self,
+        o: Vec3A,
+        d: Vec3A,
+        t_max: f32,
+        skip: u32,
+    ) -> bool {
+        self.occluded_impl::<Portable, Pair<Portable>, SKIP, PREFETCH>(o, d, t_max, skip)
     }
 
     /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack, traversing the BVH
@@ -1009,10 +1047,8 @@ impl Accel {
                 x86::occluded_avx2::<SKIP, PREFETCH>(self, o, d, t_max, skip)
             },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Sse => {
-                self.occluded_impl::<Sse, Pair<Sse>, SKIP, PREFETCH>(o, d, t_max, skip)
-            }
-            _ => self.occluded_impl::<Portable, Pair<Portable>, SKIP, PREFETCH>(o, d, t_max, skip),
+            SimdLevel::Sse => self.occluded_sse::<SKIP, PREFETCH>(o, d, t_max, skip),
+            _ => self.occluded_portable::<SKIP, PREFETCH>(o, d, t_max, skip),
         }
     }
 
