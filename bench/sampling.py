@@ -256,6 +256,9 @@ def main():
     ap.add_argument("--pass-spp", type=int, default=512,
                     help="Mitsuba samples per render call (memory: pixels x this)")
     ap.add_argument("--workdir", default=None, help="keep images here (default: a temp dir)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra tessera setting for both of its runs (repeatable), e.g. "
+                         "engine.solid_angle_min=1")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.split("x"))
     levels = [int(x) for x in args.levels.split(",")]
@@ -285,10 +288,10 @@ def main():
         runs = {
             "tessera independent": render_tessera_levels(
                 scene, res, levels, 2, args.threads,
-                ["engine.sampler=independent"], sdir),
+                ["engine.sampler=independent", *args.set], sdir),
             "tessera sobol": render_tessera_levels(
                 scene, res, levels, 2, args.threads,
-                ["engine.sampler=sobol", "jitter_sampler=sobol"], sdir),
+                ["engine.sampler=sobol", "jitter_sampler=sobol", *args.set], sdir),
             f"mitsuba {args.variant}": render_mitsuba_levels(d, levels, 2, args.threads,
                                                              args.pass_spp),
         }

@@ -30,6 +30,7 @@ pub const HOST_KEYS: &[&str] = &[
     "engine.rr_depth",
     "engine.sampler",
     "engine.lights",
+    "engine.solid_angle_min",
     "effects.shadows",
     "effects.glossy",
     "effects.mirror",
@@ -189,6 +190,15 @@ pub fn apply_host_keys(
                 CliError::input(format!(
                     "--set engine.lights={v}: unknown light selection (known: {})",
                     LightSelection::NAMES.join(", ")
+                ))
+            })?;
+            continue;
+        }
+        if k == "engine.solid_angle_min" {
+            let min = tessera_sdk::spherical::MIN_SOLID_ANGLE;
+            settings.solid_angle_min = v.parse::<f32>().ok().filter(|&x| x >= min).ok_or_else(|| {
+                CliError::input(format!(
+                    "--set engine.solid_angle_min={v}: expected steradians >= {min} (`inf`: always by area)"
                 ))
             })?;
             continue;
@@ -509,6 +519,10 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         json!(engine.settings.sampler.name()),
     );
     params.insert("engine.lights".into(), json!(engine.settings.lights.name()));
+    params.insert(
+        "engine.solid_angle_min".into(),
+        json!(engine.settings.solid_angle_min.to_string()),
+    );
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),
         width,

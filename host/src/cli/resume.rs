@@ -190,6 +190,10 @@ pub fn identity(
         "engine.lights".into(),
         engine.settings.lights.name().to_string(),
     ));
+    id.push((
+        "engine.solid_angle_min".into(),
+        engine.settings.solid_angle_min.to_string(),
+    ));
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),

@@ -127,7 +127,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             if n.dot(p - tri[0]) <= 0.0 {
                 return None;
             }
-            let (wi, dist) = match spherical_of(tri, p) {
+            let (wi, dist) = match spherical_of(engine, tri, p) {
                 Some(st) => {
                     // By solid angle: uniform over the spherical triangle, pdf P(tri) / Ω.
                     let sa = st.solid_angle();
@@ -188,13 +188,17 @@ fn triangle_area(tri: &[Vec3; 3]) -> f32 {
 }
 
 /// The spherical triangle of `tri` seen from `p` if light sampling goes by solid angle
-/// there, `None` where it goes by area (too small or too large to sample stably). NEE and
-/// [`area_pdf`] both decide with this, from the same point, so their pdfs agree.
+/// there, `None` where it goes by area (a solid angle below `engine.solid_angle_min`, or too
+/// large to sample stably). NEE and [`area_pdf`] both decide with this, from the same point,
+/// so their pdfs agree.
 #[inline]
-fn spherical_of(tri: &[Vec3; 3], p: Vec3) -> Option<spherical::SphericalTriangle> {
-    spherical::SphericalTriangle::new(tri, p).filter(|st| {
-        (spherical::MIN_SOLID_ANGLE..=spherical::MAX_SOLID_ANGLE).contains(&st.solid_angle())
-    })
+fn spherical_of(engine: &Engine, tri: &[Vec3; 3], p: Vec3) -> Option<spherical::SphericalTriangle> {
+    let min = engine.settings.solid_angle_min;
+    if min > spherical::MAX_SOLID_ANGLE {
+        return None;
+    }
+    spherical::SphericalTriangle::new(tri, p)
+        .filter(|st| (min..=spherical::MAX_SOLID_ANGLE).contains(&st.solid_angle()))
 }
 
 /// Solid-angle pdf (times the light-selection probability) with which NEE from `origin`
@@ -215,7 +219,7 @@ pub(super) fn area_pdf(engine: &Engine, origin: Vec3, prim: u32, dir: Vec3, t: f
         return 0.0;
     }
     let select = engine.light_selection_pdf();
-    match spherical_of(tri, origin) {
+    match spherical_of(engine, tri, origin) {
         Some(st) => triangle_area(tri) / total / st.solid_angle() * select,
         None => t * t / (cos_l * total) * select,
     }
@@ -633,6 +637,46 @@ mod tests {
             }
         }
         assert_eq!(checked, [1500, 500]);
+    }
+
+    /// `engine.solid_angle_min` moves light sampling from solid angle to area: with it
+    /// infinite, 200 samples from a point near the light (sampled by solid angle by default)
+    /// have the area pdf r² / (cos_l A) within 0.1%, and the MIS pdf still agrees within 0.1%;
+    /// with the default, more than 150 of them differ from the area pdf by over 1%.
+    #[test]
+    fn solid_angle_min_switches_light_sampling_to_area() {
+        let mut engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        let area_light = engine
+            .scene
+            .lights
+            .iter()
+            .position(|l| matches!(l, Light::Area { .. }))
+            .unwrap() as u32;
+        let p = Vec3::new(0.1, 0.5, 0.2);
+        let mut differ_by_default = 0;
+        for by_area in [false, true] {
+            if by_area {
+                engine.settings.solid_angle_min = f32::INFINITY;
+            }
+            let mut rng = crate::test_rng::Rng::new(9);
+            for _ in 0..200 {
+                let (u, uc) = (rng.u2(), rng.f32());
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc).unwrap();
+                let h = engine.accel().closest(p, ls.wi, f32::INFINITY).unwrap();
+                // The emitter is the 2 x 2 quad at y = 1 facing down.
+                let cos_l = ls.wi.y;
+                let area_pdf_expected = h.t * h.t / (cos_l * 4.0) * engine.light_selection_pdf();
+                let off = (ls.pdf / area_pdf_expected - 1.0).abs();
+                if by_area {
+                    assert!(off < 1e-3, "pdf {} vs area pdf {area_pdf_expected}", ls.pdf);
+                    let mis = area_pdf(&engine, p, h.prim, ls.wi, h.t);
+                    assert!((mis / ls.pdf - 1.0).abs() < 1e-3, "MIS pdf {mis} vs {}", ls.pdf);
+                } else if off > 1e-2 {
+                    differ_by_default += 1;
+                }
+            }
+        }
+        assert!(differ_by_default > 150, "{differ_by_default} of 200 differ");
     }
 
     /// Sampling every light at every vertex and RenderGin's one light per frame (weighted by

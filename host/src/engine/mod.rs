@@ -51,6 +51,11 @@ pub struct EngineSettings {
     pub sampler: SamplerKind,
     /// Which lights next-event estimation samples at each vertex.
     pub lights: LightSelection,
+    /// Triangle lights are sampled by solid angle where they subtend at least this many
+    /// steradians (and at most [`tessera_sdk::spherical::MAX_SOLID_ANGLE`]), by area
+    /// elsewhere. Solid-angle samples cost more and have less variance close to a light;
+    /// the default is the smallest solid angle they are stable at.
+    pub solid_angle_min: f32,
 }
 
 /// Which lights next-event estimation samples at each path vertex.
@@ -98,6 +103,7 @@ impl Default for EngineSettings {
             integrator: Integrator::Path,
             sampler: SamplerKind::default(),
             lights: LightSelection::default(),
+            solid_angle_min: tessera_sdk::spherical::MIN_SOLID_ANGLE,
         }
     }
 }
