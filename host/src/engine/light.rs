@@ -670,7 +670,11 @@ mod tests {
                 if by_area {
                     assert!(off < 1e-3, "pdf {} vs area pdf {area_pdf_expected}", ls.pdf);
                     let mis = area_pdf(&engine, p, h.prim, ls.wi, h.t);
-                    assert!((mis / ls.pdf - 1.0).abs() < 1e-3, "MIS pdf {mis} vs {}", ls.pdf);
+                    assert!(
+                        (mis / ls.pdf - 1.0).abs() < 1e-3,
+                        "MIS pdf {mis} vs {}",
+                        ls.pdf
+                    );
                 } else if off > 1e-2 {
                     differ_by_default += 1;
                 }
