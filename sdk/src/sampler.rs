@@ -43,16 +43,33 @@ fn mix64(mut z: u64) -> u64 {
 #[inline(always)]
 #[must_use]
 pub fn hash4(seed: u64, pixel: u32, frame: u32, dimension: u32) -> u64 {
+    hash_dimension(hash_prefix(seed, pixel, frame), dimension)
+}
+
+/// The first two rounds of [`hash4`]: the state after (seed, pixel, frame).
+#[inline(always)]
+pub(crate) fn hash_prefix(seed: u64, pixel: u32, frame: u32) -> u64 {
     let a = mix64(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let b = mix64(a ^ (u64::from(pixel) << 32 | u64::from(frame)));
-    mix64(b ^ u64::from(dimension).wrapping_mul(0xd1b5_4a32_d192_ed03))
+    mix64(a ^ (u64::from(pixel) << 32 | u64::from(frame)))
+}
+
+/// The last round of [`hash4`]: `dimension` into the state of [`hash_prefix`].
+#[inline(always)]
+pub(crate) fn hash_dimension(prefix: u64, dimension: u32) -> u64 {
+    mix64(prefix ^ u64::from(dimension).wrapping_mul(0xd1b5_4a32_d192_ed03))
+}
+
+/// 24 bits of a hash as a number in [0, 1).
+#[inline(always)]
+fn unit_of(h: u64) -> f32 {
+    (h >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
 }
 
 /// A uniform number in [0, 1) for (seed, pixel, frame, dimension), with 24 bits of precision.
 #[inline(always)]
 #[must_use]
 pub fn sample_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
-    (hash4(seed, pixel, frame, dimension) >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
+    unit_of(hash4(seed, pixel, frame, dimension))
 }
 
 /// Two uniform numbers in [0, 1) for dimensions `dimension` and `dimension + 1`.
@@ -100,6 +117,30 @@ impl SamplerKind {
         }
     }
 
+    /// The numbers of one pixel sample (seed, pixel, frame), at any dimension: see
+    /// [`PixelSample`].
+    #[inline(always)]
+    #[must_use]
+    pub fn pixel_sample(self, seed: u64, pixel: u32, frame: u32) -> PixelSample {
+        match self {
+            SamplerKind::Independent => PixelSample {
+                kind: self,
+                a: hash_prefix(seed, pixel, frame),
+                b: 0,
+                frame_rev: 0,
+            },
+            SamplerKind::Sobol => {
+                let (a, b) = crate::sobol::prefixes(seed, pixel);
+                PixelSample {
+                    kind: self,
+                    a,
+                    b,
+                    frame_rev: frame.reverse_bits(),
+                }
+            }
+        }
+    }
+
     /// A number in [0, 1) for (seed, pixel, frame, dimension).
     #[inline(always)]
     #[must_use]
@@ -121,10 +162,78 @@ impl SamplerKind {
     }
 }
 
+/// The numbers of one pixel sample: (seed, pixel, frame) fixed, any dimension. Exactly those
+/// of [`SamplerKind::sample_1d`] and [`SamplerKind::sample_2d`], with what depends on the
+/// pixel and the frame alone (two of the three hash rounds of each number, and for Sobol the
+/// frame index's bit reversal) computed once per sample instead of once per number. A path
+/// that draws a dozen numbers per vertex takes one of these.
+#[derive(Clone, Copy, Debug)]
+pub struct PixelSample {
+    kind: SamplerKind,
+    /// Independent: the hash state after (seed, pixel, frame). Sobol: after (seed, pixel) of
+    /// the 1D sequences.
+    a: u64,
+    /// Sobol: the hash state after (seed, pixel) of the 2D sequences.
+    b: u64,
+    /// Sobol: the frame index, bit-reversed.
+    frame_rev: u32,
+}
+
+impl PixelSample {
+    /// [`SamplerKind::sample_1d`] of this sample at `dimension`.
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_1d(&self, dimension: u32) -> f32 {
+        match self.kind {
+            SamplerKind::Independent => unit_of(hash_dimension(self.a, dimension)),
+            SamplerKind::Sobol => crate::sobol::sobol_1d_from(self.a, self.frame_rev, dimension),
+        }
+    }
+
+    /// [`SamplerKind::sample_2d`] of this sample at `dimension` and `dimension + 1`.
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_2d(&self, dimension: u32) -> [f32; 2] {
+        match self.kind {
+            SamplerKind::Independent => [
+                unit_of(hash_dimension(self.a, dimension)),
+                unit_of(hash_dimension(self.a, dimension + 1)),
+            ],
+            SamplerKind::Sobol => crate::sobol::sobol_2d_from(self.b, self.frame_rev, dimension),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::abi::StageKind;
+
+    /// A pixel sample gives bit for bit the numbers of the per-call functions, for both
+    /// samplers, at 4,000 random (seed, pixel, frame) and dimensions up to 2^24.
+    #[test]
+    fn pixel_samples_equal_the_per_call_numbers() {
+        let mut h = 1u64;
+        let mut next = || {
+            h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+            h
+        };
+        for _ in 0..4000 {
+            let (seed, pixel, frame) = (next(), next() as u32, next() as u32 >> (next() % 32));
+            for kind in [SamplerKind::Independent, SamplerKind::Sobol] {
+                let ps = kind.pixel_sample(seed, pixel, frame);
+                for _ in 0..4 {
+                    let dim = (next() as u32) >> 8;
+                    assert_eq!(
+                        ps.sample_1d(dim).to_bits(),
+                        kind.sample_1d(seed, pixel, frame, dim).to_bits()
+                    );
+                    let (a, b) = (ps.sample_2d(dim), kind.sample_2d(seed, pixel, frame, dim));
+                    assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{kind:?} {dim}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn stage_ranges_are_disjoint_and_above_the_engine() {

@@ -104,19 +104,32 @@ fn owen_scramble_reversed(r: u32, seed: u32) -> u32 {
     v.reverse_bits()
 }
 
-/// 32 random bits naming the sequence of (seed, pixel, dimension) and a role tag.
+/// 64 random bits naming the sequence of (seed, pixel, dimension) and a role tag (1: the 1D
+/// sequences, 2: the 2D ones): the last hash round of [`prefixes`]' state of the tag.
 #[inline(always)]
-fn seed_of(seed: u64, pixel: u32, dimension: u32, tag: u32) -> u64 {
-    crate::sampler::hash4(seed ^ 0x5bd1_e995_0000_0000, pixel, tag, dimension)
+fn seed_of(prefix: u64, dimension: u32) -> u64 {
+    crate::sampler::hash_dimension(prefix, dimension)
+}
+
+/// The hash states of (seed, pixel) for the 1D and the 2D sequences, which [`seed_of`] turns
+/// into each dimension's seeds.
+#[inline(always)]
+pub(crate) fn prefixes(seed: u64, pixel: u32) -> (u64, u64) {
+    let seed = seed ^ 0x5bd1_e995_0000_0000;
+    (
+        crate::sampler::hash_prefix(seed, pixel, 1),
+        crate::sampler::hash_prefix(seed, pixel, 2),
+    )
 }
 
 /// The frame's index in the pixel's sequence after the nested uniform shuffle: the first 2^k
 /// frames map onto one aligned block of 2^k Sobol indices, in scrambled order.
 #[inline(always)]
-fn shuffled_index(frame: u32, seeds: u64) -> u32 {
+fn shuffled_index(frame_rev: u32, seeds: u64) -> u32 {
     // Each bit of the index is flipped depending only on the bits above it, so the indices
     // below 2^k keep one common high part and permute their low k bits (Burley 2020, 4).
-    owen_scramble(frame, seeds as u32)
+    // `owen_scramble(frame, seed)` of the frame given bit-reversed.
+    owen_scramble_reversed(frame_rev, seeds as u32)
 }
 
 #[inline(always)]
@@ -129,8 +142,14 @@ fn to_unit(v: u32) -> f32 {
 #[inline(always)]
 #[must_use]
 pub fn sobol_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
-    let s = seed_of(seed, pixel, dimension, 1);
-    let i = shuffled_index(frame, s);
+    sobol_1d_from(prefixes(seed, pixel).0, frame.reverse_bits(), dimension)
+}
+
+/// [`sobol_1d`] from the 1D prefix of [`prefixes`] and the bit-reversed frame.
+#[inline(always)]
+pub(crate) fn sobol_1d_from(prefix: u64, frame_rev: u32, dimension: u32) -> f32 {
+    let s = seed_of(prefix, dimension);
+    let i = shuffled_index(frame_rev, s);
     to_unit(owen_scramble_reversed(i, (s >> 32) as u32))
 }
 
@@ -139,8 +158,14 @@ pub fn sobol_1d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> f32 {
 #[inline(always)]
 #[must_use]
 pub fn sobol_2d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 2] {
-    let s = seed_of(seed, pixel, dimension, 2);
-    let i = shuffled_index(frame, s);
+    sobol_2d_from(prefixes(seed, pixel).1, frame.reverse_bits(), dimension)
+}
+
+/// [`sobol_2d`] from the 2D prefix of [`prefixes`] and the bit-reversed frame.
+#[inline(always)]
+pub(crate) fn sobol_2d_from(prefix: u64, frame_rev: u32, dimension: u32) -> [f32; 2] {
+    let s = seed_of(prefix, dimension);
+    let i = shuffled_index(frame_rev, s);
     // A third 32-bit seed from the same 64 bits, by one more multiply-xorshift round.
     let t = (s ^ (s >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     [

@@ -132,6 +132,8 @@ pub fn radiance<
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
     };
+    // The path's numbers: what depends on (seed, pixel, frame) alone is hashed once.
+    let numbers = sampler.pixel_sample(seed, pixel, frame);
     let select = engine.light_selection_pdf();
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
@@ -206,6 +208,7 @@ pub fn radiance<
                 light,
                 pixel,
                 frame_index: frame,
+                numbers: &numbers,
                 dim,
                 mis: depth < max_depth,
             };
@@ -218,10 +221,10 @@ pub fn radiance<
             break;
         }
         // Bounce.
-        let u = sampler.sample_2d(seed, pixel, frame, dim + 3);
+        let u = numbers.sample_2d(dim + 3);
         let (wi, weight, pdf, delta) = if GENERAL {
             count!(engine, general);
-            let uc = sampler.sample_1d(seed, pixel, frame, dim + 5);
+            let uc = numbers.sample_1d(dim + 5);
             let Some(bs) = material.bsdf.sample(wo, u, uc) else {
                 break;
             };
@@ -249,7 +252,7 @@ pub fn radiance<
             // Survival probability: the throughput without the refractions' radiance
             // scaling (which leaving the glass undoes), capped at 0.95, as Mitsuba 3's.
             let q = (beta.max_element() / radiance_scale).min(0.95);
-            if q <= 0.0 || sampler.sample_1d(seed, pixel, frame, dim + 6) >= q {
+            if q <= 0.0 || numbers.sample_1d(dim + 6) >= q {
                 break;
             }
             beta /= q;

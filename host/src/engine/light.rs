@@ -263,6 +263,8 @@ pub(super) struct NeeQuery<'a> {
     pub light: u32,
     pub pixel: u32,
     pub frame_index: u32,
+    /// The numbers of (seed, pixel, frame_index).
+    pub numbers: &'a tessera_sdk::sampler::PixelSample,
     /// First random dimension of this vertex (uses `dim`, `dim + 1`, `dim + 2`).
     pub dim: u32,
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
@@ -332,8 +334,17 @@ pub(super) fn direct_light<
     let sampler = engine.settings.sampler;
     let s = q.surface;
     let (index, dim) = light_sample_index(engine, q);
-    let u = sampler.sample_2d(seed, q.pixel, index, dim);
-    let uc = sampler.sample_1d(seed, q.pixel, index, dim + 2);
+    // With one light per frame among several, light j draws at index frame / L: another
+    // pixel sample than the path's.
+    let other;
+    let numbers = if index == q.frame_index {
+        q.numbers
+    } else {
+        other = sampler.pixel_sample(seed, q.pixel, index);
+        &other
+    };
+    let u = numbers.sample_2d(dim);
+    let uc = numbers.sample_1d(dim + 2);
     let origin = offset_ray_origin(s.position, s.geometric_normal);
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
         return (Vec3::ZERO, 0);

@@ -62,6 +62,8 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
     let Some(mut dir) = d.try_normalize() else {
         return (Vec3::ZERO, 0);
     };
+    // The path's numbers: what depends on (seed, pixel, frame) alone is hashed once.
+    let numbers = sampler.pixel_sample(seed, pixel, frame);
     let select = engine.light_selection_pdf();
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
@@ -112,6 +114,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 light,
                 pixel,
                 frame_index: frame,
+                numbers: &numbers,
                 dim,
                 mis: gather,
             };
@@ -122,8 +125,8 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
         if !(GENERAL && (delta_only || gather || material.bsdf.transmits())) {
             break;
         }
-        let u = sampler.sample_2d(seed, pixel, frame, dim + 3);
-        let uc = sampler.sample_1d(seed, pixel, frame, dim + 5);
+        let u = numbers.sample_2d(dim + 3);
+        let uc = numbers.sample_1d(dim + 5);
         count!(engine, general);
         let Some(bs) = material.bsdf.sample(wo, u, uc) else {
             break;
