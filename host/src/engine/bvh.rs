@@ -107,7 +107,8 @@ pub struct Hit {
 const LEAF: u32 = 1 << 31;
 /// Where a leaf reference's block count starts (three bits: one to eight blocks).
 const COUNT_SHIFT: u32 = 28;
-/// Most blocks in a leaf (obvhs leaves hold at most eight triangles: two blocks).
+/// Most blocks a leaf reference can name (the collapse makes leaves of at most
+/// [`LEAF_TRIS`] triangles: one block).
 const MAX_LEAF_BLOCKS: usize = 8;
 /// Subtrees of at most this many triangles become one leaf.
 const LEAF_TRIS: u32 = 4;
@@ -121,6 +122,17 @@ const STACK: usize = 192;
 /// means rounding never culls a box the ray touches. The boxes are padded as well (see
 /// `build`).
 const ROBUST: f32 = 1.0 + 2.0 * (4.0 * f32::EPSILON * 0.5) / (1.0 - 4.0 * f32::EPSILON * 0.5);
+
+/// obvhs's build, with one triangle per BVH2 leaf: the collapse to BVH8 groups triangles into
+/// leaf blocks itself (see `collapse`). obvhs's own leaves (up to eight triangles, merged by
+/// a cost model of scalar BVH2 traversal) joined triangles far apart: in the Cornell box one
+/// leaf held the right wall and a face of the tall block, so its box filled half the room and
+/// most rays tested it (2.4 blocks per ray; leaves of one triangle: 1.0x-1.3x faster rays
+/// there, and 3% fewer instructions per ray on the dragon).
+const BVH2_PARAMS: BvhBuildParams = BvhBuildParams {
+    max_prims_per_leaf: 1,
+    ..BvhBuildParams::medium_build()
+};
 
 /// Children per node.
 const WIDTH: usize = 8;
@@ -411,8 +423,7 @@ impl Accel {
             })
             .collect();
         let mut build_time = std::time::Duration::ZERO;
-        let mut bvh =
-            build_bvh2_from_tris(&obvhs_tris, BvhBuildParams::medium_build(), &mut build_time);
+        let mut bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS, &mut build_time);
         // The slab test is exact up to rounding, so a ray through a vertex or an edge lying on
         // a node's boundary could be rejected by rounding. Padding every box by a little more
         // than the rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray
@@ -432,7 +443,8 @@ impl Accel {
 
     /// Collapses the BVH2 into BVH8 nodes: each node takes its two children and keeps opening
     /// the inner child of largest surface area until it has eight. Subtrees of at most four
-    /// triangles become one leaf block.
+    /// triangles become one leaf block, unless a free slot and the surface-area cost say to
+    /// open them.
     fn collapse(&mut self, bvh: &Bvh2, triangles: &[[Vec3; 3]]) {
         let b2 = &bvh.nodes;
         // Triangles under each BVH2 node (children come after their parent in obvhs's order
@@ -484,11 +496,22 @@ impl Accel {
                 let f = b2[n2].first_index as usize;
                 vec![f, f + 1]
             };
+            // A subtree of at most LEAF_TRIS triangles would become one leaf: opened only
+            // where its two children's boxes cost less to test than its own (surface area
+            // times blocks), as when it joins triangles far apart (a wall and a block's face
+            // in the Cornell box, whose common box fills half the room).
+            let blocks = |n: usize| count[n].div_ceil(LEAF_TRIS) as f32;
+            let openable = |k: usize| {
+                let f = b2[k].first_index as usize;
+                b2[k].prim_count == 0
+                    && (count[k] > LEAF_TRIS
+                        || area(f) * blocks(f) + area(f + 1) * blocks(f + 1) < area(k) * blocks(k))
+            };
             while kids.len() < WIDTH {
                 let open = kids
                     .iter()
                     .enumerate()
-                    .filter(|(_, &k)| b2[k].prim_count == 0 && count[k] > LEAF_TRIS)
+                    .filter(|(_, &k)| openable(k))
                     .max_by(|a, b| area(*a.1).total_cmp(&area(*b.1)));
                 let Some((j, &k)) = open else { break };
                 let f = b2[k].first_index as usize;
