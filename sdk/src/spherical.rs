@@ -74,7 +74,7 @@ impl SphericalTriangle {
         // sum of the nearly antipodal pair (b, c), the denominator is s · (s / 2 + a), which
         // does not cancel as b · c goes to -1.
         let s = corners[1] + corners[2];
-        let solid_angle = 2.0 * det.atan2(s.dot(s * 0.5 + corners[0]));
+        let solid_angle = 2.0 * atan2_upper(det, s.dot(s * 0.5 + corners[0]));
         if !solid_angle.is_finite() {
             return None;
         }
@@ -100,8 +100,8 @@ impl SphericalTriangle {
     /// Arvo's method: first the sub-triangle (a, b, c') of area u0 Ω with c' on the arc from a
     /// to c, then a point on the arc from b to c'. Only the sine and cosine of the angle at a
     /// are needed, and they come from the edge planes' normals directly; the area is the solid
-    /// angle (Girard's theorem), so the sample costs one `sin_cos` and no inverse
-    /// trigonometry.
+    /// angle (Girard's theorem), so the sample costs one sine and cosine (polynomials) and
+    /// no inverse trigonometry.
     #[must_use]
     pub fn sample(&self, u: [f32; 2]) -> Option<Vec3> {
         let [a, b, _] = self.corners;
@@ -128,7 +128,7 @@ impl SphericalTriangle {
         // with h = x / 2 and m = 1 - a · b, its complement is
         //   1 - cos(a, c') = 2 sin²h (2 - m) / (m sin alpha sin(alpha - x) + 2 sin²h),
         // whose terms keep their precision however small the triangle.
-        let (sin_h, cos_h) = (0.5 * u[0] * area).sin_cos();
+        let (sin_h, cos_h) = sin_cos_half_turn(0.5 * u[0] * area);
         let sin2_h = sin_h * sin_h;
         let (sin_x, cos_x) = (2.0 * sin_h * cos_h, 1.0 - 2.0 * sin2_h);
         let sin_amx = sin_alpha * cos_x - cos_alpha * sin_x;
@@ -154,6 +154,57 @@ impl SphericalTriangle {
         };
         w.try_normalize().map(Vec3::from)
     }
+}
+
+/// atan2(y, x) for y >= 0 (the upper half plane, where the solid angle's lies), within
+/// 4e-7 rad: Cephes' `atanf` polynomial on [0, tan(π/8)] after the usual reductions, about
+/// a third of the instructions of the library's `atan2f`.
+#[inline]
+fn atan2_upper(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let ax = x.abs();
+    let (num, den) = if y > ax { (ax, y) } else { (y, ax) };
+    if den.is_nan() || den <= 0.0 {
+        return if x < 0.0 { PI } else { 0.0 };
+    }
+    let t = num / den;
+    let (r, base) = if t > 0.414_213_57 {
+        ((t - 1.0) / (t + 1.0), FRAC_PI_4)
+    } else {
+        (t, 0.0)
+    };
+    let z = r * r;
+    let poly = ((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1;
+    let a = base + (poly * z * r + r);
+    let a = if y > ax { FRAC_PI_2 - a } else { a };
+    if x < 0.0 {
+        PI - a
+    } else {
+        a
+    }
+}
+
+/// (sin h, cos h) for h in [0, π] (the half area of a sub-triangle), within 2e-7: Taylor
+/// polynomials on [0, π/2] and the reflection h -> π - h above, instead of the library's
+/// general `sincosf` call.
+#[inline]
+fn sin_cos_half_turn(h: f32) -> (f32, f32) {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    let (x, sign) = if h > FRAC_PI_2 {
+        (PI - h, -1.0)
+    } else {
+        (h, 1.0)
+    };
+    let z = x * x;
+    let sin = x
+        * (1.0
+            - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0 * (1.0 - z / 72.0 * (1.0 - z / 110.0)))));
+    let cos = 1.0
+        - z / 2.0
+            * (1.0
+                - z / 12.0
+                    * (1.0 - z / 30.0 * (1.0 - z / 56.0 * (1.0 - z / 90.0 * (1.0 - z / 132.0)))));
+    (sin, sign * cos)
 }
 
 /// The order of the corners a sample starts from, given the dot products (a · b, b · c,
@@ -302,6 +353,33 @@ mod tests {
             "smallest case {smallest}"
         );
         eprintln!("worst relative solid angle {worst_area:e}, worst sample {worst_dir:e}");
+    }
+
+    /// The polynomial atan2 and sin/cos agree with the f64 library functions: atan2 within
+    /// 4e-7 rad (under two ulps of π) over the upper half plane, sin and cos within 2e-7 (two
+    /// ulps near 1) on [0, π].
+    #[test]
+    fn fast_trigonometry_matches_the_library() {
+        let mut worst = (0.0f64, 0.0f64);
+        for i in 0..=20_000 {
+            let phi = std::f64::consts::PI * f64::from(i) / 20_000.0;
+            for r in [1e-6, 0.3, 1.0, 7.0] {
+                let (y, x) = ((r * phi.sin()) as f32, (r * phi.cos()) as f32);
+                let exact = f64::from(y).atan2(f64::from(x));
+                let err = (f64::from(atan2_upper(y, x)) - exact).abs();
+                assert!(err < 4e-7, "atan2({y}, {x}) off by {err}");
+                worst.0 = worst.0.max(err);
+            }
+            let h = phi as f32;
+            let (s, c) = sin_cos_half_turn(h);
+            let (es, ec) = f64::from(h).sin_cos();
+            let err = (f64::from(s) - es).abs().max((f64::from(c) - ec).abs());
+            assert!(err < 2e-7, "sin_cos({h}) off by {err}");
+            worst.1 = worst.1.max(err);
+        }
+        assert_eq!(atan2_upper(0.0, -1.0), std::f32::consts::PI);
+        assert_eq!(atan2_upper(0.0, 0.0), 0.0);
+        eprintln!("worst atan2 {:e}, sin_cos {:e}", worst.0, worst.1);
     }
 
     /// The solid angle matches known values: an octant triangle seen from the origin is 4pi/8,
