@@ -123,16 +123,25 @@ const STACK: usize = 192;
 /// `build`).
 const ROBUST: f32 = 1.0 + 2.0 * (4.0 * f32::EPSILON * 0.5) / (1.0 - 4.0 * f32::EPSILON * 0.5);
 
-/// obvhs's build, with one triangle per BVH2 leaf: the collapse to BVH8 groups triangles into
-/// leaf blocks itself (see `collapse`). obvhs's own leaves (up to eight triangles, merged by
-/// a cost model of scalar BVH2 traversal) joined triangles far apart: in the Cornell box one
-/// leaf held the right wall and a face of the tall block, so its box filled half the room and
-/// most rays tested it (2.4 blocks per ray; leaves of one triangle: 1.0x-1.3x faster rays
-/// there, and 3% fewer instructions per ray on the dragon).
-const BVH2_PARAMS: BvhBuildParams = BvhBuildParams {
+/// obvhs's build for scenes that fit in the L2 cache (at most [`SMALL_SCENE_TRIS`]
+/// triangles), with one triangle per BVH2 leaf: the collapse to BVH8 groups triangles into
+/// leaf blocks itself (see `collapse`). obvhs's own leaves (up to eight triangles, merged by a
+/// cost model of scalar BVH2 traversal) can join triangles far apart: in the Cornell box one
+/// leaf held the right wall and a face of the tall block, so its box filled half the room
+/// (2.4 blocks per ray; with leaves of one triangle, rays there run 1.2x-1.3x faster). On
+/// the dragon (871k triangles) the finer tree is deeper and larger, and primary closest hits
+/// ran ~12% slower, so larger scenes keep obvhs's leaves ([`BVH2_PARAMS`]).
+const BVH2_PARAMS_SMALL: BvhBuildParams = BvhBuildParams {
     max_prims_per_leaf: 1,
     ..BvhBuildParams::medium_build()
 };
+
+/// obvhs's build for scenes larger than [`SMALL_SCENE_TRIS`].
+const BVH2_PARAMS: BvhBuildParams = BvhBuildParams::medium_build();
+
+/// Scenes up to this many triangles (about 1 MB of nodes and blocks, as [`PREFETCH_ABOVE`])
+/// build with [`BVH2_PARAMS_SMALL`].
+const SMALL_SCENE_TRIS: usize = 16_384;
 
 /// Children per node.
 const WIDTH: usize = 8;
@@ -423,7 +432,12 @@ impl Accel {
             })
             .collect();
         let mut build_time = std::time::Duration::ZERO;
-        let mut bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS, &mut build_time);
+        let params = if triangles.len() <= SMALL_SCENE_TRIS {
+            BVH2_PARAMS_SMALL
+        } else {
+            BVH2_PARAMS
+        };
+        let mut bvh = build_bvh2_from_tris(&obvhs_tris, params, &mut build_time);
         // The slab test is exact up to rounding, so a ray through a vertex or an edge lying on
         // a node's boundary could be rejected by rounding. Padding every box by a little more
         // than the rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray
