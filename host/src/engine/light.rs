@@ -598,6 +598,16 @@ mod tests {
         )
     }
 
+    /// The index of the scene's (first) area light.
+    fn area_light_index(engine: &Engine) -> u32 {
+        engine
+            .scene
+            .lights
+            .iter()
+            .position(|l| matches!(l, Light::Area { .. }))
+            .unwrap() as u32
+    }
+
     /// The pdf a light sample reports is the pdf MIS computes for the same direction when a
     /// BSDF ray from the same point hits the emitter (`area_pdf`), within 0.1%, both where the
     /// light is sampled by solid angle (near) and where by area (far: solid angle below
@@ -605,12 +615,7 @@ mod tests {
     #[test]
     fn light_sample_pdf_is_the_mis_pdf_by_solid_angle_and_by_area() {
         let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
-        let area_light = engine
-            .scene
-            .lights
-            .iter()
-            .position(|l| matches!(l, Light::Area { .. }))
-            .unwrap() as u32;
+        let area_light = area_light_index(&engine);
         let mut checked = [0u32; 2];
         let mut rng = crate::test_rng::Rng::new(5);
         for (k, p) in [
@@ -657,12 +662,7 @@ mod tests {
     #[test]
     fn solid_angle_min_switches_light_sampling_to_area() {
         let mut engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
-        let area_light = engine
-            .scene
-            .lights
-            .iter()
-            .position(|l| matches!(l, Light::Area { .. }))
-            .unwrap() as u32;
+        let area_light = area_light_index(&engine);
         let p = Vec3::new(0.1, 0.5, 0.2);
         let mut differ_by_default = 0;
         for by_area in [false, true] {
