@@ -32,7 +32,10 @@ import tempfile
 FUNCTIONS = {
     ("closest", "tessera"): "tessera::engine::bvh::x86::closest_avx2",
     ("occlusion", "tessera"): "tessera::engine::bvh::x86::occluded_avx2",
+    # The primary set is also traced as 2x2 packs (`Accel::closest_pack`).
+    ("closest (packs)", "tessera"): "tessera::engine::bvh::x86::closest_pack_avx2",
     ("closest", "embree"): "rtcIntersect1",
+    ("closest (packs)", "embree"): "rtcIntersect1",
     ("occlusion", "embree"): "rtcOccluded1",
 }
 
@@ -95,14 +98,15 @@ def main():
             costs = inclusive_costs(profile)
         # Each query runs once (one repeat) on every ray of the set.
         n = rays
-        for query in ("closest", "occlusion"):
+        queries = ("closest", "closest (packs)", "occlusion") if ray_set == "primary" else ("closest", "occlusion")
+        for query in queries:
             t = costs.get(FUNCTIONS[(query, "tessera")].split("::")[-1])
             e = costs.get(FUNCTIONS[(query, "embree")])
             if t is None or e is None:
                 sys.exit(f"error: no cost for the {query} query in the profile")
             est = lambda c: c[0] / n / 2 + 15 * c[1] / n
             print(
-                f"{ray_set} {query:9s} tessera {t[0] / n:6.1f} instr/ray {t[1] / n:5.2f} mispredicted/ray"
+                f"{ray_set} {query:15s} tessera {t[0] / n:6.1f} instr/ray {t[1] / n:5.2f} mispredicted/ray"
                 f" | embree {e[0] / n:6.1f} {e[1] / n:5.2f} | est {est(e) / est(t):.2f}x"
             )
 

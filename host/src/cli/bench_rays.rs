@@ -275,17 +275,19 @@ fn timed(
 enum Closest {
     /// One ray at a time, as the kernel traces bounces ([`Accel::closest`]).
     Single,
-    /// One ray at a time without prefetching, as `Engine::trace_pack` traces primary rays
-    /// ([`Accel::closest_coherent`]).
+    /// One ray at a time without prefetching ([`Accel::closest_coherent`]).
     Coherent,
     /// 2x2 packs of consecutive rays traversing the BVH together ([`Accel::closest_pack`]).
     Packs,
+    /// 2x2 packs of consecutive rays as `Engine::trace_pack` traces primary rays
+    /// ([`Accel::closest_primary`]: packs or one ray at a time, by the structure's size).
+    Primary,
 }
 
 /// The engine's closest hits, traced the way `how` says.
 fn tessera_closest(accel: &Accel, how: Closest, rays: &[BenchRay], out: &mut [f32]) {
     let t = |h: Option<Hit>| h.map_or(f32::INFINITY, |h| h.t);
-    if how == Closest::Packs {
+    if how == Closest::Packs || how == Closest::Primary {
         for (r, o) in rays.chunks(4).zip(out.chunks_mut(4)) {
             let mut origins = [Vec3::ZERO; 4];
             let mut directions = [Vec3::ZERO; 4];
@@ -294,7 +296,11 @@ fn tessera_closest(accel: &Accel, how: Closest, rays: &[BenchRay], out: &mut [f3
                 directions[i] = ray.direction;
             }
             let mask = (1u32 << r.len()) - 1;
-            let hits = accel.closest_pack(&origins, &directions, mask);
+            let hits = if how == Closest::Packs {
+                accel.closest_pack(&origins, &directions, mask)
+            } else {
+                accel.closest_primary(&origins, &directions, mask)
+            };
             for (o, h) in o.iter_mut().zip(hits) {
                 *o = t(h);
             }
@@ -457,7 +463,7 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
         let accel = &accel;
         // Primary rays as `Engine::trace_pack` traces them, the others as the kernel does.
         let how = if coherent {
-            Closest::Coherent
+            Closest::Primary
         } else {
             Closest::Single
         };
@@ -478,12 +484,15 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             ),
         ];
         if coherent {
-            // What traversing the 2x2 packs together would gain.
+            // The way a render does not trace them, for comparison.
+            let (name, other) = if accel.primary_packs() {
+                ("tessera one ray at a time", Closest::Coherent)
+            } else {
+                ("tessera 2x2 packs traversed together", Closest::Packs)
+            };
             closest.push((
-                "tessera 2x2 packs traversed together",
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| {
-                    tessera_closest(accel, Closest::Packs, r, o)
-                }),
+                name,
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, other, r, o)),
             ));
         }
         let occluded: Vec<Variant<'_>> = vec![
@@ -506,10 +515,14 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             "{} set: {} rays ({})",
             set.name,
             set.rays.len(),
-            if coherent {
-                "2x2 packs of pixels"
-            } else {
+            if !coherent {
                 "incoherent"
+            } else if accel.primary_packs() {
+                "2x2 packs of pixels, traversed together as renders do on structures larger than \
+                 the L2 cache"
+            } else {
+                "2x2 packs of pixels, traced one ray at a time as renders do on structures that \
+                 fit in the L2 cache"
             }
         );
         for &threads in &args.threads {
@@ -545,7 +558,7 @@ fn report(
         if name.starts_with("tessera") {
             let (hit_miss, t_off) = agreement(&m[0].1, &m[i].1);
             println!(
-                "    {name}: {peer:.2} Mrays/s ({:.2}x single rays); {hit_miss} differ in \
+                "    {name}: {peer:.2} Mrays/s ({:.2}x tessera's rate above); {hit_miss} differ in \
                  hit/miss, {t_off} in t",
                 peer / tessera
             );

@@ -283,6 +283,37 @@ fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
     (tn.le(tf), tn)
 }
 
+/// The planes of a node that rays of one octant meet first (`near`) and last (`far`) along
+/// each axis, loaded once for several rays.
+struct Planes<W> {
+    near: [W; 3],
+    far: [W; 3],
+}
+
+impl<W: Lanes8> Planes<W> {
+    #[inline(always)]
+    fn load(n: &Node8, r: &BoxRay<W>) -> Self {
+        let plane = |i: usize| W::load(&n.bounds[i]);
+        Planes {
+            near: [plane(r.near[0]), plane(r.near[1]), plane(r.near[2])],
+            far: [plane(r.far[0]), plane(r.far[1]), plane(r.far[2])],
+        }
+    }
+
+    /// [`node_test`] of a ray of this octant: the same operations, so the same result.
+    #[inline(always)]
+    fn test(&self, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
+        let t = |p: W, a: usize, inv: &[W; 3]| p.sub(r.o[a]).mul(inv[a]);
+        let tn = t(self.near[0], 0, &r.inv)
+            .max(t(self.near[1], 1, &r.inv))
+            .max(t(self.near[2], 2, &r.inv).max(W::splat(0.0)));
+        let tf = t(self.far[0], 0, &r.inv_far)
+            .min(t(self.far[1], 1, &r.inv_far))
+            .min(t(self.far[2], 2, &r.inv_far).min(W::splat(t_max)));
+        (tn.le(tf), tn)
+    }
+}
+
 /// The watertight test ([`Accel::intersect`], the same operations lane by lane) on four
 /// triangles: mask of lanes hit with t in (0, t_max] and (t, v, w, det) per lane.
 #[inline(always)]
@@ -354,12 +385,13 @@ fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S)
     (ok, t, v, w, det)
 }
 
-/// A traversal stack slot of a 2x2 pack: node, lanes still interested, their entry distances.
+/// A traversal stack slot of a 2x2 pack: child reference, the lanes whose rays hit its box,
+/// and the least of their entry distances.
 #[derive(Clone, Copy)]
 struct PackEntry {
     node: u32,
     lanes: u32,
-    tn: [f32; 4],
+    tn: f32,
 }
 
 /// BVH8 collapsed from obvhs's BVH2, with the triangles in SIMD blocks in leaf order.
@@ -878,85 +910,30 @@ impl Accel {
                 RaySetup::new(Vec3A::ZERO, Vec3A::Z)
             }
         });
-        let rays: [BoxRay<W>; 4] =
-            std::array::from_fn(|l| BoxRay::new(setups[l].org, Vec3A::from(directions[l])));
+        if active == 0 {
+            return [None; 4];
+        }
+        // Inactive lanes trace a copy of the first active lane's ray with t_max = -inf: their
+        // node tests never hit, and their entry distances are an active ray's.
+        let first = active.trailing_zeros() as usize;
+        let rays: [BoxRay<W>; 4] = std::array::from_fn(|l| {
+            let l = if active & (1 << l) != 0 { l } else { first };
+            BoxRay::new(setups[l].org, directions[l].into())
+        });
         let tri_rays: [TriRay<S>; 4] = std::array::from_fn(|l| TriRay::new(&setups[l]));
-        let mut best = [Best::none(f32::INFINITY); 4];
-        if active != 0 {
-            with_stack::<PackEntry, _>(self.stack_need, |stack| {
-                stack[0].write(PackEntry {
-                    node: 0,
-                    lanes: active,
-                    tn: [0.0; 4],
-                });
-                let mut sp = 1;
-                while sp > 0 {
-                    sp -= 1;
-                    // SAFETY: slots below `sp` were written.
-                    let e = unsafe { stack.get_unchecked(sp).assume_init() };
-                    let mut lanes = 0u32;
-                    for (l, (tn, b)) in e.tn.iter().zip(&best).enumerate() {
-                        if e.lanes & (1 << l) != 0 && *tn <= b.t {
-                            lanes |= 1 << l;
-                        }
-                    }
-                    if lanes == 0 {
-                        continue;
-                    }
-                    let n = self.node(e.node);
-                    let mut child_lanes = [0u32; WIDTH];
-                    let mut child_tn = [[f32::INFINITY; 4]; WIDTH];
-                    let mut ls = lanes;
-                    while ls != 0 {
-                        let l = ls.trailing_zeros() as usize;
-                        ls &= ls - 1;
-                        let (mut hits, tn) = node_test(n, &rays[l], best[l].t);
-                        let tn = tn.to_array();
-                        while hits != 0 {
-                            let c = hits.trailing_zeros() as usize;
-                            hits &= hits - 1;
-                            child_lanes[c] |= 1 << l;
-                            child_tn[c][l] = tn[c];
-                        }
-                    }
-                    let mut inner = [(0u32, 0.0f32); WIDTH];
-                    let mut k = 0;
-                    for c in 0..WIDTH {
-                        let lanes = child_lanes[c];
-                        if lanes == 0 {
-                            continue;
-                        }
-                        let child = n.child[c];
-                        if child & LEAF != 0 {
-                            let blocks = self.leaf(child);
-                            let mut ls = lanes;
-                            while ls != 0 {
-                                let l = ls.trailing_zeros() as usize;
-                                ls &= ls - 1;
-                                self.leaf_closest::<S>(blocks, &tri_rays[l], &mut best[l]);
-                            }
-                        } else {
-                            let near = child_tn[c].iter().fold(f32::INFINITY, |a, &b| a.min(b));
-                            inner[k] = (c as u32, near);
-                            k += 1;
-                        }
-                    }
-                    sort_far_first(&mut inner[..k]);
-                    for &(c, _) in &inner[..k] {
-                        let c = c as usize;
-                        debug_assert!(sp < stack.len());
-                        // SAFETY: `stack_need` bounds the depth of the traversal.
-                        unsafe {
-                            stack.get_unchecked_mut(sp).write(PackEntry {
-                                node: n.child[c],
-                                lanes: child_lanes[c],
-                                tn: child_tn[c],
-                            })
-                        };
-                        sp += 1;
-                    }
-                }
-            });
+        let mut best: [Best; 4] = std::array::from_fn(|l| {
+            Best::none(if active & (1 << l) != 0 {
+                f32::INFINITY
+            } else {
+                f32::NEG_INFINITY
+            })
+        });
+        // Rays of one octant (neighbouring primary rays, nearly always) share the planes each
+        // meets first, so a node's planes are loaded once for the four.
+        if rays.iter().all(|r| r.near == rays[0].near) {
+            self.traverse_pack::<S, W, true>(&rays, &tri_rays, &mut best, active);
+        } else {
+            self.traverse_pack::<S, W, false>(&rays, &tri_rays, &mut best, active);
         }
         std::array::from_fn(|l| {
             if active & (1 << l) != 0 {
@@ -965,6 +942,123 @@ impl Accel {
                 None
             }
         })
+    }
+
+    /// The traversal of [`Accel::closest_pack`] for the prepared rays of the lanes of
+    /// `active`; `SHARED`: every ray meets the same plane of each axis first.
+    #[inline(always)]
+    fn traverse_pack<S: Lanes, W: Lanes8, const SHARED: bool>(
+        &self,
+        rays: &[BoxRay<W>; 4],
+        tri_rays: &[TriRay<S>; 4],
+        best: &mut [Best; 4],
+        active: u32,
+    ) {
+        let mut bt: [f32; 4] = std::array::from_fn(|l| best[l].t);
+        with_stack::<PackEntry, _>(self.stack_need, |stack| {
+            // As the single-ray traversal (`closest_impl`): the entry being visited, the
+            // nearest child hit visited next, the others on the stack farthest first. An
+            // entry's distance is the least over the four rays of their entry distances,
+            // so an entry is skipped only when it lies behind every lane's best hit.
+            let mut cur = PackEntry {
+                node: 0,
+                lanes: active,
+                tn: 0.0,
+            };
+            let mut sp = 0;
+            loop {
+                let lanes = cur.lanes & S::splat(cur.tn).le(S::load(&bt));
+                if lanes != 0 {
+                    if cur.node & LEAF != 0 {
+                        let blocks = self.leaf(cur.node);
+                        let mut ls = lanes;
+                        while ls != 0 {
+                            let l = ls.trailing_zeros() as usize;
+                            ls &= ls - 1;
+                            self.leaf_closest::<S>(blocks, &tri_rays[l], &mut best[l]);
+                            bt[l] = best[l].t;
+                        }
+                    } else {
+                        let n = self.node(cur.node);
+                        // All four rays against the eight boxes, without branches; the
+                        // lanes not interested in this node keep no hits.
+                        let mut near = W::splat(f32::INFINITY);
+                        let mut by_lane = 0u32;
+                        let planes = SHARED.then(|| Planes::load(n, &rays[0]));
+                        for l in 0..4 {
+                            let (hits, tn) = match &planes {
+                                Some(p) => p.test(&rays[l], bt[l]),
+                                None => node_test(n, &rays[l], bt[l]),
+                            };
+                            let keep = 0u32.wrapping_sub((lanes >> l) & 1);
+                            by_lane |= (hits & keep) << (8 * l);
+                            near = near.min(tn);
+                        }
+                        let mut hits = {
+                            let b = by_lane | (by_lane >> 16);
+                            (b | (b >> 8)) & 0xFF
+                        };
+                        if hits != 0 {
+                            let near = near.to_array();
+                            // The lanes hitting child `c`: bit c of each lane's byte, gathered
+                            // into bits 24-27 by one multiply (the partial products do not
+                            // overlap, so nothing carries).
+                            let child_lanes = |c: usize| {
+                                (((by_lane >> c) & 0x0101_0101).wrapping_mul(0x0102_0408) >> 24)
+                                    & 0xF
+                            };
+                            let entry = |c: usize| PackEntry {
+                                node: n.child[c],
+                                lanes: child_lanes(c),
+                                tn: near[c],
+                            };
+                            let c = hits.trailing_zeros() as usize;
+                            hits &= hits - 1;
+                            let first = entry(c);
+                            if hits == 0 {
+                                cur = first;
+                                continue;
+                            }
+                            let base = sp;
+                            debug_assert!(sp + WIDTH <= stack.len());
+                            // SAFETY: `stack_need` bounds the depth of the traversal.
+                            unsafe { stack.get_unchecked_mut(sp).write(first) };
+                            sp += 1;
+                            while hits != 0 {
+                                let c = hits.trailing_zeros() as usize;
+                                hits &= hits - 1;
+                                let e = entry(c);
+                                // Insertion: entries nearer than `e` move up one slot.
+                                let mut j = sp;
+                                while j > base {
+                                    // SAFETY: slots `base..sp` were written.
+                                    let below = unsafe { stack.get_unchecked(j - 1).assume_init() };
+                                    if below.tn >= e.tn {
+                                        break;
+                                    }
+                                    // SAFETY: as above; `j < sp + 1 <= stack.len()`.
+                                    unsafe { stack.get_unchecked_mut(j).write(below) };
+                                    j -= 1;
+                                }
+                                // SAFETY: `j <= sp < stack.len()`.
+                                unsafe { stack.get_unchecked_mut(j).write(e) };
+                                sp += 1;
+                            }
+                            sp -= 1;
+                            // SAFETY: slot `sp` was written just now.
+                            cur = unsafe { stack.get_unchecked(sp).assume_init() };
+                            continue;
+                        }
+                    }
+                }
+                if sp == 0 {
+                    break;
+                }
+                sp -= 1;
+                // SAFETY: slots below `sp` were written.
+                cur = unsafe { stack.get_unchecked(sp).assume_init() };
+            }
+        });
     }
 
     /// Closest hit of the ray (origin, direction) with t in (0, t_max). A zero or non-finite
@@ -1042,6 +1136,35 @@ impl Accel {
         skip: u32,
     ) -> bool {
         self.occluded_impl::<Portable, Pair<Portable>, SKIP, PREFETCH>(o, d, t_max, skip)
+    }
+
+    /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack of primary rays, the
+    /// way renders trace them; other lanes get `None`. Where the structure does not fit in the
+    /// L2 cache ([`PREFETCH_ABOVE`]) the four rays traverse together ([`Accel::closest_pack`]):
+    /// they share the cache misses of the nodes and blocks they visit (on the dragon, 1.06x-1.15x
+    /// the rate of single rays, `tessera bench rays`). Where it fits, packs only add work (0.8x
+    /// on the Cornell box), and the lanes go one at a time ([`Accel::closest_coherent`]). The
+    /// hits are the same either way.
+    #[inline]
+    pub fn closest_primary(
+        &self,
+        origins: &[Vec3; 4],
+        directions: &[Vec3; 4],
+        mask: u32,
+    ) -> [Option<Hit>; 4] {
+        if self.primary_packs() {
+            return self.closest_pack(origins, directions, mask);
+        }
+        std::array::from_fn(|l| {
+            (mask & (1 << l) != 0)
+                .then(|| self.closest_coherent(origins[l], directions[l], f32::INFINITY))
+                .flatten()
+        })
+    }
+
+    /// Whether [`Accel::closest_primary`] traverses the packs together.
+    pub fn primary_packs(&self) -> bool {
+        self.prefetch
     }
 
     /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack, traversing the BVH
@@ -1130,18 +1253,6 @@ impl Accel {
 #[inline(always)]
 fn valid_ray(o: Vec3, d: Vec3) -> bool {
     d != Vec3::ZERO && d.is_finite() && o.is_finite()
-}
-
-/// Sorts (reference, distance) pairs by decreasing distance (at most eight: insertion sort).
-#[inline(always)]
-fn sort_far_first(v: &mut [(u32, f32)]) {
-    for i in 1..v.len() {
-        let mut j = i;
-        while j > 0 && v[j - 1].1 < v[j].1 {
-            v.swap(j - 1, j);
-            j -= 1;
-        }
-    }
 }
 
 /// The traversal compiled with AVX2 enabled (picked at run time by `SimdLevel::detect`).
@@ -1381,23 +1492,75 @@ mod tests {
         }
     }
 
-    /// A 2x2 pack traversed together gets exactly the hits of its rays traced one by one, for
-    /// every lane mask.
+    /// Packs of four random rays (their octants differ) and of four neighbouring rays (one
+    /// octant, so the planes are shared: the common case of primary rays).
+    fn packs(rays: &[(Vec3, Vec3)]) -> Vec<[(Vec3, Vec3); 4]> {
+        let random = rays.chunks_exact(4).map(|p| [p[0], p[1], p[2], p[3]]);
+        let neighbours = rays.iter().map(|&(o, d)| {
+            std::array::from_fn(|l| {
+                let off = Vec3::new((l & 1) as f32, (l >> 1) as f32, 0.5) * 1e-3;
+                (o, d + off * d.length())
+            })
+        });
+        random.chain(neighbours).collect()
+    }
+
+    /// A 2x2 pack traversed together gets exactly the hits of its rays traced one by one, on
+    /// every SIMD level and for every lane mask, whether the rays share an octant or not.
     #[test]
     fn packs_agree_exactly_with_single_rays() {
         let (tris, rays) = bunny_rays();
-        let accel = Accel::build(&tris);
-        for (k, pack) in rays.chunks_exact(4).enumerate() {
-            let origins = std::array::from_fn(|l| pack[l].0);
-            let directions = std::array::from_fn(|l| pack[l].1);
-            let mask = (k % 16) as u32;
-            let got = accel.closest_pack(&origins, &directions, mask);
-            for l in 0..4 {
-                let want = (mask & (1 << l) != 0)
-                    .then(|| accel.closest(origins[l], directions[l], f32::INFINITY))
-                    .flatten();
-                assert_eq!(got[l], want, "pack {k} lane {l}");
+        let packs = packs(&rays);
+        let one_octant = packs
+            .iter()
+            .filter(|p| {
+                let signs = |d: Vec3| d.cmplt(Vec3::ZERO).bitmask();
+                p.iter().all(|r| signs(r.1) == signs(p[0].1))
+            })
+            .count();
+        assert!(
+            one_octant > packs.len() / 2 && one_octant < packs.len(),
+            "{one_octant} of {} packs in one octant",
+            packs.len()
+        );
+        for level in [SimdLevel::Portable, SimdLevel::Sse, SimdLevel::Avx2] {
+            let accel = Accel::build_with(&tris, level);
+            for (k, pack) in packs.iter().enumerate() {
+                let origins = pack.map(|r| r.0);
+                let directions = pack.map(|r| r.1);
+                let mask = (k % 16) as u32;
+                let got = accel.closest_pack(&origins, &directions, mask);
+                for l in 0..4 {
+                    let want = (mask & (1 << l) != 0)
+                        .then(|| accel.closest(origins[l], directions[l], f32::INFINITY))
+                        .flatten();
+                    assert_eq!(got[l], want, "{level:?} pack {k} lane {l}");
+                }
             }
+        }
+    }
+
+    /// Primary packs are traversed together on a structure larger than the L2 cache and lane
+    /// by lane on a small one, with the hits of single rays either way.
+    #[test]
+    fn primary_packs_get_the_hits_of_single_rays_on_large_and_small_structures() {
+        let (tris, rays) = bunny_rays();
+        let packs = packs(&rays);
+        for (tris, together) in [(&tris[..], true), (&tris[..2000], false)] {
+            let accel = Accel::build(tris);
+            assert_eq!(accel.primary_packs(), together, "{} triangles", tris.len());
+            let mut hits = 0;
+            for pack in &packs {
+                let origins = pack.map(|r| r.0);
+                let directions = pack.map(|r| r.1);
+                let got = accel.closest_primary(&origins, &directions, 0b1111);
+                for l in 0..4 {
+                    let want = accel.closest(origins[l], directions[l], f32::INFINITY);
+                    hits += usize::from(want.is_some());
+                    assert_eq!(got[l], want, "{} triangles, lane {l}", tris.len());
+                }
+            }
+            assert!(hits > 100, "{hits} hits on {} triangles", tris.len());
         }
     }
 

@@ -282,19 +282,16 @@ impl Engine {
         &self.accel
     }
 
-    /// Closest hits of the lanes in `mask`; other lanes get no hit. Lane by lane: on this
-    /// machine single rays through the BVH beat the pack traversed together
-    /// ([`Accel::closest_pack`], same hits), see `tessera bench rays`.
+    /// Closest hits of the lanes in `mask`; other lanes get no hit. Traced as
+    /// [`Accel::closest_primary`] says: the four rays together on structures larger than the L2
+    /// cache, lane by lane on smaller ones (the same hits; see `tessera bench rays`).
     pub fn trace_pack(&self, rays: &RayPack, hits: &mut HitPack, mask: u32) {
         *hits = HitPack::default();
-        for lane in 0..LANES {
-            if mask & (1 << lane) == 0 {
-                continue;
-            }
-            if let Some(h) =
-                self.accel
-                    .closest_coherent(rays.origin(lane), rays.direction(lane), f32::INFINITY)
-            {
+        let origins = std::array::from_fn(|lane| rays.origin(lane));
+        let directions = std::array::from_fn(|lane| rays.direction(lane));
+        let found = self.accel.closest_primary(&origins, &directions, mask);
+        for (lane, h) in found.into_iter().enumerate() {
+            if let Some(h) = h {
                 hits.t[lane] = h.t;
                 hits.prim[lane] = h.prim;
                 hits.u[lane] = h.u;
