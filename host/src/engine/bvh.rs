@@ -412,6 +412,40 @@ pub struct Accel {
 /// on coherent rays, and on scenes that stay in cache, the prefetches only cost instructions.
 const PREFETCH_ABOVE: usize = 1 << 20;
 
+/// `v` moved to memory that the kernel backs with 2 MB pages where it can (Linux, arrays of
+/// several MB; `madvise(MADV_HUGEPAGE)` before the pages are first touched, as Embree does).
+/// The dragon's 58 MB of nodes and blocks span ~15,000 pages of 4 KB, far more than the TLB
+/// holds, so an incoherent ray missed the TLB at nearly every node; on 2 MB pages they are
+/// ~30. Measured on the dragon (`tessera bench rays`, six alternating runs, median ratio to
+/// Embree): incoherent closest hits 0.73x -> 0.79x, occlusion 0.78x -> 0.85x.
+fn huge_pages<T: Copy>(v: Vec<T>) -> Vec<T> {
+    #[cfg(target_os = "linux")]
+    {
+        let bytes = std::mem::size_of_val(v.as_slice());
+        if bytes >= HUGE_PAGES_ABOVE {
+            let mut out = Vec::with_capacity(v.len());
+            let start = out.as_ptr() as usize;
+            let page = start & !4095;
+            // SAFETY: the range lies in the allocation of `out` (rounded down to its first
+            // page, which belongs to the same mapping); madvise only changes how the
+            // untouched pages are backed.
+            unsafe {
+                libc::madvise(
+                    page as *mut libc::c_void,
+                    start + bytes - page,
+                    libc::MADV_HUGEPAGE,
+                )
+            };
+            out.extend_from_slice(&v);
+            return out;
+        }
+    }
+    v
+}
+
+/// Arrays of at least this many bytes go to 2 MB pages ([`huge_pages`]).
+const HUGE_PAGES_ABOVE: usize = 4 << 20;
+
 /// Runs `f` with an uninitialised traversal stack of at least `need` slots.
 ///
 /// `f` is called from one place, so it is inlined into the caller: the traversal closures are
@@ -481,6 +515,8 @@ impl Accel {
             node.aabb.max += Vec3A::splat(pad);
         }
         accel.collapse(&bvh, triangles);
+        accel.nodes = huge_pages(std::mem::take(&mut accel.nodes));
+        accel.blocks = huge_pages(std::mem::take(&mut accel.blocks));
         let bytes = accel.nodes.len() * std::mem::size_of::<Node8>()
             + accel.blocks.len() * std::mem::size_of::<Tri4>();
         accel.prefetch = bytes > PREFETCH_ABOVE;
@@ -1575,6 +1611,18 @@ mod tests {
                 }
             }
             assert!(hits > 100, "{hits} hits on {} triangles", tris.len());
+        }
+    }
+
+    /// Moving an array to 2 MB pages keeps its contents, above and below the threshold.
+    #[test]
+    fn huge_pages_keep_the_contents() {
+        for n in [1000, HUGE_PAGES_ABOVE / 4 + 12_345] {
+            let v: Vec<u32> = (0..n as u32)
+                .map(|i| i.wrapping_mul(2_654_435_761))
+                .collect();
+            let moved = huge_pages(v.clone());
+            assert_eq!(moved, v, "{n} elements");
         }
     }
 
