@@ -277,17 +277,15 @@ enum Closest {
     Single,
     /// One ray at a time without prefetching ([`Accel::closest_coherent`]).
     Coherent,
-    /// 2x2 packs of consecutive rays traversing the BVH together ([`Accel::closest_pack`]).
+    /// 2x2 packs of consecutive rays traversing the BVH together ([`Accel::closest_pack`]), as
+    /// `Engine::trace_pack` traces primary rays.
     Packs,
-    /// 2x2 packs of consecutive rays as `Engine::trace_pack` traces primary rays
-    /// ([`Accel::closest_primary`]: packs or one ray at a time, by the structure's size).
-    Primary,
 }
 
 /// The engine's closest hits, traced the way `how` says.
 fn tessera_closest(accel: &Accel, how: Closest, rays: &[BenchRay], out: &mut [f32]) {
     let t = |h: Option<Hit>| h.map_or(f32::INFINITY, |h| h.t);
-    if how == Closest::Packs || how == Closest::Primary {
+    if how == Closest::Packs {
         for (r, o) in rays.chunks(4).zip(out.chunks_mut(4)) {
             let mut origins = [Vec3::ZERO; 4];
             let mut directions = [Vec3::ZERO; 4];
@@ -296,11 +294,7 @@ fn tessera_closest(accel: &Accel, how: Closest, rays: &[BenchRay], out: &mut [f3
                 directions[i] = ray.direction;
             }
             let mask = (1u32 << r.len()) - 1;
-            let hits = if how == Closest::Packs {
-                accel.closest_pack(&origins, &directions, mask)
-            } else {
-                accel.closest_primary(&origins, &directions, mask)
-            };
+            let hits = accel.closest_pack(&origins, &directions, mask);
             for (o, h) in o.iter_mut().zip(hits) {
                 *o = t(h);
             }
@@ -463,7 +457,7 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
         let accel = &accel;
         // Primary rays as `Engine::trace_pack` traces them, the others as the kernel does.
         let how = if coherent {
-            Closest::Primary
+            Closest::Packs
         } else {
             Closest::Single
         };
@@ -484,15 +478,12 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             ),
         ];
         if coherent {
-            // The way a render does not trace them, for comparison.
-            let (name, other) = if accel.primary_packs() {
-                ("tessera one ray at a time", Closest::Coherent)
-            } else {
-                ("tessera 2x2 packs traversed together", Closest::Packs)
-            };
+            // What the packs gain over single rays.
             closest.push((
-                name,
-                Box::new(move |r: &[BenchRay], o: &mut [f32]| tessera_closest(accel, other, r, o)),
+                "tessera one ray at a time",
+                Box::new(move |r: &[BenchRay], o: &mut [f32]| {
+                    tessera_closest(accel, Closest::Coherent, r, o)
+                }),
             ));
         }
         let occluded: Vec<Variant<'_>> = vec![
@@ -515,14 +506,10 @@ pub fn run(args: RaysArgs) -> Result<(), CliError> {
             "{} set: {} rays ({})",
             set.name,
             set.rays.len(),
-            if !coherent {
-                "incoherent"
-            } else if accel.primary_packs() {
-                "2x2 packs of pixels, traversed together as renders do on structures larger than \
-                 the L2 cache"
+            if coherent {
+                "2x2 packs of pixels, traversed together as renders trace them"
             } else {
-                "2x2 packs of pixels, traced one ray at a time as renders do on structures that \
-                 fit in the L2 cache"
+                "incoherent"
             }
         );
         for &threads in &args.threads {

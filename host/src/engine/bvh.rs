@@ -1064,7 +1064,7 @@ impl Accel {
                             sp += 1;
                             // On structures larger than the L2 cache the children visited later
                             // are fetched now, for the four rays at once (packs 1.12x-1.22x
-                            // faster on the dragon).
+                            // faster on the dragon than without).
                             if self.prefetch {
                                 self.prefetch_child(first.node);
                             }
@@ -1185,37 +1185,16 @@ impl Accel {
         self.occluded_impl::<Portable, Pair<Portable>, SKIP, PREFETCH>(o, d, t_max, skip)
     }
 
-    /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack of primary rays, the
-    /// way renders trace them; other lanes get `None`. Where the structure does not fit in the
-    /// L2 cache ([`PREFETCH_ABOVE`]) the four rays traverse together ([`Accel::closest_pack`]):
-    /// they share the cache misses of the nodes and blocks they visit (on the dragon, 1.06x-1.15x
-    /// the rate of single rays, `tessera bench rays`). Where it fits, packs only add work (0.8x
-    /// on the Cornell box), and the lanes go one at a time ([`Accel::closest_coherent`]). The
-    /// hits are the same either way.
-    #[inline]
-    pub fn closest_primary(
-        &self,
-        origins: &[Vec3; 4],
-        directions: &[Vec3; 4],
-        mask: u32,
-    ) -> [Option<Hit>; 4] {
-        if self.primary_packs() {
-            return self.closest_pack(origins, directions, mask);
-        }
-        std::array::from_fn(|l| {
-            (mask & (1 << l) != 0)
-                .then(|| self.closest_coherent(origins[l], directions[l], f32::INFINITY))
-                .flatten()
-        })
-    }
-
-    /// Whether [`Accel::closest_primary`] traverses the packs together.
-    pub fn primary_packs(&self) -> bool {
-        self.prefetch
-    }
-
     /// Closest hits (t in (0, inf)) of the lanes of `mask` of a 2x2 pack, traversing the BVH
     /// together; other lanes get `None`. Exactly the hits of [`Accel::closest`] lane by lane.
+    ///
+    /// For primary rays (`Engine::trace_pack`): the four rays of neighbouring pixels visit
+    /// nearly the same nodes, so their node tests run side by side (independent work where a
+    /// single ray waits on each step) and share the loads and cache misses. `tessera bench
+    /// rays`, primary rays, median of several runs: 1.45x the rate of single rays on the
+    /// Cornell box, 1.12x-1.3x on the dragon (where the children visited later are
+    /// prefetched as well). Callgrind counts more instructions for packs (421 against 382
+    /// per ray on the Cornell box): the gain is in latency, which it does not model.
     pub fn closest_pack(
         &self,
         origins: &[Vec3; 4],
@@ -1587,30 +1566,6 @@ mod tests {
                     assert_eq!(got[l], want, "{level:?} pack {k} lane {l}");
                 }
             }
-        }
-    }
-
-    /// Primary packs are traversed together on a structure larger than the L2 cache and lane
-    /// by lane on a small one, with the hits of single rays either way.
-    #[test]
-    fn primary_packs_get_the_hits_of_single_rays_on_large_and_small_structures() {
-        let (tris, rays) = bunny_rays();
-        let packs = packs(&rays);
-        for (tris, together) in [(&tris[..], true), (&tris[..2000], false)] {
-            let accel = Accel::build(tris);
-            assert_eq!(accel.primary_packs(), together, "{} triangles", tris.len());
-            let mut hits = 0;
-            for pack in &packs {
-                let origins = pack.map(|r| r.0);
-                let directions = pack.map(|r| r.1);
-                let got = accel.closest_primary(&origins, &directions, 0b1111);
-                for l in 0..4 {
-                    let want = accel.closest(origins[l], directions[l], f32::INFINITY);
-                    hits += usize::from(want.is_some());
-                    assert_eq!(got[l], want, "{} triangles, lane {l}", tris.len());
-                }
-            }
-            assert!(hits > 100, "{hits} hits on {} triangles", tris.len());
         }
     }
 
