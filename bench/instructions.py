@@ -14,8 +14,10 @@ code (valgrind has no AVX-512).
     python3 bench/instructions.py                      # the 1/16-size dragon, 256x256 rays
     python3 bench/instructions.py --binary old/tessera --sets primary,incoherent
 
-One line per query and set:
-    primary closest  tessera 640.2 instr/ray 5.12 mispredicted/ray | embree 490.7 4.59 | est 0.79x
+One line per query and set (on the primary set, closest hits one ray at a time and as the 2x2
+packs renders trace):
+    primary closest         tessera 628.2 instr/ray 5.12 mispredicted/ray | embree 490.7 4.59 | est 0.80x
+    primary closest (packs) tessera 645.3 instr/ray 3.83 mispredicted/ray | embree 490.7 4.59 | est 0.83x
 `est` is Embree's estimated cycles over tessera's, with instructions at two per cycle and 15
 cycles per misprediction.
 """
