@@ -290,9 +290,7 @@ impl Bsdf {
     /// Diffuse-ish colour for AOVs: the per-channel fraction of light the
     /// surface scatters at normal incidence — Lambert / Oren–Nayar `albedo`,
     /// Phong `(1-t)(kd+ks) + t`, Mirror `reflectance`, Dielectric white,
-    /// Conductor `specular * F(0°)` (so gold looks gold). Finite, `>= 0`. Inlined: the Lambert
-    /// kernel takes it at every vertex.
-    #[inline]
+    /// Conductor `specular * F(0°)` (so gold looks gold). Finite, `>= 0`.
     pub fn albedo(&self) -> Vec3 {
         match *self {
             Bsdf::Lambert { albedo } | Bsdf::OrenNayar { albedo, .. } => colour(albedo),
