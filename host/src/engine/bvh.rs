@@ -385,6 +385,156 @@ fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S)
     (ok, t, v, w, det)
 }
 
+/// [`RaySetup`], [`TriRay`] and [`BoxRay`] of the four rays of a pack, computed across the
+/// lanes (one vector operation for the four rays where [`RaySetup::new`] and [`BoxRay::new`]
+/// take one per ray, and no branch), with the same operations per lane, so the same values.
+/// `f` gets them and the lanes of `mask` whose ray is valid (`None` if there is none, without
+/// calling `f`). Inactive lanes get a copy of the first active lane's rays.
+#[inline(always)]
+fn pack_setup<S: Lanes, W: Lanes8, R>(
+    origins: &[Vec3; 4],
+    directions: &[Vec3; 4],
+    mask: u32,
+    f: impl FnOnce(&[BoxRay<W>; 4], &[TriRay<S>; 4], u32) -> R,
+) -> Option<R> {
+    use glam::Vec4;
+    let [o0, o1, o2, o3] = *origins;
+    let [d0, d1, d2, d3] = *directions;
+    let o = [
+        Vec4::new(o0.x, o1.x, o2.x, o3.x),
+        Vec4::new(o0.y, o1.y, o2.y, o3.y),
+        Vec4::new(o0.z, o1.z, o2.z, o3.z),
+    ];
+    let d = [
+        Vec4::new(d0.x, d1.x, d2.x, d3.x),
+        Vec4::new(d0.y, d1.y, d2.y, d3.y),
+        Vec4::new(d0.z, d1.z, d2.z, d3.z),
+    ];
+    // `valid_ray` lane by lane: finite (x * 0 == 0) and a non-zero direction.
+    let finite = |a: usize| (o[a] * 0.0 + d[a] * 0.0).cmpeq(Vec4::ZERO);
+    let finite = finite(0) & finite(1) & finite(2);
+    let nonzero = d[0].cmpne(Vec4::ZERO) | d[1].cmpne(Vec4::ZERO) | d[2].cmpne(Vec4::ZERO);
+    let active = (finite & nonzero).bitmask() & mask & 0xF;
+    if active == 0 {
+        return None;
+    }
+    // `RaySetup::new`: the axis of largest |d| becomes z; x and y follow it cyclically and swap
+    // where the ray runs along -z.
+    let a = [d[0].abs(), d[1].abs(), d[2].abs()];
+    let x_gt_y = a[0].cmpgt(a[1]);
+    let z0 = x_gt_y & a[0].cmpgt(a[2]);
+    let z1 = !x_gt_y & a[1].cmpgt(a[2]);
+    // Component `kz`, `kx` and `ky` (before the swap) of a vector.
+    let pick = |v: &[Vec4; 3], k0: usize, k1: usize, k2: usize| {
+        Vec4::select(z0, v[k0], Vec4::select(z1, v[k1], v[k2]))
+    };
+    let (dz, dx, dy) = (pick(&d, 0, 1, 2), pick(&d, 1, 2, 0), pick(&d, 2, 0, 1));
+    let (oz, ox, oy) = (pick(&o, 0, 1, 2), pick(&o, 1, 2, 0), pick(&o, 2, 0, 1));
+    let swap = dz.cmplt(Vec4::ZERO);
+    let (dx, dy) = (Vec4::select(swap, dy, dx), Vec4::select(swap, dx, dy));
+    let (ox, oy) = (Vec4::select(swap, oy, ox), Vec4::select(swap, ox, oy));
+    let shear = [
+        (dx / dz).to_array(),
+        (dy / dz).to_array(),
+        (Vec4::ONE / dz).to_array(),
+    ];
+    let permuted = [ox.to_array(), oy.to_array(), oz.to_array()];
+    let (z0, z1, swap) = (z0.bitmask(), z1.bitmask(), swap.bitmask());
+    // `BoxRay::new`: a zero component becomes a tiny one.
+    let recip = |c: Vec4| {
+        let tiny = c.abs().cmplt(Vec4::splat(1e-30));
+        Vec4::ONE / Vec4::select(tiny, Vec4::splat(1e-30).copysign(c), c)
+    };
+    let inv = [recip(d[0]), recip(d[1]), recip(d[2])];
+    let negative = [
+        inv[0].cmplt(Vec4::ZERO).bitmask(),
+        inv[1].cmplt(Vec4::ZERO).bitmask(),
+        inv[2].cmplt(Vec4::ZERO).bitmask(),
+    ];
+    let inv_far = [
+        (inv[0] * ROBUST).to_array(),
+        (inv[1] * ROBUST).to_array(),
+        (inv[2] * ROBUST).to_array(),
+    ];
+    let inv = [inv[0].to_array(), inv[1].to_array(), inv[2].to_array()];
+    let o = [o[0].to_array(), o[1].to_array(), o[2].to_array()];
+    let first = active.trailing_zeros() as usize;
+    let source = |l: usize| if active & (1 << l) != 0 { l } else { first };
+    let ray = |l: usize| box_ray::<W>(&o, &inv, &inv_far, &negative, source(l));
+    let rays = [ray(0), ray(1), ray(2), ray(3)];
+    let tri = |l: usize| tri_ray::<S>(&permuted, &shear, [z0, z1, swap], source(l));
+    let tri_rays = [tri(0), tri(1), tri(2), tri(3)];
+    Some(f(&rays, &tri_rays, active))
+}
+
+/// Lane `l`'s [`BoxRay`] from the lanes' origins, inverse directions and their signs.
+/// Functions of their own, always inlined: as closures called four times, they were left out
+/// of line.
+#[inline(always)]
+fn box_ray<W: Lanes8>(
+    o: &[[f32; 4]; 3],
+    inv: &[[f32; 4]; 3],
+    inv_far: &[[f32; 4]; 3],
+    negative: &[u32; 3],
+    l: usize,
+) -> BoxRay<W> {
+    let bit = |m: u32| ((m >> l) & 1) as usize;
+    let near = [bit(negative[0]), 2 + bit(negative[1]), 4 + bit(negative[2])];
+    BoxRay {
+        o: [W::splat(o[0][l]), W::splat(o[1][l]), W::splat(o[2][l])],
+        inv: [
+            W::splat(inv[0][l]),
+            W::splat(inv[1][l]),
+            W::splat(inv[2][l]),
+        ],
+        inv_far: [
+            W::splat(inv_far[0][l]),
+            W::splat(inv_far[1][l]),
+            W::splat(inv_far[2][l]),
+        ],
+        near,
+        far: [near[0] ^ 1, near[1] ^ 1, near[2] ^ 1],
+    }
+}
+
+/// Lane `l`'s [`TriRay`] from the lanes' permuted origins and shears and the masks of the
+/// lanes whose z axis is x (`axes[0]`) or y (`axes[1]`) and whose x and y swap (`axes[2]`).
+#[inline(always)]
+fn tri_ray<S: Lanes>(
+    permuted: &[[f32; 4]; 3],
+    shear: &[[f32; 4]; 3],
+    axes: [u32; 3],
+    l: usize,
+) -> TriRay<S> {
+    // [kx, ky, kz] by kz and by the swap.
+    const AXES: [[[usize; 3]; 2]; 3] = [
+        [[1, 2, 0], [2, 1, 0]],
+        [[2, 0, 1], [0, 2, 1]],
+        [[0, 1, 2], [1, 0, 2]],
+    ];
+    let [z0, z1, swap] = axes;
+    let kz = if z0 & (1 << l) != 0 {
+        0
+    } else if z1 & (1 << l) != 0 {
+        1
+    } else {
+        2
+    };
+    TriRay {
+        k: AXES[kz][((swap >> l) & 1) as usize],
+        o: [
+            S::splat(permuted[0][l]),
+            S::splat(permuted[1][l]),
+            S::splat(permuted[2][l]),
+        ],
+        s: [
+            S::splat(shear[0][l]),
+            S::splat(shear[1][l]),
+            S::splat(shear[2][l]),
+        ],
+    }
+}
+
 /// A traversal stack slot of a 2x2 pack: child reference, the lanes whose rays hit its box,
 /// and the least of their entry distances.
 #[derive(Clone, Copy)]
@@ -936,48 +1086,34 @@ impl Accel {
         directions: &[Vec3; 4],
         mask: u32,
     ) -> [Option<Hit>; 4] {
-        let mut active = 0u32;
-        let setups: [RaySetup; 4] = std::array::from_fn(|l| {
-            let (o, d) = (origins[l], directions[l]);
-            if mask & (1 << l) != 0 && valid_ray(o, d) {
-                active |= 1 << l;
-                RaySetup::new(o.into(), d.into())
+        pack_setup::<S, W, _>(origins, directions, mask, |rays, tri_rays, active| {
+            let none = |l: usize| {
+                Best::none(if active & (1 << l) != 0 {
+                    f32::INFINITY
+                } else {
+                    f32::NEG_INFINITY
+                })
+            };
+            // Explicit arrays: `std::array::from_fn` was not inlined here (it went through an
+            // erased closure, called indirectly per element).
+            let mut best = [none(0), none(1), none(2), none(3)];
+            // Rays of one octant (neighbouring primary rays, nearly always) share the planes
+            // each meets first, so a node's planes are loaded once for the four.
+            if rays.iter().all(|r| r.near == rays[0].near) {
+                self.traverse_pack::<S, W, true>(rays, tri_rays, &mut best, active);
             } else {
-                RaySetup::new(Vec3A::ZERO, Vec3A::Z)
+                self.traverse_pack::<S, W, false>(rays, tri_rays, &mut best, active);
             }
-        });
-        if active == 0 {
-            return [None; 4];
-        }
-        // Inactive lanes trace a copy of the first active lane's ray with t_max = -inf: their
-        // node tests never hit, and their entry distances are an active ray's.
-        let first = active.trailing_zeros() as usize;
-        let rays: [BoxRay<W>; 4] = std::array::from_fn(|l| {
-            let l = if active & (1 << l) != 0 { l } else { first };
-            BoxRay::new(setups[l].org, directions[l].into())
-        });
-        let tri_rays: [TriRay<S>; 4] = std::array::from_fn(|l| TriRay::new(&setups[l]));
-        let mut best: [Best; 4] = std::array::from_fn(|l| {
-            Best::none(if active & (1 << l) != 0 {
-                f32::INFINITY
-            } else {
-                f32::NEG_INFINITY
-            })
-        });
-        // Rays of one octant (neighbouring primary rays, nearly always) share the planes each
-        // meets first, so a node's planes are loaded once for the four.
-        if rays.iter().all(|r| r.near == rays[0].near) {
-            self.traverse_pack::<S, W, true>(&rays, &tri_rays, &mut best, active);
-        } else {
-            self.traverse_pack::<S, W, false>(&rays, &tri_rays, &mut best, active);
-        }
-        std::array::from_fn(|l| {
-            if active & (1 << l) != 0 {
-                best[l].hit(f32::INFINITY)
-            } else {
-                None
-            }
+            let hit = |l: usize| {
+                if active & (1 << l) != 0 {
+                    best[l].hit(f32::INFINITY)
+                } else {
+                    None
+                }
+            };
+            [hit(0), hit(1), hit(2), hit(3)]
         })
+        .unwrap_or([None; 4])
     }
 
     /// The traversal of [`Accel::closest_pack`] for the prepared rays of the lanes of
@@ -990,7 +1126,7 @@ impl Accel {
         best: &mut [Best; 4],
         active: u32,
     ) {
-        let mut bt: [f32; 4] = std::array::from_fn(|l| best[l].t);
+        let mut bt = [best[0].t, best[1].t, best[2].t, best[3].t];
         with_stack::<PackEntry, _>(self.stack_need, |stack| {
             // As the single-ray traversal (`closest_impl`): the entry being visited, the
             // nearest child hit visited next, the others on the stack farthest first. An
