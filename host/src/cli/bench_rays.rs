@@ -343,7 +343,7 @@ type Variant<'a> = (
     Box<dyn Fn(&[BenchRay], &mut [f32]) + Sync + 'a>,
 );
 
-/// Runs every variant `repeats` times, interleaved, on `pool`; returns the median seconds of
+/// Runs every variant `repeats` times, interleaved (alternating the order), on `pool`; returns the median seconds of
 /// each and the results of its last run.
 fn measure(
     pool: &rayon::ThreadPool,
@@ -353,9 +353,18 @@ fn measure(
 ) -> Vec<(f64, Results)> {
     let mut times = vec![Vec::new(); variants.len()];
     let mut results = vec![Results::new(); variants.len()];
-    for _ in 0..repeats {
-        for (i, (_, f)) in variants.iter().enumerate() {
-            times[i].push(timed(pool, rays, &mut results[i], f.as_ref()));
+    for repeat in 0..repeats {
+        // Forwards in even repeats, backwards in odd ones. In a fixed order, the variant that
+        // ran first in each repeat measured up to 1.3x slower on this VM, whichever variant it
+        // was: 2x2 packs against single rays on the Cornell box came out 0.8x in one order and
+        // 1.45x in the other.
+        for k in 0..variants.len() {
+            let i = if repeat % 2 == 0 {
+                k
+            } else {
+                variants.len() - 1 - k
+            };
+            times[i].push(timed(pool, rays, &mut results[i], variants[i].1.as_ref()));
         }
     }
     times

@@ -1326,11 +1326,13 @@ impl Accel {
     ///
     /// For primary rays (`Engine::trace_pack`): the four rays of neighbouring pixels visit
     /// nearly the same nodes, so their node tests run side by side (independent work where a
-    /// single ray waits on each step) and share the loads and cache misses. `tessera bench
-    /// rays`, primary rays, median of several runs: 1.45x the rate of single rays on the
-    /// Cornell box, 1.12x-1.3x on the dragon (where the children visited later are
-    /// prefetched as well). Callgrind counts more instructions for packs (421 against 382
-    /// per ray on the Cornell box): the gain is in latency, which it does not model.
+    /// single ray waits on each step) and share the loads and cache misses.
+    /// `bench/rays_median.py`, primary rays, median of 7 processes against single rays:
+    /// - the Cornell box: 1.27x on 1 thread, 1.13x on 2;
+    /// - the dragon: 1.1x-1.3x, where the children visited later are prefetched as well.
+    ///
+    /// Callgrind counts about as many instructions for packs (633 against 628 per ray on the
+    /// dragon): the gain is in latency, which it does not model.
     pub fn closest_pack(
         &self,
         origins: &[Vec3; 4],
