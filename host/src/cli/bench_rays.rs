@@ -343,8 +343,8 @@ type Variant<'a> = (
     Box<dyn Fn(&[BenchRay], &mut [f32]) + Sync + 'a>,
 );
 
-/// Runs every variant `repeats` times, interleaved (alternating the order), on `pool`; returns the median seconds of
-/// each and the results of its last run.
+/// Runs every variant `repeats` times, interleaved in alternating order, on `pool`; returns the
+/// median seconds of each and the results of its last run.
 fn measure(
     pool: &rayon::ThreadPool,
     rays: &[BenchRay],

@@ -283,12 +283,19 @@ impl Engine {
     }
 
     /// Closest hits of the lanes in `mask`; other lanes get no hit. The four rays traverse the
-    /// BVH together ([`Accel::closest_pack`]: the hits of single rays, at 1.1x-1.45x their
+    /// BVH together ([`Accel::closest_pack`]: the hits of single rays, at 1.1x-1.3x their
     /// rate; see `tessera bench rays`).
     pub fn trace_pack(&self, rays: &RayPack, hits: &mut HitPack, mask: u32) {
         *hits = HitPack::default();
-        let origins = std::array::from_fn(|lane| rays.origin(lane));
-        let directions = std::array::from_fn(|lane| rays.direction(lane));
+        const { assert!(LANES == 4, "a pack is 2x2 rays") };
+        let origins = [
+            rays.origin(0),
+            rays.origin(1),
+            rays.origin(2),
+            rays.origin(3),
+        ];
+        let d = |lane| rays.direction(lane);
+        let directions = [d(0), d(1), d(2), d(3)];
         let found = self.accel.closest_pack(&origins, &directions, mask);
         for (lane, h) in found.into_iter().enumerate() {
             if let Some(h) = h {
