@@ -596,6 +596,35 @@ fn huge_pages<T: Copy>(v: Vec<T>) -> Vec<T> {
 /// Arrays of at least this many bytes go to 2 MB pages ([`huge_pages`]).
 const HUGE_PAGES_ABOVE: usize = 4 << 20;
 
+/// Inserts `e` into the entries `base..sp` of `stack`, kept sorted farthest first by `key`
+/// (nearer entries move up one slot), filling slot `sp`.
+///
+/// # Safety
+/// Slots `base..sp` are written and `sp < stack.len()`.
+#[inline(always)]
+unsafe fn insert_far_first<T: Copy>(
+    stack: &mut [MaybeUninit<T>],
+    base: usize,
+    sp: usize,
+    e: T,
+    key: impl Fn(&T) -> f32,
+) {
+    debug_assert!(base <= sp && sp < stack.len());
+    let mut j = sp;
+    while j > base {
+        // SAFETY: slots `base..sp` were written (the caller's contract).
+        let below = unsafe { stack.get_unchecked(j - 1).assume_init() };
+        if key(&below) >= key(&e) {
+            break;
+        }
+        // SAFETY: `j <= sp < stack.len()`.
+        unsafe { stack.get_unchecked_mut(j).write(below) };
+        j -= 1;
+    }
+    // SAFETY: `j <= sp < stack.len()`.
+    unsafe { stack.get_unchecked_mut(j).write(e) };
+}
+
 /// Runs `f` with an uninitialised traversal stack of at least `need` slots.
 ///
 /// `f` is called from one place, so it is inlined into the caller: the traversal closures are
@@ -974,20 +1003,9 @@ impl Accel {
                                 if PREFETCH {
                                     self.prefetch_child(e.0);
                                 }
-                                // Insertion: entries nearer than `e` move up one slot.
-                                let mut j = sp;
-                                while j > base {
-                                    // SAFETY: slots `base..sp` were written.
-                                    let below = unsafe { stack.get_unchecked(j - 1).assume_init() };
-                                    if below.1 >= e.1 {
-                                        break;
-                                    }
-                                    // SAFETY: as above; `j < sp + 1 <= stack.len()`.
-                                    unsafe { stack.get_unchecked_mut(j).write(below) };
-                                    j -= 1;
-                                }
-                                // SAFETY: `j <= sp < stack.len()`.
-                                unsafe { stack.get_unchecked_mut(j).write(e) };
+                                // SAFETY: slots `base..sp` were written; `stack_need` bounds
+                                // the depth, so slot `sp` exists.
+                                unsafe { insert_far_first(stack, base, sp, e, |x| x.1) };
                                 sp += 1;
                             }
                             sp -= 1;
@@ -1211,20 +1229,9 @@ impl Accel {
                                 if self.prefetch {
                                     self.prefetch_child(e.node);
                                 }
-                                // Insertion: entries nearer than `e` move up one slot.
-                                let mut j = sp;
-                                while j > base {
-                                    // SAFETY: slots `base..sp` were written.
-                                    let below = unsafe { stack.get_unchecked(j - 1).assume_init() };
-                                    if below.tn >= e.tn {
-                                        break;
-                                    }
-                                    // SAFETY: as above; `j < sp + 1 <= stack.len()`.
-                                    unsafe { stack.get_unchecked_mut(j).write(below) };
-                                    j -= 1;
-                                }
-                                // SAFETY: `j <= sp < stack.len()`.
-                                unsafe { stack.get_unchecked_mut(j).write(e) };
+                                // SAFETY: slots `base..sp` were written; `stack_need` bounds
+                                // the depth, so slot `sp` exists.
+                                unsafe { insert_far_first(stack, base, sp, e, |x| x.tn) };
                                 sp += 1;
                             }
                             sp -= 1;
