@@ -38,31 +38,35 @@ struct RaySetup {
 }
 
 impl RaySetup {
+    /// Without branches: the axis picks were a branch each (0.9 mispredictions per
+    /// incoherent ray), so they are table lookups.
     #[inline(always)]
     fn new(org: Vec3A, d: Vec3A) -> Self {
+        // [kx, ky, kz] by the axis of largest |d| (z, x, y and an unused fourth) and by the
+        // swap of x and y that keeps the winding where the ray runs along -z.
+        const K: [[[usize; 3]; 2]; 4] = [
+            [[0, 1, 2], [1, 0, 2]],
+            [[1, 2, 0], [2, 1, 0]],
+            [[2, 0, 1], [0, 2, 1]],
+            [[0, 1, 2], [1, 0, 2]],
+        ];
+        let a = d.abs();
+        let x_gt_y = a.x > a.y;
+        // 1 where x is largest, 2 where y is, 0 where z is (ties broken as in `pack_setup`).
+        let pick = ((x_gt_y & (a.x > a.z)) as usize) | (((!x_gt_y & (a.y > a.z)) as usize) << 1);
         let d = d.to_array();
-        let a = d.map(f32::abs);
-        let kz = if a[0] > a[1] {
-            if a[0] > a[2] {
-                0
-            } else {
-                2
-            }
-        } else if a[1] > a[2] {
-            1
-        } else {
-            2
-        };
-        let mut kx = if kz == 2 { 0 } else { kz + 1 };
-        let mut ky = if kx == 2 { 0 } else { kx + 1 };
-        // Keep the winding: swap x and y when the ray runs along -z.
-        if d[kz] < 0.0 {
-            std::mem::swap(&mut kx, &mut ky);
-        }
+        let kz = K[pick][0][2];
+        debug_assert!(kz < 3);
+        // SAFETY: every kz in K is 0, 1 or 2.
+        let dz = unsafe { *d.get_unchecked(kz) };
+        let [kx, ky, kz] = K[pick][(dz < 0.0) as usize];
+        debug_assert!(kx < 3 && ky < 3);
+        // SAFETY: as above, for kx and ky.
+        let (dx, dy) = unsafe { (*d.get_unchecked(kx), *d.get_unchecked(ky)) };
         RaySetup {
             org,
             k: [kx, ky, kz],
-            shear: [d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]],
+            shear: [dx / dz, dy / dz, 1.0 / dz],
         }
     }
 }
@@ -71,6 +75,8 @@ impl RaySetup {
 /// broadcast to the lanes, once per ray rather than once per triangle block.
 #[derive(Clone, Copy)]
 struct TriRay<S> {
+    /// Byte offsets of axes kx, ky, kz in a vertex of a [`Tri4`] ([`AXIS`] times the axis):
+    /// added to the vertex's address without scaling, as [`BoxRay`]'s plane offsets.
     k: [usize; 3],
     o: [S; 3],
     s: [S; 3],
@@ -82,12 +88,15 @@ impl<S: Lanes> TriRay<S> {
         let o = r.org.to_array();
         let [kx, ky, kz] = r.k;
         TriRay {
-            k: r.k,
+            k: [kx * AXIS, ky * AXIS, kz * AXIS],
             o: [S::splat(o[kx]), S::splat(o[ky]), S::splat(o[kz])],
             s: r.shear.map(S::splat),
         }
     }
 }
+
+/// Bytes of one axis of a [`Tri4`] vertex (four f32).
+const AXIS: usize = 16;
 
 /// Result of a closest-hit query.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -247,8 +256,30 @@ struct BoxRay<S> {
     inv: [S; 3],
     /// `inv` scaled by [`ROBUST`], for the far planes.
     inv_far: [S; 3],
+    /// Byte offsets in a [`Node8`] of the plane of each axis met first and last ([`PLANE`]
+    /// times the index in `bounds`): offsets rather than indices, so the node test adds them
+    /// to the node's address without scaling them first (12 of its 44 instructions were
+    /// those multiplications).
     near: [usize; 3],
     far: [usize; 3],
+}
+
+/// Bytes of one plane of a [`Node8`] (eight f32).
+const PLANE: usize = 4 * WIDTH;
+
+/// The plane of `n` at byte offset `off` (a [`BoxRay`] offset).
+#[inline(always)]
+fn plane_at(n: &Node8, off: usize) -> &[f32; WIDTH] {
+    debug_assert!(off % PLANE == 0 && off < 6 * PLANE);
+    // SAFETY: `off` is a multiple of PLANE below 6 * PLANE (BoxRay's offsets are built from
+    // plane indices 0..6), so it names one of the six planes of `bounds`, the first field of
+    // the `repr(C)` node.
+    unsafe {
+        &*(n as *const Node8)
+            .cast::<u8>()
+            .add(off)
+            .cast::<[f32; WIDTH]>()
+    }
 }
 
 impl<S: Lanes8> BoxRay<S> {
@@ -263,8 +294,13 @@ impl<S: Lanes8> BoxRay<S> {
             o: [S::splat(o.x), S::splat(o.y), S::splat(o.z)],
             inv: [S::splat(inv.x), S::splat(inv.y), S::splat(inv.z)],
             inv_far: (inv * ROBUST).to_array().map(S::splat),
-            near,
-            far: [near[0] ^ 1, near[1] ^ 1, near[2] ^ 1],
+            // Explicit arrays: `array::map` was left out of line (a call per ray).
+            near: [near[0] * PLANE, near[1] * PLANE, near[2] * PLANE],
+            far: [
+                (near[0] ^ 1) * PLANE,
+                (near[1] ^ 1) * PLANE,
+                (near[2] ^ 1) * PLANE,
+            ],
         }
     }
 }
@@ -272,7 +308,8 @@ impl<S: Lanes8> BoxRay<S> {
 /// The children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
 #[inline(always)]
 fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
-    let plane = |a: usize, i: usize, inv: &[W; 3]| W::load(&n.bounds[i]).sub(r.o[a]).mul(inv[a]);
+    let plane =
+        |a: usize, off: usize, inv: &[W; 3]| W::load(plane_at(n, off)).sub(r.o[a]).mul(inv[a]);
     // Balanced trees of max and min: two steps after the planes rather than four.
     let tn = plane(0, r.near[0], &r.inv)
         .max(plane(1, r.near[1], &r.inv))
@@ -293,7 +330,7 @@ struct Planes<W> {
 impl<W: Lanes8> Planes<W> {
     #[inline(always)]
     fn load(n: &Node8, r: &BoxRay<W>) -> Self {
-        let plane = |i: usize| W::load(&n.bounds[i]);
+        let plane = |off: usize| W::load(plane_at(n, off));
         Planes {
             near: [plane(r.near[0]), plane(r.near[1]), plane(r.near[2])],
             far: [plane(r.far[0]), plane(r.far[1]), plane(r.far[2])],
@@ -322,15 +359,13 @@ fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S)
     let [ox, oy, oz] = r.o;
     let [sx, sy, sz] = r.s;
     let vertex = |i: usize| {
-        let v = &b.v[i];
-        debug_assert!(kx < 3 && ky < 3 && kz < 3);
-        // SAFETY: `RaySetup::new` picks each of kx, ky, kz from 0, 1, 2.
+        let v = (&b.v[i] as *const [[f32; 4]; 3]).cast::<u8>();
+        debug_assert!([kx, ky, kz].iter().all(|&k| k % AXIS == 0 && k < 3 * AXIS));
+        // SAFETY: `TriRay`'s offsets are AXIS times an axis that `RaySetup::new` picks from
+        // 0, 1, 2, so each names one of the vertex's three axes.
         let (vx, vy, vz) = unsafe {
-            (
-                v.get_unchecked(kx),
-                v.get_unchecked(ky),
-                v.get_unchecked(kz),
-            )
+            let axis = |k: usize| &*v.add(k).cast::<[f32; 4]>();
+            (axis(kx), axis(ky), axis(kz))
         };
         let z = S::load(vz).sub(oz);
         (
@@ -492,8 +527,12 @@ fn box_ray<W: Lanes8>(
             W::splat(inv_far[1][l]),
             W::splat(inv_far[2][l]),
         ],
-        near,
-        far: [near[0] ^ 1, near[1] ^ 1, near[2] ^ 1],
+        near: [near[0] * PLANE, near[1] * PLANE, near[2] * PLANE],
+        far: [
+            (near[0] ^ 1) * PLANE,
+            (near[1] ^ 1) * PLANE,
+            (near[2] ^ 1) * PLANE,
+        ],
     }
 }
 
@@ -506,11 +545,12 @@ fn tri_ray<S: Lanes>(
     axes: [u32; 3],
     l: usize,
 ) -> TriRay<S> {
-    // [kx, ky, kz] by kz and by the swap.
+    // [kx, ky, kz] by kz and by the swap, as byte offsets (`TriRay::k`).
+    const A: usize = AXIS;
     const AXES: [[[usize; 3]; 2]; 3] = [
-        [[1, 2, 0], [2, 1, 0]],
-        [[2, 0, 1], [0, 2, 1]],
-        [[0, 1, 2], [1, 0, 2]],
+        [[A, 2 * A, 0], [2 * A, A, 0]],
+        [[2 * A, 0, A], [0, 2 * A, A]],
+        [[0, A, 2 * A], [A, 0, 2 * A]],
     ];
     let [z0, z1, swap] = axes;
     let kz = if z0 & (1 << l) != 0 {
