@@ -270,7 +270,7 @@ const PLANE: usize = 4 * WIDTH;
 /// The plane of `n` at byte offset `off` (a [`BoxRay`] offset).
 #[inline(always)]
 fn plane_at(n: &Node8, off: usize) -> &[f32; WIDTH] {
-    debug_assert!(off % PLANE == 0 && off < 6 * PLANE);
+    debug_assert!(off.is_multiple_of(PLANE) && off < 6 * PLANE);
     // SAFETY: `off` is a multiple of PLANE below 6 * PLANE (BoxRay's offsets are built from
     // plane indices 0..6), so it names one of the six planes of `bounds`, the first field of
     // the `repr(C)` node.
@@ -360,7 +360,9 @@ fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S)
     let [sx, sy, sz] = r.s;
     let vertex = |i: usize| {
         let v = (&b.v[i] as *const [[f32; 4]; 3]).cast::<u8>();
-        debug_assert!([kx, ky, kz].iter().all(|&k| k % AXIS == 0 && k < 3 * AXIS));
+        debug_assert!([kx, ky, kz]
+            .iter()
+            .all(|&k| k.is_multiple_of(AXIS) && k < 3 * AXIS));
         // SAFETY: `TriRay`'s offsets are AXIS times an axis that `RaySetup::new` picks from
         // 0, 1, 2, so each names one of the vertex's three axes.
         let (vx, vy, vz) = unsafe {
