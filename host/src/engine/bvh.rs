@@ -34,38 +34,60 @@ struct TriAccel {
 struct RaySetup {
     org: Vec3A,
     k: [usize; 3],
+    /// `k` as byte offsets ([`TriRay::k`]).
+    k_off: &'static [usize; 3],
     shear: [f32; 3],
 }
+
+/// [kx, ky, kz] of [`RaySetup`] by the axis of largest |d| (`pick`: 0 for z, 1 for x, 2 for y,
+/// 3 unused) and by the swap of x and y that keeps the winding where the ray runs along -z.
+static AXES: [[[usize; 3]; 2]; 4] = [
+    [[0, 1, 2], [1, 0, 2]],
+    [[1, 2, 0], [2, 1, 0]],
+    [[2, 0, 1], [0, 2, 1]],
+    [[0, 1, 2], [1, 0, 2]],
+];
+
+/// [`AXES`] as byte offsets in a vertex of a [`Tri4`] ([`TriRay::k`]).
+static AXIS_OFFSETS: [[[usize; 3]; 2]; 4] = {
+    let mut t = [[[0; 3]; 2]; 4];
+    let mut i = 0;
+    while i < 8 {
+        let (pick, swap) = (i / 2, i % 2);
+        let mut a = 0;
+        while a < 3 {
+            t[pick][swap][a] = AXES[pick][swap][a] * AXIS;
+            a += 1;
+        }
+        i += 1;
+    }
+    t
+};
 
 impl RaySetup {
     /// Without branches: the axis picks were a branch each (0.9 mispredictions per
     /// incoherent ray), so they are table lookups.
     #[inline(always)]
     fn new(org: Vec3A, d: Vec3A) -> Self {
-        // [kx, ky, kz] by the axis of largest |d| (z, x, y and an unused fourth) and by the
-        // swap of x and y that keeps the winding where the ray runs along -z.
-        const K: [[[usize; 3]; 2]; 4] = [
-            [[0, 1, 2], [1, 0, 2]],
-            [[1, 2, 0], [2, 1, 0]],
-            [[2, 0, 1], [0, 2, 1]],
-            [[0, 1, 2], [1, 0, 2]],
-        ];
         let a = d.abs();
         let x_gt_y = a.x > a.y;
-        // 1 where x is largest, 2 where y is, 0 where z is (ties broken as in `pack_setup`).
+        // `pick` of AXES: 1 where x is largest, 2 where y is, 0 where z is (ties broken as in
+        // `pack_setup`).
         let pick = ((x_gt_y & (a.x > a.z)) as usize) | (((!x_gt_y & (a.y > a.z)) as usize) << 1);
         let d = d.to_array();
-        let kz = K[pick][0][2];
+        let kz = AXES[pick][0][2];
         debug_assert!(kz < 3);
-        // SAFETY: every kz in K is 0, 1 or 2.
+        // SAFETY: every axis in AXES is 0, 1 or 2.
         let dz = unsafe { *d.get_unchecked(kz) };
-        let [kx, ky, kz] = K[pick][(dz < 0.0) as usize];
+        let swap = (dz < 0.0) as usize;
+        let [kx, ky, kz] = AXES[pick][swap];
         debug_assert!(kx < 3 && ky < 3);
         // SAFETY: as above, for kx and ky.
         let (dx, dy) = unsafe { (*d.get_unchecked(kx), *d.get_unchecked(ky)) };
         RaySetup {
             org,
             k: [kx, ky, kz],
+            k_off: &AXIS_OFFSETS[pick][swap],
             shear: [dx / dz, dy / dz, 1.0 / dz],
         }
     }
@@ -77,7 +99,7 @@ impl RaySetup {
 struct TriRay<S> {
     /// Byte offsets of axes kx, ky, kz in a vertex of a [`Tri4`] ([`AXIS`] times the axis):
     /// added to the vertex's address without scaling, as [`BoxRay`]'s plane offsets.
-    k: [usize; 3],
+    k: &'static [usize; 3],
     o: [S; 3],
     s: [S; 3],
 }
@@ -88,7 +110,7 @@ impl<S: Lanes> TriRay<S> {
         let o = r.org.to_array();
         let [kx, ky, kz] = r.k;
         TriRay {
-            k: [kx * AXIS, ky * AXIS, kz * AXIS],
+            k: r.k_off,
             o: [S::splat(o[kx]), S::splat(o[ky]), S::splat(o[kz])],
             s: r.shear.map(S::splat),
         }
@@ -256,13 +278,31 @@ struct BoxRay<S> {
     inv: [S; 3],
     /// `inv` scaled by [`ROBUST`], for the far planes.
     inv_far: [S; 3],
-    /// Byte offsets in a [`Node8`] of the plane of each axis met first and last ([`PLANE`]
-    /// times the index in `bounds`): offsets rather than indices, so the node test adds them
-    /// to the node's address without scaling them first (12 of its 44 instructions were
-    /// those multiplications).
-    near: [usize; 3],
-    far: [usize; 3],
+    /// Byte offsets in a [`Node8`] of the plane of each axis met first, then of each met last
+    /// ([`OCTANT_PLANES`] of the ray's octant): offsets rather than indices, so the node test
+    /// adds them to the node's address without scaling them first (12 of its 44 instructions
+    /// were those multiplications), and a reference to a table rather than six values worked
+    /// out per ray.
+    planes: &'static [usize; 6],
 }
+
+/// [`BoxRay::planes`] by octant: bit `a` of the octant is set where the ray runs toward -a,
+/// so it meets the maximum of axis a first.
+static OCTANT_PLANES: [[usize; 6]; 8] = {
+    let mut t = [[0; 6]; 8];
+    let mut oct = 0;
+    while oct < 8 {
+        let mut a = 0;
+        while a < 3 {
+            let near = 2 * a + ((oct >> a) & 1);
+            t[oct][a] = near * PLANE;
+            t[oct][3 + a] = (near ^ 1) * PLANE;
+            a += 1;
+        }
+        oct += 1;
+    }
+    t
+};
 
 /// Bytes of one plane of a [`Node8`] (eight f32).
 const PLANE: usize = 4 * WIDTH;
@@ -289,18 +329,11 @@ impl<S: Lanes8> BoxRay<S> {
         let tiny = d.abs().cmplt(Vec3A::splat(1e-30));
         let inv = Vec3A::select(tiny, Vec3A::splat(1e-30).copysign(d), d).recip();
         let neg = inv.cmplt(Vec3A::ZERO).bitmask() as usize;
-        let near = [neg & 1, 2 + ((neg >> 1) & 1), 4 + ((neg >> 2) & 1)];
         BoxRay {
             o: [S::splat(o.x), S::splat(o.y), S::splat(o.z)],
             inv: [S::splat(inv.x), S::splat(inv.y), S::splat(inv.z)],
             inv_far: (inv * ROBUST).to_array().map(S::splat),
-            // Explicit arrays: `array::map` was left out of line (a call per ray).
-            near: [near[0] * PLANE, near[1] * PLANE, near[2] * PLANE],
-            far: [
-                (near[0] ^ 1) * PLANE,
-                (near[1] ^ 1) * PLANE,
-                (near[2] ^ 1) * PLANE,
-            ],
+            planes: &OCTANT_PLANES[neg & 7],
         }
     }
 }
@@ -311,12 +344,32 @@ fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
     let plane =
         |a: usize, off: usize, inv: &[W; 3]| W::load(plane_at(n, off)).sub(r.o[a]).mul(inv[a]);
     // Balanced trees of max and min: two steps after the planes rather than four.
-    let tn = plane(0, r.near[0], &r.inv)
-        .max(plane(1, r.near[1], &r.inv))
-        .max(plane(2, r.near[2], &r.inv).max(W::splat(0.0)));
-    let tf = plane(0, r.far[0], &r.inv_far)
-        .min(plane(1, r.far[1], &r.inv_far))
-        .min(plane(2, r.far[2], &r.inv_far).min(W::splat(t_max)));
+    let p = r.planes;
+    let tn = plane(0, p[0], &r.inv)
+        .max(plane(1, p[1], &r.inv))
+        .max(plane(2, p[2], &r.inv).max(W::splat(0.0)));
+    let tf = plane(0, p[3], &r.inv_far)
+        .min(plane(1, p[4], &r.inv_far))
+        .min(plane(2, p[5], &r.inv_far).min(W::splat(t_max)));
+    (tn.le(tf), tn)
+}
+
+/// [`node_test`] with the planes named by index in `bounds` (`idx`: [`BoxRay::planes`] over
+/// [`PLANE`]), for the occlusion query.
+#[inline(always)]
+fn node_test_indexed<W: Lanes8>(
+    n: &Node8,
+    r: &BoxRay<W>,
+    idx: &[usize; 6],
+    t_max: f32,
+) -> (u32, W) {
+    let plane = |a: usize, i: usize, inv: &[W; 3]| W::load(&n.bounds[i]).sub(r.o[a]).mul(inv[a]);
+    let tn = plane(0, idx[0], &r.inv)
+        .max(plane(1, idx[1], &r.inv))
+        .max(plane(2, idx[2], &r.inv).max(W::splat(0.0)));
+    let tf = plane(0, idx[3], &r.inv_far)
+        .min(plane(1, idx[4], &r.inv_far))
+        .min(plane(2, idx[5], &r.inv_far).min(W::splat(t_max)));
     (tn.le(tf), tn)
 }
 
@@ -332,8 +385,8 @@ impl<W: Lanes8> Planes<W> {
     fn load(n: &Node8, r: &BoxRay<W>) -> Self {
         let plane = |off: usize| W::load(plane_at(n, off));
         Planes {
-            near: [plane(r.near[0]), plane(r.near[1]), plane(r.near[2])],
-            far: [plane(r.far[0]), plane(r.far[1]), plane(r.far[2])],
+            near: [plane(r.planes[0]), plane(r.planes[1]), plane(r.planes[2])],
+            far: [plane(r.planes[3]), plane(r.planes[4]), plane(r.planes[5])],
         }
     }
 
@@ -355,7 +408,7 @@ impl<W: Lanes8> Planes<W> {
 /// triangles: mask of lanes hit with t in (0, t_max] and (t, v, w, det) per lane.
 #[inline(always)]
 fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S) {
-    let [kx, ky, kz] = r.k;
+    let [kx, ky, kz] = *r.k;
     let [ox, oy, oz] = r.o;
     let [sx, sy, sz] = r.s;
     let vertex = |i: usize| {
@@ -516,7 +569,7 @@ fn box_ray<W: Lanes8>(
     l: usize,
 ) -> BoxRay<W> {
     let bit = |m: u32| ((m >> l) & 1) as usize;
-    let near = [bit(negative[0]), 2 + bit(negative[1]), 4 + bit(negative[2])];
+    let octant = bit(negative[0]) | (bit(negative[1]) << 1) | (bit(negative[2]) << 2);
     BoxRay {
         o: [W::splat(o[0][l]), W::splat(o[1][l]), W::splat(o[2][l])],
         inv: [
@@ -529,12 +582,7 @@ fn box_ray<W: Lanes8>(
             W::splat(inv_far[1][l]),
             W::splat(inv_far[2][l]),
         ],
-        near: [near[0] * PLANE, near[1] * PLANE, near[2] * PLANE],
-        far: [
-            (near[0] ^ 1) * PLANE,
-            (near[1] ^ 1) * PLANE,
-            (near[2] ^ 1) * PLANE,
-        ],
+        planes: &OCTANT_PLANES[octant],
     }
 }
 
@@ -547,23 +595,11 @@ fn tri_ray<S: Lanes>(
     axes: [u32; 3],
     l: usize,
 ) -> TriRay<S> {
-    // [kx, ky, kz] by kz and by the swap, as byte offsets (`TriRay::k`).
-    const A: usize = AXIS;
-    const AXES: [[[usize; 3]; 2]; 3] = [
-        [[A, 2 * A, 0], [2 * A, A, 0]],
-        [[2 * A, 0, A], [0, 2 * A, A]],
-        [[0, A, 2 * A], [A, 0, 2 * A]],
-    ];
     let [z0, z1, swap] = axes;
-    let kz = if z0 & (1 << l) != 0 {
-        0
-    } else if z1 & (1 << l) != 0 {
-        1
-    } else {
-        2
-    };
+    // `pick` of `RaySetup::new`: 1 where the z axis is x, 2 where it is y, 0 otherwise.
+    let pick = ((z0 >> l) & 1) as usize | ((((z1 >> l) & 1) as usize) << 1);
     TriRay {
-        k: AXES[kz][((swap >> l) & 1) as usize],
+        k: &AXIS_OFFSETS[pick][((swap >> l) & 1) as usize],
         o: [
             S::splat(permuted[0][l]),
             S::splat(permuted[1][l]),
@@ -1078,6 +1114,7 @@ impl Accel {
     ) -> bool {
         let setup = TriRay::<S>::new(&RaySetup::new(o, d));
         let ray = BoxRay::<W>::new(o, d);
+        let idx = ray.planes.map(|off| off / PLANE);
         // Strictly before t_max.
         let t_inside = if t_max > 0.0 {
             f32::from_bits(t_max.to_bits() - 1).min(t_max)
@@ -1091,7 +1128,7 @@ impl Accel {
             let mut sp = 0;
             loop {
                 let n = self.node(cur);
-                let (mut hits, _) = node_test(n, &ray, t_max);
+                let (mut hits, _) = node_test_indexed(n, &ray, &idx, t_max);
                 let mut next = EMPTY;
                 while hits != 0 {
                     let c = hits.trailing_zeros() as usize;
@@ -1159,7 +1196,7 @@ impl Accel {
             let mut best = [none(0), none(1), none(2), none(3)];
             // Rays of one octant (neighbouring primary rays, nearly always) share the planes
             // each meets first, so a node's planes are loaded once for the four.
-            if rays.iter().all(|r| r.near == rays[0].near) {
+            if rays.iter().all(|r| std::ptr::eq(r.planes, rays[0].planes)) {
                 self.traverse_pack::<S, W, true>(rays, tri_rays, &mut best, active);
             } else {
                 self.traverse_pack::<S, W, false>(rays, tri_rays, &mut best, active);
