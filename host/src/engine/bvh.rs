@@ -987,9 +987,9 @@ impl Accel {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let (first, count) = Self::leaf_range(child);
             let start = if child & LEAF != 0 {
                 // SAFETY (of the arithmetic): `collapse` stores blocks it pushed.
-                let (first, _) = Self::leaf_range(child);
                 self.blocks.as_ptr().wrapping_add(first).cast::<i8>()
             } else {
                 self.nodes
@@ -997,7 +997,14 @@ impl Accel {
                     .wrapping_add(child as usize)
                     .cast::<i8>()
             };
-            for line in [0, 64, 128, 192] {
+            // A leaf of one block (160 bytes) lies in three lines: its fourth prefetch
+            // repeats the third rather than fetch a line it does not need.
+            let fourth = if child & LEAF != 0 && count == 1 {
+                128
+            } else {
+                192
+            };
+            for line in [0, 64, 128, fourth] {
                 // SAFETY: a prefetch never faults, whatever the address.
                 unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line)) };
             }
