@@ -99,7 +99,7 @@ impl RaySetup {
 struct TriRay<S> {
     /// Byte offsets of axes kx, ky, kz in a vertex of a [`Tri4`] ([`AXIS`] times the axis):
     /// added to the vertex's address without scaling, as [`BoxRay`]'s plane offsets.
-    k: &'static [usize; 3],
+    k: [usize; 3],
     o: [S; 3],
     s: [S; 3],
 }
@@ -110,7 +110,7 @@ impl<S: Lanes> TriRay<S> {
         let o = r.org.to_array();
         let [kx, ky, kz] = r.k;
         TriRay {
-            k: r.k_off,
+            k: *r.k_off,
             o: [S::splat(o[kx]), S::splat(o[ky]), S::splat(o[kz])],
             s: r.shear.map(S::splat),
         }
@@ -408,7 +408,7 @@ impl<W: Lanes8> Planes<W> {
 /// triangles: mask of lanes hit with t in (0, t_max] and (t, v, w, det) per lane.
 #[inline(always)]
 fn tri4_test<S: Lanes>(b: &Tri4, r: &TriRay<S>, t_max: f32) -> (u32, S, S, S, S) {
-    let [kx, ky, kz] = *r.k;
+    let [kx, ky, kz] = r.k;
     let [ox, oy, oz] = r.o;
     let [sx, sy, sz] = r.s;
     let vertex = |i: usize| {
@@ -599,7 +599,7 @@ fn tri_ray<S: Lanes>(
     // `pick` of `RaySetup::new`: 1 where the z axis is x, 2 where it is y, 0 otherwise.
     let pick = ((z0 >> l) & 1) as usize | ((((z1 >> l) & 1) as usize) << 1);
     TriRay {
-        k: &AXIS_OFFSETS[pick][((swap >> l) & 1) as usize],
+        k: AXIS_OFFSETS[pick][((swap >> l) & 1) as usize],
         o: [
             S::splat(permuted[0][l]),
             S::splat(permuted[1][l]),
