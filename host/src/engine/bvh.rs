@@ -341,21 +341,11 @@ impl<S: Lanes8> BoxRay<S> {
 /// The children of `n` the ray meets with t in [0, t_max]: bit mask and entry distances.
 #[inline(always)]
 fn node_test<W: Lanes8>(n: &Node8, r: &BoxRay<W>, t_max: f32) -> (u32, W) {
-    let plane =
-        |a: usize, off: usize, inv: &[W; 3]| W::load(plane_at(n, off)).sub(r.o[a]).mul(inv[a]);
-    // Balanced trees of max and min: two steps after the planes rather than four.
-    let p = r.planes;
-    let tn = plane(0, p[0], &r.inv)
-        .max(plane(1, p[1], &r.inv))
-        .max(plane(2, p[2], &r.inv).max(W::splat(0.0)));
-    let tf = plane(0, p[3], &r.inv_far)
-        .min(plane(1, p[4], &r.inv_far))
-        .min(plane(2, p[5], &r.inv_far).min(W::splat(t_max)));
-    (tn.le(tf), tn)
+    slab_test(r, t_max, |k| plane_at(n, r.planes[k]))
 }
 
 /// [`node_test`] with the planes named by index in `bounds` (`idx`: [`BoxRay::planes`] over
-/// [`PLANE`]), for the occlusion query.
+/// [`PLANE`]), for the occlusion query: with offsets, its loop kept the ray on the stack.
 #[inline(always)]
 fn node_test_indexed<W: Lanes8>(
     n: &Node8,
@@ -363,13 +353,25 @@ fn node_test_indexed<W: Lanes8>(
     idx: &[usize; 6],
     t_max: f32,
 ) -> (u32, W) {
-    let plane = |a: usize, i: usize, inv: &[W; 3]| W::load(&n.bounds[i]).sub(r.o[a]).mul(inv[a]);
-    let tn = plane(0, idx[0], &r.inv)
-        .max(plane(1, idx[1], &r.inv))
-        .max(plane(2, idx[2], &r.inv).max(W::splat(0.0)));
-    let tf = plane(0, idx[3], &r.inv_far)
-        .min(plane(1, idx[4], &r.inv_far))
-        .min(plane(2, idx[5], &r.inv_far).min(W::splat(t_max)));
+    slab_test(r, t_max, |k| &n.bounds[idx[k]])
+}
+
+/// The slab test of `r` against the planes `plane(k)`: k = 0, 1, 2 those of axes x, y, z the
+/// ray meets first, k = 3, 4, 5 those it meets last.
+#[inline(always)]
+fn slab_test<'a, W: Lanes8>(
+    r: &BoxRay<W>,
+    t_max: f32,
+    plane: impl Fn(usize) -> &'a [f32; WIDTH],
+) -> (u32, W) {
+    let t = |k: usize, inv: &[W; 3]| W::load(plane(k)).sub(r.o[k % 3]).mul(inv[k % 3]);
+    // Balanced trees of max and min: two steps after the planes rather than four.
+    let tn = t(0, &r.inv)
+        .max(t(1, &r.inv))
+        .max(t(2, &r.inv).max(W::splat(0.0)));
+    let tf = t(3, &r.inv_far)
+        .min(t(4, &r.inv_far))
+        .min(t(5, &r.inv_far).min(W::splat(t_max)));
     (tn.le(tf), tn)
 }
 
