@@ -139,9 +139,9 @@ const LEAF: u32 = 1 << 31;
 /// Where a leaf reference's block count starts (three bits: one to eight blocks).
 const COUNT_SHIFT: u32 = 28;
 /// Most blocks a leaf reference can name (the collapse makes leaves of at most
-/// [`LEAF_TRIS`] triangles: one block).
+/// [`COLLAPSE_LEAF_TRIS`] triangles, or of an obvhs leaf: two blocks).
 const MAX_LEAF_BLOCKS: usize = 8;
-/// Subtrees of at most this many triangles become one leaf.
+/// Triangles per block ([`Tri4`]).
 const LEAF_TRIS: u32 = 4;
 /// An unused child slot (its box is empty, so no ray ever reaches it).
 const EMPTY: u32 = u32::MAX;
@@ -161,7 +161,9 @@ const ROBUST: f32 = 1.0 + 2.0 * (4.0 * f32::EPSILON * 0.5) / (1.0 - 4.0 * f32::E
 /// leaf held the right wall and a face of the tall block, so its box filled half the room
 /// (2.4 blocks per ray; with leaves of one triangle, rays there run 1.2x-1.3x faster). On
 /// the dragon (871k triangles) the finer tree is deeper and larger, and primary closest hits
-/// ran ~12% slower, so larger scenes keep obvhs's leaves ([`BVH2_PARAMS`]).
+/// ran ~12% slower, so larger scenes keep obvhs's leaves ([`BVH2_PARAMS`]). With the
+/// least-cost collapse ([`collapse_costs`]) they still ran ~7% slower (0.99x against 1.06x
+/// Embree, five alternating runs), incoherent rays no faster.
 const BVH2_PARAMS_SMALL: BvhBuildParams = BvhBuildParams {
     max_prims_per_leaf: 1,
     ..BvhBuildParams::medium_build()
@@ -912,6 +914,137 @@ fn with_stack<T: Copy, R>(need: usize, f: impl FnOnce(&mut [MaybeUninit<T>]) -> 
     f(stack)
 }
 
+/// Cost of a leaf visit in [`collapse_costs`], in node visits: popping it and reading its
+/// reference (a node visit, the unit, is a test of eight boxes and the pushes of the children
+/// hit, about 76 instructions on the dragon; a leaf visit about 25 before its blocks).
+const COST_LEAF: f32 = 0.3;
+/// Cost of a triangle block's test in node visits (about 60 instructions: most blocks are
+/// missed by every lane before the division). Of 0.5, 0.7, 0.85, 1.0 and 1.5, 0.7 traced the
+/// dragon's incoherent rays fastest (`tessera bench rays`, five alternating runs), the others
+/// within a few percent.
+const COST_BLOCK: f32 = 0.7;
+/// Most triangles [`collapse_costs`] puts in a leaf made of a BVH2 subtree (two blocks).
+const COLLAPSE_LEAF_TRIS: u32 = 8;
+
+/// How [`collapse_costs`] hangs a BVH2 subtree from a BVH8 node in at most j slots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Choice {
+    /// One slot: a leaf holding the subtree's triangles.
+    Leaf,
+    /// One slot: a BVH8 node whose children split eight slots over the subtree.
+    Node,
+    /// The left child in at most this many slots, the right child in the others.
+    Split(u8),
+}
+
+/// The least surface-area costs of the collapse ([`Accel::collapse`]) per BVH2 node.
+struct CollapseCosts {
+    /// `cost[n][j - 1]`: the least cost of subtree n in at most j slots: over the slots and
+    /// every node below them, surface area times cost per visit (1 per node, [`COST_LEAF`]
+    /// plus [`COST_BLOCK`] per block for a leaf).
+    cost: Vec<[f32; WIDTH]>,
+    /// The choice that reaches `cost`.
+    choice: Vec<[Choice; WIDTH]>,
+}
+
+impl CollapseCosts {
+    /// The BVH2 subtrees that become the slots of the BVH8 node made of inner node `n`.
+    fn node_slots(&self, b2: &[obvhs::bvh2::node::Bvh2Node], n: usize, out: &mut Vec<usize>) {
+        let l = b2[n].first_index as usize;
+        let k = self.node_split(l);
+        self.slots(b2, l, k, out);
+        self.slots(b2, l + 1, WIDTH - k, out);
+    }
+
+    /// How many of a node's eight slots go to its left child `l` (the right child is l + 1).
+    fn node_split(&self, l: usize) -> usize {
+        (1..WIDTH)
+            .min_by(|&a, &b| {
+                let c = |k: usize| self.cost[l][k - 1] + self.cost[l + 1][WIDTH - k - 1];
+                c(a).total_cmp(&c(b))
+            })
+            .unwrap_or(1)
+    }
+
+    /// The slots of subtree `n` given at most `j`.
+    fn slots(&self, b2: &[obvhs::bvh2::node::Bvh2Node], n: usize, j: usize, out: &mut Vec<usize>) {
+        match self.choice[n][j - 1] {
+            Choice::Split(k) => {
+                let l = b2[n].first_index as usize;
+                self.slots(b2, l, k as usize, out);
+                self.slots(b2, l + 1, j - k as usize, out);
+            }
+            Choice::Leaf | Choice::Node => out.push(n),
+        }
+    }
+}
+
+/// The costs of [`CollapseCosts`], children before parents. A subtree in one slot is a leaf
+/// (a BVH2 leaf, or at most [`COLLAPSE_LEAF_TRIS`] triangles: its area times [`COST_LEAF`]
+/// plus its blocks times [`COST_BLOCK`]) or a node (its area, plus its children's least cost
+/// in eight slots), whichever costs less; in j > 1 slots it may also split them between its
+/// children.
+fn collapse_costs(bvh: &Bvh2) -> CollapseCosts {
+    let b2 = &bvh.nodes;
+    // Children come after their parent in obvhs's order is not guaranteed: an explicit
+    // post-order.
+    let mut order = Vec::with_capacity(b2.len());
+    let mut todo = vec![0usize];
+    while let Some(n) = todo.pop() {
+        order.push(n);
+        if b2[n].prim_count == 0 {
+            let f = b2[n].first_index as usize;
+            todo.extend([f, f + 1]);
+        }
+    }
+    let area = |n: usize| {
+        let e = b2[n].aabb.max - b2[n].aabb.min;
+        e.x * e.y + e.y * e.z + e.z * e.x
+    };
+    let mut count = vec![0u32; b2.len()];
+    let mut c = CollapseCosts {
+        cost: vec![[0.0; WIDTH]; b2.len()],
+        choice: vec![[Choice::Leaf; WIDTH]; b2.len()],
+    };
+    for &n in order.iter().rev() {
+        let f = b2[n].first_index as usize;
+        count[n] = if b2[n].prim_count > 0 {
+            b2[n].prim_count
+        } else {
+            count[f] + count[f + 1]
+        };
+        let a = area(n);
+        let leaf = a * (COST_LEAF + count[n].div_ceil(LEAF_TRIS) as f32 * COST_BLOCK);
+        if b2[n].prim_count > 0 {
+            c.cost[n] = [leaf; WIDTH];
+            continue;
+        }
+        let split = |c: &CollapseCosts, j: usize| {
+            (1..j)
+                .map(|k| (c.cost[f][k - 1] + c.cost[f + 1][j - k - 1], k))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .unwrap_or((f32::INFINITY, 1))
+        };
+        let node = a + split(&c, WIDTH).0;
+        let (mut cost, mut choice) = if count[n] <= COLLAPSE_LEAF_TRIS && leaf <= node {
+            (leaf, Choice::Leaf)
+        } else {
+            (node, Choice::Node)
+        };
+        c.cost[n][0] = cost;
+        c.choice[n][0] = choice;
+        for j in 2..=WIDTH {
+            let (s, k) = split(&c, j);
+            if s < cost {
+                (cost, choice) = (s, Choice::Split(k as u8));
+            }
+            c.cost[n][j - 1] = cost;
+            c.choice[n][j - 1] = choice;
+        }
+    }
+    c
+}
+
 impl Accel {
     /// Builds the BVH over `triangles` (which must be finite and non-degenerate).
     pub fn build(triangles: &[[Vec3; 3]]) -> Self {
@@ -971,36 +1104,14 @@ impl Accel {
         accel
     }
 
-    /// Collapses the BVH2 into BVH8 nodes: each node takes its two children and keeps opening
-    /// the inner child of largest surface area until it has eight. Subtrees of at most four
-    /// triangles become one leaf block, unless a free slot and the surface-area cost say to
-    /// open them.
+    /// Collapses the BVH2 into BVH8 nodes by the least surface-area cost (Ylitie, Karras,
+    /// Laine, "Efficient Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs", HPG
+    /// 2017): [`collapse_costs`] finds, for every BVH2 subtree, the cheapest way to hang it
+    /// from a node as at most j slots (j = 1..8), each slot a leaf or a BVH8 node of its own;
+    /// the build then follows those choices from the root.
     fn collapse(&mut self, bvh: &Bvh2, triangles: &[[Vec3; 3]]) {
         let b2 = &bvh.nodes;
-        // Triangles under each BVH2 node (children come after their parent in obvhs's order
-        // is not guaranteed, so count with an explicit post-order).
-        let mut count = vec![0u32; b2.len()];
-        let mut order = Vec::with_capacity(b2.len());
-        let mut todo = vec![0usize];
-        while let Some(n) = todo.pop() {
-            order.push(n);
-            if b2[n].prim_count == 0 {
-                let f = b2[n].first_index as usize;
-                todo.extend([f, f + 1]);
-            }
-        }
-        for &n in order.iter().rev() {
-            count[n] = if b2[n].prim_count > 0 {
-                b2[n].prim_count
-            } else {
-                let f = b2[n].first_index as usize;
-                count[f] + count[f + 1]
-            };
-        }
-        let area = |n: usize| {
-            let e = b2[n].aabb.max - b2[n].aabb.min;
-            e.x * e.y + e.y * e.z + e.z * e.x
-        };
+        let costs = collapse_costs(bvh);
         // Scene triangles of a subtree, in leaf order.
         let gather = |n: usize, out: &mut Vec<u32>| {
             let mut todo = vec![n];
@@ -1017,44 +1128,23 @@ impl Accel {
         let mut queue = vec![(0usize, 0usize, 1usize)];
         let mut depth = 1;
         let mut prims = Vec::new();
-        while let Some((n2, n4, d)) = queue.pop() {
+        let mut kids = Vec::with_capacity(WIDTH);
+        while let Some((n2, n8, d)) = queue.pop() {
             depth = depth.max(d);
-            let mut kids: Vec<usize> = if b2[n2].prim_count > 0 || count[n2] <= LEAF_TRIS {
+            kids.clear();
+            if costs.choice[n2][0] == Choice::Leaf {
                 // Only at the root: a tree of one leaf.
-                vec![n2]
+                kids.push(n2);
             } else {
-                let f = b2[n2].first_index as usize;
-                vec![f, f + 1]
-            };
-            // A subtree of at most LEAF_TRIS triangles would become one leaf: opened only
-            // where its two children's boxes cost less to test than its own (surface area
-            // times blocks), as when it joins triangles far apart (a wall and a block's face
-            // in the Cornell box, whose common box fills half the room).
-            let blocks = |n: usize| count[n].div_ceil(LEAF_TRIS) as f32;
-            let openable = |k: usize| {
-                let f = b2[k].first_index as usize;
-                b2[k].prim_count == 0
-                    && (count[k] > LEAF_TRIS
-                        || area(f) * blocks(f) + area(f + 1) * blocks(f + 1) < area(k) * blocks(k))
-            };
-            while kids.len() < WIDTH {
-                let open = kids
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &k)| openable(k))
-                    .max_by(|a, b| area(*a.1).total_cmp(&area(*b.1)));
-                let Some((j, &k)) = open else { break };
-                let f = b2[k].first_index as usize;
-                kids[j] = f;
-                kids.push(f + 1);
+                costs.node_slots(b2, n2, &mut kids);
             }
             for (slot, &k) in kids.iter().enumerate() {
                 let (lo, hi) = (b2[k].aabb.min, b2[k].aabb.max);
                 for a in 0..3 {
-                    self.nodes[n4].bounds[2 * a][slot] = lo[a];
-                    self.nodes[n4].bounds[2 * a + 1][slot] = hi[a];
+                    self.nodes[n8].bounds[2 * a][slot] = lo[a];
+                    self.nodes[n8].bounds[2 * a + 1][slot] = hi[a];
                 }
-                if b2[k].prim_count > 0 || count[k] <= LEAF_TRIS {
+                if costs.choice[k][0] == Choice::Leaf {
                     prims.clear();
                     gather(k, &mut prims);
                     let first = self.blocks.len() as u32;
@@ -1080,11 +1170,11 @@ impl Accel {
                         "a BVH2 leaf of {} triangles",
                         prims.len()
                     );
-                    self.nodes[n4].child[slot] = LEAF | ((count as u32 - 1) << COUNT_SHIFT) | first;
+                    self.nodes[n8].child[slot] = LEAF | ((count as u32 - 1) << COUNT_SHIFT) | first;
                 } else {
                     let i = self.nodes.len();
                     self.nodes.push(Node8::EMPTY);
-                    self.nodes[n4].child[slot] = i as u32;
+                    self.nodes[n8].child[slot] = i as u32;
                     queue.push((k, i, d + 1));
                 }
             }
@@ -1092,6 +1182,45 @@ impl Accel {
         assert!(self.blocks.len() < 1 << COUNT_SHIFT, "too many triangles");
         // Each visit pops one slot and pushes at most eight.
         self.stack_need = (WIDTH - 1) * depth + 2;
+    }
+
+    /// The surface-area cost of the tree (the expected cost of a ray through the root's box,
+    /// in node visits: [`COST_LEAF`] and [`COST_BLOCK`] per leaf and block), as
+    /// [`collapse_costs`] counts it.
+    #[cfg(test)]
+    fn sah_cost(&self) -> f32 {
+        let area = |n: &Node8, c: usize| {
+            let e = [0, 1, 2].map(|a| n.bounds[2 * a + 1][c] - n.bounds[2 * a][c]);
+            e[0] * e[1] + e[1] * e[2] + e[2] * e[0]
+        };
+        let root = &self.nodes[0];
+        let (lo, hi) = (0..WIDTH).filter(|&c| root.child[c] != EMPTY).fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), c| {
+                let b = |k: usize| {
+                    Vec3::new(
+                        root.bounds[k][c],
+                        root.bounds[k + 2][c],
+                        root.bounds[k + 4][c],
+                    )
+                };
+                (lo.min(b(0)), hi.max(b(1)))
+            },
+        );
+        let e = hi - lo;
+        let root_area = e.x * e.y + e.y * e.z + e.z * e.x;
+        let mut total = root_area;
+        for n in &self.nodes {
+            for c in (0..WIDTH).filter(|&c| n.child[c] != EMPTY) {
+                total += area(n, c)
+                    * if n.child[c] & LEAF != 0 {
+                        COST_LEAF + Self::leaf_range(n.child[c]).1 as f32 * COST_BLOCK
+                    } else {
+                        1.0
+                    };
+            }
+        }
+        total / root_area
     }
 
     /// The watertight test: (t, u, v) of the hit, t = inf for a miss. Rays through an edge or
@@ -2018,6 +2147,126 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The collapse's cost is the least over every way to collapse the BVH2 (checked by
+    /// enumerating them on a small tree), and the tree it builds has the cost it predicts.
+    #[test]
+    fn collapse_is_the_least_cost_one_and_builds_what_it_costs() {
+        let mesh = crate::scene::builtin::icosphere(Vec3::ZERO, 1.0, 0, false);
+        let tris: Vec<[Vec3; 3]> = mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| Vec3::from(mesh.positions[i as usize])))
+            .collect();
+        assert_eq!(tris.len(), 20);
+        let obvhs_tris: Vec<Triangle> = tris
+            .iter()
+            .map(|t| Triangle {
+                v0: t[0].into(),
+                v1: t[1].into(),
+                v2: t[2].into(),
+            })
+            .collect();
+        let bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS_SMALL, &mut Default::default());
+        let b2 = &bvh.nodes;
+        let area = |n: usize| {
+            let e = b2[n].aabb.max - b2[n].aabb.min;
+            e.x * e.y + e.y * e.z + e.z * e.x
+        };
+        fn tris_under(b2: &[obvhs::bvh2::node::Bvh2Node], n: usize) -> u32 {
+            let f = b2[n].first_index as usize;
+            if b2[n].prim_count > 0 {
+                b2[n].prim_count
+            } else {
+                tris_under(b2, f) + tris_under(b2, f + 1)
+            }
+        }
+        // Every frontier of subtree n (a set of disjoint subtrees covering its triangles) of at
+        // most eight subtrees, listed explicitly.
+        fn frontiers(b2: &[obvhs::bvh2::node::Bvh2Node], n: usize) -> Vec<Vec<usize>> {
+            let mut out = vec![vec![n]];
+            if b2[n].prim_count == 0 {
+                let f = b2[n].first_index as usize;
+                for l in frontiers(b2, f) {
+                    for r in frontiers(b2, f + 1) {
+                        if l.len() + r.len() <= WIDTH {
+                            out.push([l.clone(), r].concat());
+                        }
+                    }
+                }
+            }
+            out
+        }
+        // The least cost of subtree n as a BVH8 node: its area plus the least, over the
+        // frontiers below it, of each slot's least cost as a leaf or as a node.
+        fn node_cost(
+            b2: &[obvhs::bvh2::node::Bvh2Node],
+            n: usize,
+            area: &dyn Fn(usize) -> f32,
+        ) -> f32 {
+            let f = b2[n].first_index as usize;
+            let mut best = f32::INFINITY;
+            for l in frontiers(b2, f) {
+                for r in frontiers(b2, f + 1) {
+                    if l.len() + r.len() > WIDTH {
+                        continue;
+                    }
+                    let total: f32 = l
+                        .iter()
+                        .chain(&r)
+                        .map(|&s| {
+                            let count = tris_under(b2, s);
+                            let leaf = if b2[s].prim_count > 0 || count <= COLLAPSE_LEAF_TRIS {
+                                area(s)
+                                    * (COST_LEAF + count.div_ceil(LEAF_TRIS) as f32 * COST_BLOCK)
+                            } else {
+                                f32::INFINITY
+                            };
+                            let node = if b2[s].prim_count > 0 {
+                                f32::INFINITY
+                            } else {
+                                node_cost(b2, s, area)
+                            };
+                            leaf.min(node)
+                        })
+                        .sum();
+                    best = best.min(total);
+                }
+            }
+            area(n) + best
+        }
+        let enumerated = node_cost(b2, 0, &area);
+        let costs = collapse_costs(&bvh);
+        let dp = costs.cost[0][0];
+        assert_eq!(costs.choice[0][0], Choice::Node);
+        assert!(
+            (dp - enumerated).abs() <= 1e-5 * enumerated,
+            "collapse {dp} against {enumerated} enumerated"
+        );
+        // The built tree (the bunny: obvhs leaves of one triangle, 2 MB of blocks) costs what
+        // the collapse predicts, up to the order of the sums.
+        let (tris, _) = bunny_rays();
+        let obvhs_tris: Vec<Triangle> = tris
+            .iter()
+            .map(|t| Triangle {
+                v0: t[0].into(),
+                v1: t[1].into(),
+                v2: t[2].into(),
+            })
+            .collect();
+        let bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS, &mut Default::default());
+        let predicted = collapse_costs(&bvh).cost[0][0] / {
+            let e = bvh.nodes[0].aabb.max - bvh.nodes[0].aabb.min;
+            e.x * e.y + e.y * e.z + e.z * e.x
+        };
+        let mut accel = Accel::build(&[]);
+        accel.collapse(&bvh, &tris);
+        let built = accel.sah_cost();
+        assert!(
+            (built - predicted).abs() <= 1e-3 * predicted,
+            "built {built}, predicted {predicted}"
+        );
     }
 
     /// Moving an array to 2 MB pages keeps its contents, above and below the threshold.
