@@ -16,8 +16,8 @@ code (valgrind has no AVX-512).
 
 One line per query and set (on the primary set, closest hits one ray at a time and as the 2x2
 packs renders trace):
-    primary closest         tessera 606.2 instr/ray 5.72 mispredicted/ray | embree 490.7 4.59 | est 0.81x
-    primary closest (packs) tessera 584.0 instr/ray 3.97 mispredicted/ray | embree 490.7 4.59 | est 0.89x
+    primary closest         tessera 600.3 instr/ray 5.49 mispredicted/ray | embree 490.7 4.59 | est 0.82x
+    primary closest (packs) tessera 560.2 instr/ray 4.26 mispredicted/ray | embree 490.7 4.59 | est 0.91x
 `est` is Embree's estimated cycles over tessera's, with instructions at two per cycle and 15
 cycles per misprediction.
 """
