@@ -256,6 +256,9 @@ def main():
     ap.add_argument("--pass-spp", type=int, default=512,
                     help="Mitsuba samples per render call (memory: pixels x this)")
     ap.add_argument("--workdir", default=None, help="keep images here (default: a temp dir)")
+    ap.add_argument("--mitsuba-samplers", default="independent",
+                    help="Mitsuba samplers to run, comma-separated (e.g. independent,ldsampler,"
+                         "multijitter); ratios are to the first")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra tessera setting for both of its runs (repeatable), e.g. "
                          "engine.solid_angle_min=1")
@@ -292,9 +295,12 @@ def main():
             "tessera sobol": render_tessera_levels(
                 scene, res, levels, 2, args.threads,
                 ["engine.sampler=sobol", "jitter_sampler=sobol", *args.set], sdir),
-            f"mitsuba {args.variant}": render_mitsuba_levels(d, levels, 2, args.threads,
-                                                             args.pass_spp),
         }
+        for sampler in args.mitsuba_samplers.split(","):
+            # A shallow copy with its own sensor (Mitsuba's transforms do not deep-copy).
+            ds = {**d, "sensor": {**d["sensor"], "sampler": {"type": sampler}}}
+            label = f"mitsuba {args.variant}" + ("" if sampler == "independent" else f" {sampler}")
+            runs[label] = render_mitsuba_levels(ds, levels, 2, args.threads, args.pass_spp)
         report(name, ref, runs)
 
 
