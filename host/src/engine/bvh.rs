@@ -555,11 +555,12 @@ impl PackBoxes {
     }
 }
 
-/// [`TriRay`] of the four rays of a pack and their boxes' values ([`PackBoxes`]), computed
-/// across the lanes (one vector operation for the four rays where [`RaySetup::new`] and
-/// [`BoxRay::new`] take one per ray, and no branch), with the same operations per lane, so
-/// the same values, and the lanes of `mask` whose ray is valid (`None` if there is none).
-/// Inactive lanes get a copy of the first active lane's ray.
+/// The box side ([`PackBoxes`]) of the four rays of a pack, computed across the lanes (one
+/// vector operation for the four rays where [`BoxRay::new`] takes one per ray, and no
+/// branch) with the same operations per lane, so the same values, and the lanes of `mask`
+/// whose ray is valid ([`PackBoxes::active`]; `None` if there is none). Inactive lanes get a
+/// copy of the first active lane's ray. The triangle side waits for the first leaf
+/// ([`pack_tri_rays`]).
 #[inline(always)]
 fn pack_setup(origins: &[Vec3; 4], directions: &[Vec3; 4], mask: u32) -> Option<PackBoxes> {
     use glam::Vec4;
@@ -986,8 +987,8 @@ impl CollapseCosts {
 /// children.
 fn collapse_costs(bvh: &Bvh2) -> CollapseCosts {
     let b2 = &bvh.nodes;
-    // Children come after their parent in obvhs's order is not guaranteed: an explicit
-    // post-order.
+    // That children come after their parent in obvhs's order is not guaranteed, so the costs
+    // follow an explicit post-order.
     let mut order = Vec::with_capacity(b2.len());
     let mut todo = vec![0usize];
     while let Some(n) = todo.pop() {
@@ -1553,8 +1554,8 @@ impl Accel {
         [hit(0), hit(1), hit(2), hit(3)]
     }
 
-    /// The traversal of [`Accel::closest_pack`] for the prepared rays of the lanes of
-    /// `active`; `SHARED`: every ray meets the same plane of each axis first.
+    /// The traversal of [`Accel::closest_pack`] for the rays of `boxes` (its active lanes),
+    /// with the box tests of `test`.
     #[inline(always)]
     fn traverse_pack<S: Lanes, W: Lanes8, T: PackTest<S, W>>(
         &self,
