@@ -915,6 +915,19 @@ fn with_stack<T: Copy, R>(need: usize, f: impl FnOnce(&mut [MaybeUninit<T>]) -> 
     f(stack)
 }
 
+/// obvhs's BVH2 over `triangles`.
+fn bvh2(triangles: &[[Vec3; 3]], params: BvhBuildParams) -> Bvh2 {
+    let tris: Vec<Triangle> = triangles
+        .iter()
+        .map(|t| Triangle {
+            v0: t[0].into(),
+            v1: t[1].into(),
+            v2: t[2].into(),
+        })
+        .collect();
+    build_bvh2_from_tris(&tris, params, &mut std::time::Duration::ZERO)
+}
+
 /// Cost of a leaf visit in [`collapse_costs`], in node visits: popping it and reading its
 /// reference (a node visit, the unit, is a test of eight boxes and the pushes of the children
 /// hit, about 76 instructions on the dragon; a leaf visit about 25 before its blocks).
@@ -1071,21 +1084,12 @@ impl Accel {
         if triangles.is_empty() {
             return accel;
         }
-        let obvhs_tris: Vec<Triangle> = triangles
-            .iter()
-            .map(|t| Triangle {
-                v0: t[0].into(),
-                v1: t[1].into(),
-                v2: t[2].into(),
-            })
-            .collect();
-        let mut build_time = std::time::Duration::ZERO;
         let params = if triangles.len() <= SMALL_SCENE_TRIS {
             BVH2_PARAMS_SMALL
         } else {
             BVH2_PARAMS
         };
-        let mut bvh = build_bvh2_from_tris(&obvhs_tris, params, &mut build_time);
+        let mut bvh = bvh2(triangles, params);
         // The slab test is exact up to rounding, so a ray through a vertex or an edge lying on
         // a node's boundary could be rejected by rounding. Padding every box by a little more
         // than the rounding error makes traversal conservative (cf. Ize, "Robust BVH Ray
@@ -2161,15 +2165,7 @@ mod tests {
             .map(|t| t.map(|i| Vec3::from(mesh.positions[i as usize])))
             .collect();
         assert_eq!(tris.len(), 20);
-        let obvhs_tris: Vec<Triangle> = tris
-            .iter()
-            .map(|t| Triangle {
-                v0: t[0].into(),
-                v1: t[1].into(),
-                v2: t[2].into(),
-            })
-            .collect();
-        let bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS_SMALL, &mut Default::default());
+        let bvh = bvh2(&tris, BVH2_PARAMS_SMALL);
         let b2 = &bvh.nodes;
         let area = |n: usize| {
             let e = b2[n].aabb.max - b2[n].aabb.min;
@@ -2248,15 +2244,7 @@ mod tests {
         // The built tree (the bunny: obvhs leaves of one triangle, 2 MB of blocks) costs what
         // the collapse predicts, up to the order of the sums.
         let (tris, _) = bunny_rays();
-        let obvhs_tris: Vec<Triangle> = tris
-            .iter()
-            .map(|t| Triangle {
-                v0: t[0].into(),
-                v1: t[1].into(),
-                v2: t[2].into(),
-            })
-            .collect();
-        let bvh = build_bvh2_from_tris(&obvhs_tris, BVH2_PARAMS, &mut Default::default());
+        let bvh = bvh2(&tris, BVH2_PARAMS);
         let predicted = collapse_costs(&bvh).cost[0][0] / {
             let e = bvh.nodes[0].aabb.max - bvh.nodes[0].aabb.min;
             e.x * e.y + e.y * e.z + e.z * e.x
