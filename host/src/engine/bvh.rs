@@ -925,7 +925,8 @@ fn bvh2(triangles: &[[Vec3; 3]], params: BvhBuildParams) -> Bvh2 {
             v2: t[2].into(),
         })
         .collect();
-    build_bvh2_from_tris(&tris, params, &mut std::time::Duration::ZERO)
+    let mut build_time = std::time::Duration::ZERO;
+    build_bvh2_from_tris(&tris, params, &mut build_time)
 }
 
 /// Cost of a leaf visit in [`collapse_costs`], in node visits: popping it and reading its
