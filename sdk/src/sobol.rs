@@ -95,13 +95,20 @@ pub fn owen_scramble(v: u32, seed: u32) -> u32 {
 /// those below it), so callers that have the reversed fraction skip one reversal.
 #[inline(always)]
 fn owen_scramble_reversed(r: u32, seed: u32) -> u32 {
+    owen_core(r, seed).reverse_bits()
+}
+
+/// [`owen_scramble_reversed`] before its final bit reversal: the scrambled fraction with its
+/// bits reversed.
+#[inline(always)]
+fn owen_core(r: u32, seed: u32) -> u32 {
     let mut v = r;
     v ^= v.wrapping_mul(0x3d20_adea);
     v = v.wrapping_add(seed);
     v = v.wrapping_mul((seed >> 16) | 1);
     v ^= v.wrapping_mul(0x0552_6c56);
     v ^= v.wrapping_mul(0x53a2_2864);
-    v.reverse_bits()
+    v
 }
 
 /// 64 random bits naming the sequence of (seed, pixel, dimension) and a role tag (1: the 1D
@@ -168,10 +175,12 @@ pub(crate) fn sobol_2d_from(prefix: u64, frame_rev: u32, dimension: u32) -> [f32
     let i = shuffled_index(frame_rev, s);
     // A third 32-bit seed from the same 64 bits, by one more multiply-xorshift round.
     let t = (s ^ (s >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    [
-        to_unit(owen_scramble_reversed(i, (s >> 32) as u32)),
-        to_unit(owen_scramble_reversed(sobol1_reversed(i), (t >> 32) as u32)),
-    ]
+    // Both scrambles' final bit reversals as one reversal of 64 bits: reversing (x << 32 | y)
+    // gives (rev(y) << 32 | rev(x)).
+    let x = owen_core(i, (s >> 32) as u32);
+    let y = owen_core(sobol1_reversed(i), (t >> 32) as u32);
+    let both = (u64::from(x) << 32 | u64::from(y)).reverse_bits();
+    [to_unit(both as u32), to_unit((both >> 32) as u32)]
 }
 
 #[cfg(test)]

@@ -302,8 +302,8 @@ fn integrator_is_chosen_with_set_and_named_in_the_stats() {
 /// The samplers are host and stage keys: `engine.sampler` and `jitter_sampler` change the image
 /// but not its mean (the default scene at 48x32, 64 frames: the means agree within 2%), the
 /// stats name both, Sobol is the engine's default, and each render is bit-identical for one and
-/// two threads; an unknown sampler (or light setting) is refused before any work, naming the
-/// key.
+/// two threads; an unknown sampler (or a bad light setting) is refused before any work, naming
+/// the key.
 #[test]
 fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
     let base = ["--resolution", "48x32", "--frames", "64"];
@@ -312,6 +312,7 @@ fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
     assert_eq!(stats["params"]["raygen.jitter_sampler"], "independent");
     assert_eq!(stats["params"]["engine.lights"], "one");
     assert_eq!(stats["params"]["engine.solid_angle_min"], "0.0003");
+    assert_eq!(stats["params"]["engine.area_spread_max"], "4");
     let mut ind = base.to_vec();
     ind.extend_from_slice(&["--set", "engine.sampler=independent"]);
     let (_d, indep, stats) = render(&ind);
@@ -365,6 +366,10 @@ fn samplers_are_chosen_with_set_named_in_the_stats_and_deterministic() {
         (
             "engine.solid_angle_min=0",
             &["engine.solid_angle_min", "0", "steradians >= 0.0003"][..],
+        ),
+        (
+            "engine.area_spread_max=0.5",
+            &["engine.area_spread_max", "0.5", "factor >= 1"][..],
         ),
     ] {
         let dir = tempfile::tempdir().unwrap();

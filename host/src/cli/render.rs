@@ -31,6 +31,7 @@ pub const HOST_KEYS: &[&str] = &[
     "engine.sampler",
     "engine.lights",
     "engine.solid_angle_min",
+    "engine.area_spread_max",
     "effects.shadows",
     "effects.glossy",
     "effects.mirror",
@@ -201,6 +202,15 @@ pub fn apply_host_keys(
                     "--set engine.solid_angle_min={v}: expected steradians >= {min} (`inf`: always by area)"
                 ))
             })?;
+            continue;
+        }
+        if k == "engine.area_spread_max" {
+            settings.area_spread_max =
+                v.parse::<f32>().ok().filter(|&x| x >= 1.0).ok_or_else(|| {
+                    CliError::input(format!(
+                        "--set engine.area_spread_max={v}: expected a factor >= 1 (1: never by this rule, `inf`: always by area)"
+                    ))
+                })?;
             continue;
         }
         let target = match k.as_str() {
@@ -522,6 +532,10 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     params.insert(
         "engine.solid_angle_min".into(),
         json!(engine.settings.solid_angle_min.to_string()),
+    );
+    params.insert(
+        "engine.area_spread_max".into(),
+        json!(engine.settings.area_spread_max.to_string()),
     );
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),

@@ -194,6 +194,10 @@ pub fn identity(
         "engine.solid_angle_min".into(),
         engine.settings.solid_angle_min.to_string(),
     ));
+    id.push((
+        "engine.area_spread_max".into(),
+        engine.settings.area_spread_max.to_string(),
+    ));
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),

@@ -168,7 +168,7 @@ pub fn radiance<
             }
             break;
         };
-        let s = engine.surface_at(dir, &h);
+        let s = engine.surface_at_unit(dir, &h);
         let material = &scene.materials[s.material as usize];
         // One-sided emitters: light leaves only the front face (as in pbrt), so a light quad
         // just below a ceiling does not flood the thin gap above it (fireflies).
@@ -236,7 +236,7 @@ pub fn radiance<
             let local = warp::square_to_cosine_hemisphere(u);
             (
                 frame_l.to_world(local),
-                material.bsdf.albedo(),
+                engine.albedo[s.material as usize],
                 warp::cosine_hemisphere_pdf(local.z),
                 false,
             )
@@ -261,17 +261,16 @@ pub fn radiance<
             break;
         }
         // Leave on the side the new direction points to (refraction goes through).
-        let side = if wi.dot(s.geometric_normal) >= 0.0 {
-            s.geometric_normal
+        let origin = if wi.dot(s.geometric_normal) >= 0.0 {
+            s.origin
         } else {
             if !(GENERAL && material.bsdf.transmits()) {
                 // A shading normal bent the sample below the surface: the path ends.
                 break;
             }
-            -s.geometric_normal
+            offset_ray_origin(s.position, -s.geometric_normal)
         };
         count!(engine, bounces);
-        let origin = offset_ray_origin(s.position, side);
         rays += 1;
         hit = engine.accel().closest(origin, wi, f32::INFINITY);
         prev_pdf = if delta { 0.0 } else { pdf };

@@ -18,7 +18,7 @@ use tessera_sdk::abi::HEADLIGHT;
 
 use tessera_sdk::spherical;
 
-use super::{offset_ray_origin, Engine, Surface};
+use super::{Engine, Surface};
 use crate::scene::{Light, Material};
 
 /// Power heuristic (beta = 2) weight of a strategy with pdf `a` against one with pdf `b`.
@@ -35,21 +35,53 @@ pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
 }
 
 /// An emitting triangle as a light sample needs it: vertices, unit normal (the side it emits
-/// on) and area, derived once when the engine is built.
+/// on), area and a ball around it, derived once when the engine is built.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Emitter {
     tri: [Vec3; 3],
     n: Vec3,
     area: f32,
+    /// Centre and radius of a ball holding the triangle (its centroid and the farthest
+    /// vertex, the radius rounded up), for [`Emitter::area_pdf_spread_below`].
+    centre: Vec3,
+    radius: f32,
 }
 
 impl Emitter {
     pub(crate) fn new(tri: &[Vec3; 3]) -> Self {
+        let centre = (tri[0] + tri[1] + tri[2]) / 3.0;
+        let radius = tri
+            .iter()
+            .map(|&v| (v - centre).length())
+            .fold(0.0f32, f32::max);
         Emitter {
             tri: *tri,
             n: crate::scene::face_normal(tri),
             area: triangle_area(tri),
+            centre,
+            radius: radius * (1.0 + 1e-5),
         }
+    }
+
+    /// Whether the area pdf seen from `p` on the front side, as a density of directions,
+    /// varies over the triangle by at most the factor `spread`. It is r² / (A cos_l) = r³ /
+    /// (A h) at distance r, with h the distance of `p` from the triangle's plane: it depends
+    /// on r alone. The farthest point of a triangle is a corner (distance is convex), and the
+    /// nearest is at least h away and at least |p - centre| - radius, so the pdf varies by at
+    /// most (r_max / r_min)³. `false` means the bound cannot tell.
+    #[inline]
+    fn area_pdf_spread_below(&self, p: Vec3, spread: f32) -> bool {
+        let h = self.n.dot(p - self.tri[0]);
+        let [a, b, c] = self.tri.map(|v| (v - p).length_squared());
+        let r_max2 = f64::from(a.max(b).max(c));
+        let r_min = h.max((p - self.centre).length() - self.radius);
+        let r_min2 = f64::from(r_min * r_min);
+        // (r_max / r_min)⁶ against spread², in f64 so that no cube overflows; the margin
+        // covers the rounding of the bound's few f32 operations.
+        let spread = f64::from(spread);
+        h > 0.0
+            && r_max2 * r_max2 * r_max2 * (1.0 + 1e-4)
+                < spread * spread * (r_min2 * r_min2 * r_min2)
     }
 }
 
@@ -121,13 +153,14 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             let i = cdf
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
-            let Emitter { tri, n, area } = engine.emitters.get(light as usize)?.get(i)?;
+            let emitter = engine.emitters.get(light as usize)?.get(i)?;
+            let Emitter { tri, n, area, .. } = emitter;
             let (tri, n) = (tri, *n);
             // Emitters are one-sided: they emit on the side their winding faces.
             if n.dot(p - tri[0]) <= 0.0 {
                 return None;
             }
-            let (wi, dist) = match spherical_of(engine, tri, p) {
+            let (wi, dist) = match spherical_of(engine, emitter, p) {
                 Some(st) => {
                     // By solid angle: uniform over the spherical triangle, pdf P(tri) / Ω.
                     let sa = st.solid_angle();
@@ -187,17 +220,21 @@ fn triangle_area(tri: &[Vec3; 3]) -> f32 {
     (tri[1] - tri[0]).cross(tri[2] - tri[0]).length() * 0.5
 }
 
-/// The spherical triangle of `tri` seen from `p` if light sampling goes by solid angle
-/// there, `None` where it goes by area (a solid angle below `engine.solid_angle_min`, or too
-/// large to sample stably). NEE and [`area_pdf`] both decide with this, from the same point,
+/// The spherical triangle of emitter `e` seen from `p` if light sampling goes by solid angle
+/// there, `None` where it goes by area: where the area pdf varies over the triangle by at
+/// most `engine.area_spread_max` (then the spherical triangle is not built at all), where the
+/// solid angle is below `engine.solid_angle_min`, or too large to sample stably. NEE and
+/// [`area_pdf`] both decide with this, from the same point and the same [`Emitter`] values,
 /// so their pdfs agree.
 #[inline]
-fn spherical_of(engine: &Engine, tri: &[Vec3; 3], p: Vec3) -> Option<spherical::SphericalTriangle> {
+fn spherical_of(engine: &Engine, e: &Emitter, p: Vec3) -> Option<spherical::SphericalTriangle> {
     let min = engine.settings.solid_angle_min;
-    if min > spherical::MAX_SOLID_ANGLE {
+    if min > spherical::MAX_SOLID_ANGLE
+        || e.area_pdf_spread_below(p, engine.settings.area_spread_max)
+    {
         return None;
     }
-    spherical::SphericalTriangle::new(tri, p)
+    spherical::SphericalTriangle::new(&e.tri, p)
         .filter(|st| (min..=spherical::MAX_SOLID_ANGLE).contains(&st.solid_angle()))
 }
 
@@ -212,15 +249,15 @@ pub(super) fn area_pdf(engine: &Engine, origin: Vec3, prim: u32, dir: Vec3, t: f
         return 0.0;
     };
     let total = cdf.last().copied().unwrap_or(0.0);
-    let tri = &engine.scene.triangles[prim as usize];
-    let n = crate::scene::face_normal(tri);
-    let cos_l = -n.dot(dir);
+    // The same values as the engine's emitter of this triangle: the same function of it.
+    let e = Emitter::new(&engine.scene.triangles[prim as usize]);
+    let cos_l = -e.n.dot(dir);
     if total <= 0.0 || cos_l <= 1e-7 {
         return 0.0;
     }
     let select = engine.light_selection_pdf();
-    match spherical_of(engine, tri, origin) {
-        Some(st) => triangle_area(tri) / total / st.solid_angle() * select,
+    match spherical_of(engine, &e, origin) {
+        Some(st) => e.area / total / st.solid_angle() * select,
         None => t * t / (cos_l * total) * select,
     }
 }
@@ -345,7 +382,7 @@ pub(super) fn direct_light<
     };
     let u = numbers.sample_2d(dim);
     let uc = numbers.sample_1d(dim + 2);
-    let origin = offset_ray_origin(s.position, s.geometric_normal);
+    let origin = s.origin;
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
         return (Vec3::ZERO, 0);
     };
@@ -361,7 +398,7 @@ pub(super) fn direct_light<
             q.material.bsdf.pdf(q.wo, wi_l),
         )
     } else {
-        let albedo = q.material.bsdf.albedo();
+        let albedo = engine.albedo[s.material as usize];
         (
             albedo * std::f32::consts::FRAC_1_PI,
             wi_l.z * std::f32::consts::FRAC_1_PI,
@@ -413,6 +450,7 @@ pub(super) fn direct_light<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::AREA_SPREAD_MAX;
     use crate::engine::{EngineSettings, Integrator};
     use crate::scene::{builtin, CameraDesc, Material, Scene};
 
@@ -653,6 +691,91 @@ mod tests {
             }
         }
         assert_eq!(checked, [1500, 500]);
+    }
+
+    /// Where [`Emitter::area_pdf_spread_below`] says the area pdf varies by at most a factor
+    /// rho over the triangle, it does: over 2,000 random triangles seen from points 0.01 to 100
+    /// triangle sizes away and 4,096 points on each, the area pdf as a density of directions,
+    /// r² / (A cos_l), computed directly (not as r³ / (A h)), spans at most rho (1e-3 for its
+    /// rounding). The bound is also not vacuous: for rho = 4 it accepts far points and
+    /// refuses near ones.
+    #[test]
+    fn area_pdf_spread_bound_holds() {
+        let mut rng = crate::test_rng::Rng::new(21);
+        let mut rnd = || rng.f32() * 2.0 - 1.0;
+        let (mut accepted, mut refused) = (0, 0);
+        for case in 0..2000 {
+            let tri = [0; 3].map(|_| Vec3::new(rnd(), rnd(), rnd()));
+            let e = Emitter::new(&tri);
+            if e.area <= 1e-3 {
+                continue;
+            }
+            let dir = Vec3::new(rnd(), rnd(), rnd()).normalize_or(Vec3::X);
+            let dist = 0.01 * 10_000f32.powf(rnd() * 0.5 + 0.5);
+            let p = e.centre + dir * dist;
+            let rho = [1.5f32, 4.0, 16.0][case % 3];
+            if !e.area_pdf_spread_below(p, rho) {
+                if rho == 4.0 {
+                    refused += 1;
+                }
+                continue;
+            }
+            if rho == 4.0 {
+                accepted += 1;
+            }
+            let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
+            let mut grid = crate::test_rng::Rng::new(case as u64);
+            for _ in 0..4096 {
+                let b = tessera_sdk::warp::square_to_uniform_triangle(grid.u2());
+                let q = tri[0] + (tri[1] - tri[0]) * b.x + (tri[2] - tri[0]) * b.y;
+                let d = q - p;
+                let cos_l = e.n.dot(-d.normalize()).abs();
+                let pdf = d.length_squared() / (e.area * cos_l);
+                (lo, hi) = (lo.min(pdf), hi.max(pdf));
+            }
+            assert!(
+                hi / lo <= rho * (1.0 + 1e-3),
+                "case {case}: the pdf spans {} > {rho} from {p}",
+                hi / lo
+            );
+        }
+        assert!(
+            accepted > 100 && refused > 100,
+            "{accepted} accepted, {refused} refused"
+        );
+    }
+
+    /// With the default settings, light sampling goes by area far from the lit floor's light
+    /// (the cheap bound decides: every sample's pdf is the area pdf r² / (cos_l A)) and by
+    /// solid angle close to it (nearly every sample's pdf differs from the area pdf by over
+    /// 1%).
+    #[test]
+    fn area_sampling_far_from_the_light_and_solid_angle_near_it() {
+        let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        assert_eq!(engine.settings.area_spread_max, AREA_SPREAD_MAX);
+        let area_light = area_light_index(&engine);
+        let mut rng = crate::test_rng::Rng::new(5);
+        for (p, by_area) in [
+            (Vec3::new(0.1, 0.05, 0.2), false),
+            (Vec3::new(0.0, -20.0, 0.0), true),
+            (Vec3::new(6.0, -30.0, 4.0), true),
+        ] {
+            let mut differ = 0;
+            for _ in 0..64 {
+                let (u, uc) = (rng.u2(), rng.f32());
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc).unwrap();
+                // The emitter is the 2 x 2 quad at y = 1 facing down.
+                let t = (1.0 - p.y) / ls.wi.y;
+                let area_pdf = t * t / (ls.wi.y * 4.0) * engine.light_selection_pdf();
+                let off = (ls.pdf / area_pdf - 1.0).abs();
+                if by_area {
+                    assert!(off < 1e-3, "from {p}: pdf {} against {area_pdf}", ls.pdf);
+                } else if off > 1e-2 {
+                    differ += 1;
+                }
+            }
+            assert!(by_area || differ > 48, "from {p}: {differ} of 64 differ");
+        }
     }
 
     /// `engine.solid_angle_min` moves light sampling from solid angle to area: with it

@@ -56,7 +56,19 @@ pub struct EngineSettings {
     /// elsewhere. Solid-angle samples cost more and have less variance close to a light;
     /// the default is the smallest solid angle they are stable at.
     pub solid_angle_min: f32,
+    /// Triangle lights are sampled by area, not by solid angle, where the area pdf (as a
+    /// density of directions) provably varies over the triangle by at most this factor
+    /// (see `light::Emitter::area_pdf_spread_below`): there the two have nearly the same
+    /// variance, and an area sample costs a fraction of a solid-angle one. 1: never by this
+    /// rule; `inf`: always by area.
+    pub area_spread_max: f32,
 }
+
+/// The default [`EngineSettings::area_spread_max`]: where the area pdf varies by at most 4x
+/// over a triangle, the second moment of a light sample of constant radiance grows by at most
+/// (1 + 4)² / (4 · 4) = 1.56x over solid-angle sampling (Kantorovich's inequality), and by 1.16x
+/// if the pdf's values spread evenly over that range (docs/architecture.md, "Light sampling").
+pub const AREA_SPREAD_MAX: f32 = 4.0;
 
 /// Which lights next-event estimation samples at each path vertex.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -104,6 +116,7 @@ impl Default for EngineSettings {
             sampler: SamplerKind::default(),
             lights: LightSelection::default(),
             solid_angle_min: tessera_sdk::spherical::MIN_SOLID_ANGLE,
+            area_spread_max: AREA_SPREAD_MAX,
         }
     }
 }
@@ -145,6 +158,9 @@ pub struct Engine {
     /// Per light, its emitting triangles with their normals and areas (empty for lights
     /// other than area lights), so a light sample does not re-derive them.
     pub(crate) emitters: Vec<Vec<light::Emitter>>,
+    /// Per material, its BSDF's albedo ([`crate::scene::Bsdf::albedo`]): the Lambert
+    /// kernels' reflectance, read per vertex instead of re-derived.
+    pub(crate) albedo: Vec<Vec3>,
     /// Effect code-path counters (tests only).
     #[cfg(test)]
     pub counters: kernel::Counters,
@@ -165,11 +181,12 @@ impl Engine {
     /// Like [`Engine::new`] with an explicit effect set (already applied to `scene`) and
     /// optionally forced kernel flags (the benchmark's all-effects kernel).
     pub fn with_effects(
-        scene: Scene,
+        mut scene: Scene,
         settings: EngineSettings,
         effects: Effects,
         force: Option<KernelFlags>,
     ) -> Self {
+        drop_flat_normals(&mut scene);
         let accel = Accel::build(&scene.triangles);
         let headlight = Headlight(
             scene
@@ -207,6 +224,7 @@ impl Engine {
             general,
             whitted: effects.integrator == Integrator::Whitted,
         });
+        let albedo = scene.materials.iter().map(|m| m.bsdf.albedo()).collect();
         Engine {
             scene,
             accel,
@@ -219,6 +237,7 @@ impl Engine {
             tri_light,
             env_light,
             emitters,
+            albedo,
             #[cfg(test)]
             counters: kernel::Counters::default(),
         }
@@ -362,6 +381,13 @@ impl Engine {
     /// Surface facts of a hit, with normals facing the incoming direction `d`.
     #[inline]
     pub fn surface_at(&self, d: Vec3, hit: &Hit) -> Surface {
+        self.surface_at_unit(d.try_normalize().unwrap_or(d), hit)
+    }
+
+    /// [`Engine::surface_at`] for a unit direction `d` (the kernels' own), which it does not
+    /// normalise again.
+    #[inline]
+    pub(crate) fn surface_at_unit(&self, d: Vec3, hit: &Hit) -> Surface {
         let prim = hit.prim as usize;
         let tri = &self.scene.triangles[prim];
         let (u, v) = (hit.u, hit.v);
@@ -382,8 +408,9 @@ impl Engine {
         // At grazing views of a smooth mesh the viewer can be below the shading hemisphere
         // while above the triangle; every BSDF would then be black there (dark silhouette
         // facets). Bend the shading normal just far enough towards the viewer.
-        if let Some(wo) = (-d).try_normalize() {
+        if d != Vec3::ZERO {
             const MIN_COS: f32 = 1e-3;
+            let wo = -d;
             let c = ns.dot(wo);
             if c < MIN_COS {
                 ns = (ns + wo * (MIN_COS - c) * 2.0).normalize_or(ng);
@@ -393,6 +420,7 @@ impl Engine {
             position,
             normal: ns,
             geometric_normal: ng,
+            origin: offset_ray_origin(position, ng),
             material: self.scene.tri_material[prim],
             front_face,
             prim: hit.prim,
@@ -501,6 +529,21 @@ impl ShardedCounter {
     }
 }
 
+/// Drops the scene's vertex normals if every one equals its triangle's face normal within
+/// 1e-5 in cosine (0.26 degrees): a flat-shaded scene, such as boxes whose every edge is a
+/// crease (the Cornell box's quads are a little bent, so their two triangles' normals differ
+/// by up to 0.24 degrees). They would change no shading visibly, and cost an interpolation
+/// and a normalisation per hit.
+fn drop_flat_normals(scene: &mut Scene) {
+    let flat = scene.normals.iter().zip(&scene.triangles).all(|(ns, tri)| {
+        let ng = crate::scene::face_normal(tri);
+        ns.iter().all(|n| n.dot(ng) >= 1.0 - 1e-5)
+    });
+    if flat {
+        scene.normals = Vec::new();
+    }
+}
+
 /// Surface facts at a hit, engine-internal form.
 #[derive(Debug, Clone, Copy)]
 pub struct Surface {
@@ -510,6 +553,10 @@ pub struct Surface {
     pub normal: Vec3,
     /// Geometric normal, facing the incoming ray.
     pub geometric_normal: Vec3,
+    /// The origin of rays leaving towards the incoming ray's side: the hit point offset
+    /// along the geometric normal ([`offset_ray_origin`]), shared by the shadow ray and a
+    /// reflected bounce.
+    pub origin: Vec3,
     /// Material index.
     pub material: u32,
     /// Whether the ray hit the side the triangle's winding faces (outside of a closed mesh).
@@ -518,4 +565,53 @@ pub struct Surface {
     pub prim: u32,
     /// Barycentrics of vertices 1 and 2.
     pub bary: (f32, f32),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{builtin, mesh::DEFAULT_CREASE_DEG, Material};
+
+    /// A box whose generated vertex normals all equal their faces' loses them when the engine
+    /// is built (a flat scene), and its hits get the same shading normal (within 1e-5) as with
+    /// them; a smooth sphere keeps its normals.
+    #[test]
+    fn flat_vertex_normals_are_dropped_and_smooth_ones_kept() {
+        let scene_with = |mesh: &crate::scene::MeshData| {
+            let mut scene = Scene::empty("normals");
+            let m = scene.add_material(Material::lambert("grey", Vec3::splat(0.5)));
+            scene.add_mesh(mesh, m).unwrap();
+            scene.finish_lights();
+            scene
+        };
+        let mut cube = builtin::cuboid(Vec3::splat(-1.0), Vec3::splat(1.0), 0.4);
+        cube.smooth_normals(DEFAULT_CREASE_DEG);
+        let flat = scene_with(&cube);
+        assert_eq!(flat.normals.len(), 12, "the box has vertex normals before");
+        let engine = Engine::new(flat.clone(), EngineSettings::default());
+        assert!(engine.scene.normals.is_empty());
+        // The same hits shade the same with the normals as without.
+        let mut kept = Engine::new(flat, EngineSettings::default());
+        kept.scene.normals = scene_with(&cube).normals;
+        for i in 0..64u32 {
+            let d = Vec3::new(0.2 - 0.006 * i as f32, 0.1, -1.0).normalize();
+            let o = Vec3::new(0.0, 0.0, 5.0);
+            let hit = engine
+                .accel()
+                .closest(o, d, f32::INFINITY)
+                .expect("the box");
+            let (a, b) = (engine.surface_at(d, &hit), kept.surface_at(d, &hit));
+            assert!(
+                (a.normal - b.normal).length() < 1e-5,
+                "{} vs {}",
+                a.normal,
+                b.normal
+            );
+        }
+        let sphere = scene_with(&builtin::icosphere(Vec3::ZERO, 1.0, 2, true));
+        let n = sphere.normals.len();
+        assert!(n > 0);
+        let engine = Engine::new(sphere, EngineSettings::default());
+        assert_eq!(engine.scene.normals.len(), n);
+    }
 }

@@ -83,7 +83,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             }
             break;
         };
-        let s = engine.surface_at(dir, &h);
+        let s = engine.surface_at_unit(dir, &h);
         let material = &scene.materials[s.material as usize];
         // One-sided emitters, seen directly or through a specular chain (no MIS: nothing else
         // could have found them along a delta path).
@@ -137,15 +137,14 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
         if !bs.weight.is_finite() || (bs.delta && depth >= max_depth) || (!bs.delta && !gather) {
             break;
         }
-        let side = if wi.dot(s.geometric_normal) >= 0.0 {
-            s.geometric_normal
+        let origin = if wi.dot(s.geometric_normal) >= 0.0 {
+            s.origin
         } else if material.bsdf.transmits() {
-            -s.geometric_normal
+            offset_ray_origin(s.position, -s.geometric_normal)
         } else {
             // A shading normal bent the sample below the surface.
             break;
         };
-        let origin = offset_ray_origin(s.position, side);
         rays += 1;
         let next = engine.accel().closest(origin, wi, f32::INFINITY);
         if bs.delta {
