@@ -12,7 +12,7 @@
 //! all-effects kernel follow the same directions for the same random numbers.
 
 use glam::{Vec2, Vec3};
-use std::f32::consts::{FRAC_1_PI, FRAC_PI_2, FRAC_PI_4, PI};
+use std::f32::consts::{FRAC_1_PI, FRAC_PI_4, PI};
 
 /// `1 / (2 pi)`: the density of the uniform hemisphere.
 const INV_TWO_PI: f32 = 0.5 * FRAC_1_PI;
@@ -43,15 +43,31 @@ pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
 pub fn square_to_concentric_disk(u: [f32; 2]) -> Vec2 {
     let dx = 2.0 * u[0] - 1.0;
     let dy = 2.0 * u[1] - 1.0;
-    let (r, phi) = if dx == 0.0 && dy == 0.0 {
-        (0.0, 0.0)
-    } else if dx.abs() > dy.abs() {
-        (dx, FRAC_PI_4 * (dy / dx))
+    if dx == 0.0 && dy == 0.0 {
+        return Vec2::ZERO;
+    }
+    // The angle is pi/4 (dy / dx), or pi/2 - pi/4 (dx / dy), whose sine and cosine are the
+    // cosine and sine of pi/4 (dx / dy): either way the sine and cosine of an angle within
+    // pi/4 of zero.
+    if dx.abs() > dy.abs() {
+        let (sin, cos) = sin_cos_quarter_turn(FRAC_PI_4 * (dy / dx));
+        Vec2::new(dx * cos, dx * sin)
     } else {
-        (dy, FRAC_PI_2 - FRAC_PI_4 * (dx / dy))
-    };
-    let (sin_phi, cos_phi) = phi.sin_cos();
-    Vec2::new(r * cos_phi, r * sin_phi)
+        let (sin, cos) = sin_cos_quarter_turn(FRAC_PI_4 * (dx / dy));
+        Vec2::new(dy * sin, dy * cos)
+    }
+}
+
+/// (sin x, cos x) for |x| <= pi/4, within 1.2e-7 of the exact values: Taylor polynomials
+/// (their remainders there are below 2e-9), instead of the library's general `sincosf`
+/// call with its range reduction.
+#[inline]
+fn sin_cos_quarter_turn(x: f32) -> (f32, f32) {
+    let z = x * x;
+    let sin = x * (1.0 - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0 * (1.0 - z / 72.0))));
+    let cos =
+        1.0 - z / 2.0 * (1.0 - z / 12.0 * (1.0 - z / 30.0 * (1.0 - z / 56.0 * (1.0 - z / 90.0))));
+    (sin, cos)
 }
 
 /// Area density of [`square_to_concentric_disk`] at `p`: `1 / pi` inside the unit disk, 0
@@ -190,6 +206,40 @@ pub fn uniform_triangle_pdf(b: Vec2) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The polynomial sine and cosine agree with the f64 library functions within 1.2e-7
+    /// (one ulp near 1) on [-pi/4, pi/4], and the concentric map built on them agrees with
+    /// the library's sine and cosine of its angle within 2.5e-7.
+    #[test]
+    fn quarter_turn_sin_cos_matches_the_library() {
+        let mut worst = 0.0f64;
+        for i in -20_000..=20_000 {
+            let x = FRAC_PI_4 * i as f32 / 20_000.0;
+            let (s, c) = sin_cos_quarter_turn(x);
+            let (es, ec) = f64::from(x).sin_cos();
+            let err = (f64::from(s) - es).abs().max((f64::from(c) - ec).abs());
+            assert!(err < 1.2e-7, "sin_cos({x}) off by {err}");
+            worst = worst.max(err);
+        }
+        for u in grid(200) {
+            let p = square_to_concentric_disk(u);
+            let (dx, dy) = (2.0 * f64::from(u[0]) - 1.0, 2.0 * f64::from(u[1]) - 1.0);
+            let (r, phi) = if dx.abs() > dy.abs() {
+                (dx, std::f64::consts::FRAC_PI_4 * (dy / dx))
+            } else {
+                (
+                    dy,
+                    std::f64::consts::FRAC_PI_2 - std::f64::consts::FRAC_PI_4 * (dx / dy),
+                )
+            };
+            let e = (r * phi.cos(), r * phi.sin());
+            let err = (f64::from(p.x) - e.0)
+                .abs()
+                .max((f64::from(p.y) - e.1).abs());
+            assert!(err < 2.5e-7, "{u:?}: {p} vs {e:?}");
+        }
+        eprintln!("worst sin_cos {worst:e}");
+    }
 
     /// A jittered-stratified grid of `n * n` points of `[0, 1)²`, deterministic.
     fn grid(n: usize) -> impl Iterator<Item = [f32; 2]> {
