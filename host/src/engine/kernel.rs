@@ -241,8 +241,15 @@ pub fn radiance<
                 false,
             )
         };
-        let Some(wi) = wi.try_normalize() else {
-            break;
+        // A Lambert bounce is unit up to rounding (a unit vector in an orthonormal frame);
+        // a BSDF sample is normalised.
+        let wi = if GENERAL {
+            let Some(wi) = wi.try_normalize() else {
+                break;
+            };
+            wi
+        } else {
+            wi
         };
         if !weight.is_finite() {
             break;
