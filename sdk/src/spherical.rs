@@ -195,15 +195,26 @@ fn sin_cos_half_turn(h: f32) -> (f32, f32) {
     } else {
         (h, 1.0)
     };
+    // Horner form with the factorials' reciprocals as constants: a division by a constant
+    // is not turned into a multiplication (it would round differently).
+    const S: [f32; 5] = [
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+    ];
+    const C: [f32; 6] = [
+        -0.5,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+    ];
     let z = x * x;
-    let sin = x
-        * (1.0
-            - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0 * (1.0 - z / 72.0 * (1.0 - z / 110.0)))));
-    let cos = 1.0
-        - z / 2.0
-            * (1.0
-                - z / 12.0
-                    * (1.0 - z / 30.0 * (1.0 - z / 56.0 * (1.0 - z / 90.0 * (1.0 - z / 132.0)))));
+    let sin = x + x * z * (S[0] + z * (S[1] + z * (S[2] + z * (S[3] + z * S[4]))));
+    let cos = 1.0 + z * (C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5])))));
     (sin, sign * cos)
 }
 

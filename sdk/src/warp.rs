@@ -58,15 +58,22 @@ pub fn square_to_concentric_disk(u: [f32; 2]) -> Vec2 {
     }
 }
 
-/// (sin x, cos x) for |x| <= pi/4, within 1.2e-7 of the exact values: Taylor polynomials
-/// (their remainders there are below 2e-9), instead of the library's general `sincosf`
-/// call with its range reduction.
+/// (sin x, cos x) for |x| <= pi/4, within 1.2e-7 of the exact values: Taylor polynomials in
+/// Horner form with the factorials' reciprocals as constants (their remainders there are
+/// below 2e-9), instead of the library's general `sincosf` call with its range reduction.
 #[inline]
 fn sin_cos_quarter_turn(x: f32) -> (f32, f32) {
+    const S: [f32; 4] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0];
+    const C: [f32; 5] = [
+        -0.5,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+    ];
     let z = x * x;
-    let sin = x * (1.0 - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0 * (1.0 - z / 72.0))));
-    let cos =
-        1.0 - z / 2.0 * (1.0 - z / 12.0 * (1.0 - z / 30.0 * (1.0 - z / 56.0 * (1.0 - z / 90.0))));
+    let sin = x + x * z * (S[0] + z * (S[1] + z * (S[2] + z * S[3])));
+    let cos = 1.0 + z * (C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * C[4]))));
     (sin, cos)
 }
 

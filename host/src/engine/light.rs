@@ -183,7 +183,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                     let q = tri[0] + (tri[1] - tri[0]) * bary.x + (tri[2] - tri[0]) * bary.y;
                     let d = q - p;
                     let dist = d.length();
-                    (d / dist, dist)
+                    (d * dist.recip(), dist)
                 }
             };
             // By area (tiny or huge solid angles): pdf r² / (cos_l A_total).
