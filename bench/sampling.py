@@ -261,7 +261,7 @@ def main():
                          "multijitter); ratios are to the first")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra tessera setting for both of its runs (repeatable), e.g. "
-                         "engine.solid_angle_min=1")
+                         "engine.area_spread_max=1")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.split("x"))
     levels = [int(x) for x in args.levels.split(",")]

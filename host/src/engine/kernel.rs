@@ -232,7 +232,8 @@ pub fn radiance<
             (frame_l.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
         } else {
             // The same warp and frame as the Lambert lobe of the general kernel, so both
-            // kernels follow the same directions for the same random numbers.
+            // kernels follow the same directions for the same random numbers (up to the
+            // rounding of the general kernel's normalisation).
             let local = warp::square_to_cosine_hemisphere(u);
             (
                 frame_l.to_world(local),

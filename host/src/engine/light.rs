@@ -186,7 +186,8 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                     (d * dist.recip(), dist)
                 }
             };
-            // By area (tiny or huge solid angles): pdf r² / (cos_l A_total).
+            // By area (a small spread of the area pdf, or a tiny or huge solid angle): pdf
+            // r² / (cos_l A_total).
             let cos_l = -n.dot(wi);
             if !(dist > 0.0 && cos_l > 1e-7) {
                 return None;
@@ -647,25 +648,40 @@ mod tests {
     }
 
     /// The pdf a light sample reports is the pdf MIS computes for the same direction when a
-    /// BSDF ray from the same point hits the emitter (`area_pdf`), within 0.1%, both where the
-    /// light is sampled by solid angle (near) and where by area (far: solid angle below
-    /// 3e-4 sr), so the MIS weights of the two strategies sum to 1.
+    /// BSDF ray from the same point hits the emitter (`area_pdf`), within 0.1%, where the
+    /// light is sampled by solid angle (near), by area because the area pdf varies little
+    /// (two points where the solid angle is above 3e-4 sr, so only the spread rule sends them
+    /// to area sampling), and by area far away (solid angle below 3e-4 sr too), so the MIS
+    /// weights of the two strategies sum to 1.
     #[test]
     fn light_sample_pdf_is_the_mis_pdf_by_solid_angle_and_by_area() {
         let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
         let area_light = area_light_index(&engine);
-        let mut checked = [0u32; 2];
+        let emitters = &engine.emitters[area_light as usize];
+        let mut checked = [0u32; 3];
         let mut rng = crate::test_rng::Rng::new(5);
         for (k, p) in [
             Vec3::new(0.1, 0.5, 0.2),
             Vec3::new(1.5, 0.01, -1.2),
             Vec3::new(0.0, 0.99, 0.0),
+            Vec3::new(8.0, 0.5, 0.0),
+            Vec3::new(7.0, 0.9, 3.0),
             Vec3::new(300.0, 0.5, 0.0),
         ]
         .into_iter()
         .enumerate()
         {
-            let far = k == 3;
+            let case = [0, 0, 0, 1, 1, 2][k];
+            let spread_rule = emitters
+                .iter()
+                .all(|e| e.area_pdf_spread_below(p, engine.settings.area_spread_max));
+            assert_eq!(spread_rule, case > 0, "point {p}");
+            if case == 1 {
+                for e in emitters {
+                    let sa = spherical::triangle_solid_angle(&e.tri, p);
+                    assert!(sa > spherical::MIN_SOLID_ANGLE, "point {p}: {sa} sr");
+                }
+            }
             for _ in 0..500u32 {
                 let (u, uc) = (rng.u2(), rng.f32());
                 let ls = sample_light::<false, true>(&engine, area_light, p, u, uc)
@@ -687,18 +703,19 @@ mod tests {
                     "point {p}: sampled pdf {} vs MIS pdf {mis}",
                     ls.pdf
                 );
-                checked[usize::from(far)] += 1;
+                checked[case] += 1;
             }
         }
-        assert_eq!(checked, [1500, 500]);
+        assert_eq!(checked, [1500, 1000, 500]);
     }
 
     /// Where [`Emitter::area_pdf_spread_below`] says the area pdf varies by at most a factor
-    /// rho over the triangle, it does: over 2,000 random triangles seen from points 0.01 to 100
-    /// triangle sizes away and 4,096 points on each, the area pdf as a density of directions,
-    /// r² / (A cos_l), computed directly (not as r³ / (A h)), spans at most rho (1e-3 for its
-    /// rounding). The bound is also not vacuous: for rho = 4 it accepts far points and
-    /// refuses near ones.
+    /// rho over the triangle, it does: over 2,000 random triangles (corners in [-1, 1]³) seen
+    /// from points 0.01 to 100 units from their centroid, the area pdf as a density of
+    /// directions, r² / (A cos_l), computed directly (not as r³ / (A h)) at the three corners,
+    /// the foot of the perpendicular from the point when it lies inside, and 4,096 random
+    /// points, spans at most rho (1e-3 for its rounding). The bound is also not vacuous: for
+    /// rho = 4 it accepts points in front of the triangle and refuses others in front of it.
     #[test]
     fn area_pdf_spread_bound_holds() {
         let mut rng = crate::test_rng::Rng::new(21);
@@ -714,8 +731,9 @@ mod tests {
             let dist = 0.01 * 10_000f32.powf(rnd() * 0.5 + 0.5);
             let p = e.centre + dir * dist;
             let rho = [1.5f32, 4.0, 16.0][case % 3];
+            let in_front = e.n.dot(p - tri[0]) > 0.0;
             if !e.area_pdf_spread_below(p, rho) {
-                if rho == 4.0 {
+                if rho == 4.0 && in_front {
                     refused += 1;
                 }
                 continue;
@@ -725,9 +743,19 @@ mod tests {
             }
             let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
             let mut grid = crate::test_rng::Rng::new(case as u64);
-            for _ in 0..4096 {
+            // The corners (the farthest points), the foot of the perpendicular (the nearest
+            // point when it is inside), then random points.
+            let foot = p - e.n * e.n.dot(p - tri[0]);
+            let inside = (0..3).all(|i| {
+                let (a, b) = (tri[i], tri[(i + 1) % 3]);
+                (b - a).cross(foot - a).dot(e.n) >= 0.0
+            });
+            let special = tri.into_iter().chain(inside.then_some(foot));
+            let random = (0..4096).map(|_| {
                 let b = tessera_sdk::warp::square_to_uniform_triangle(grid.u2());
-                let q = tri[0] + (tri[1] - tri[0]) * b.x + (tri[2] - tri[0]) * b.y;
+                tri[0] + (tri[1] - tri[0]) * b.x + (tri[2] - tri[0]) * b.y
+            });
+            for q in special.chain(random) {
                 let d = q - p;
                 let cos_l = e.n.dot(-d.normalize()).abs();
                 let pdf = d.length_squared() / (e.area * cos_l);

@@ -51,10 +51,11 @@ pub struct EngineSettings {
     pub sampler: SamplerKind,
     /// Which lights next-event estimation samples at each vertex.
     pub lights: LightSelection,
-    /// Triangle lights are sampled by solid angle where they subtend at least this many
-    /// steradians (and at most [`tessera_sdk::spherical::MAX_SOLID_ANGLE`]), by area
-    /// elsewhere. Solid-angle samples cost more and have less variance close to a light;
-    /// the default is the smallest solid angle they are stable at.
+    /// Triangle lights are sampled by area where they subtend less than this many steradians
+    /// (or more than [`tessera_sdk::spherical::MAX_SOLID_ANGLE`]), and otherwise by solid
+    /// angle unless [`EngineSettings::area_spread_max`] sends them to area sampling.
+    /// Solid-angle samples cost more and have less variance close to a light; the default is
+    /// the smallest solid angle they are stable at.
     pub solid_angle_min: f32,
     /// Triangle lights are sampled by area, not by solid angle, where the area pdf (as a
     /// density of directions) provably varies over the triangle by at most this factor
@@ -186,7 +187,12 @@ impl Engine {
         effects: Effects,
         force: Option<KernelFlags>,
     ) -> Self {
-        drop_flat_normals(&mut scene);
+        let general = scene.materials.iter().any(|m| {
+            !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
+        });
+        if !general {
+            drop_flat_normals(&mut scene);
+        }
         let accel = Accel::build(&scene.triangles);
         let headlight = Headlight(
             scene
@@ -213,9 +219,6 @@ impl Engine {
                 _ => {}
             }
         }
-        let general = scene.materials.iter().any(|m| {
-            !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
-        });
         let flags = force.unwrap_or(KernelFlags {
             shadows: effects.shadows,
             env: scene.environment.is_some(),
@@ -529,11 +532,13 @@ impl ShardedCounter {
     }
 }
 
-/// Drops the scene's vertex normals if every one equals its triangle's face normal within
-/// 1e-5 in cosine (0.26 degrees): a flat-shaded scene, such as boxes whose every edge is a
-/// crease (the Cornell box's quads are a little bent, so their two triangles' normals differ
-/// by up to 0.24 degrees). They would change no shading visibly, and cost an interpolation
-/// and a normalisation per hit.
+/// Drops the scene's vertex normals if every one is within 1e-5 in cosine (0.26 degrees) of
+/// its triangle's face normal: a flat-shaded scene, such as boxes whose every edge is a crease
+/// (the Cornell box's quads are a little bent, so their two triangles' normals differ by up
+/// to 0.24 degrees). Called for all-Lambert scenes only: there a normal 0.26 degrees off
+/// changes a cosine by under 0.5% at grazing light, while a mirror or glass would show the
+/// reflected direction jump between a dense mesh's faces. The normals would cost an
+/// interpolation and a normalisation per hit.
 fn drop_flat_normals(scene: &mut Scene) {
     let flat = scene.normals.iter().zip(&scene.triangles).all(|(ns, tri)| {
         let ng = crate::scene::face_normal(tri);
