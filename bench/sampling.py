@@ -210,6 +210,19 @@ def segment_seconds(stats: dict, before: float) -> float:
     return before + s
 
 
+def cached_reference(scene_dict, sdir: Path, name: str, spp, threads, pass_spp):
+    """Mitsuba's `spp`-sample reference (seed 1) of a scene, from `sdir` if an earlier run left
+    it there, else rendered and saved there."""
+    ref_file = sdir / f"reference-{spp}.npy"
+    if ref_file.exists():
+        return np.load(ref_file)
+    t0 = time.perf_counter()
+    ref, _ = mc.render_mitsuba(scene_dict, spp, 1, threads, pass_spp)
+    np.save(ref_file, ref)
+    print(f"{name}: reference in {time.perf_counter() - t0:.0f} s")
+    return ref
+
+
 def render_mitsuba_levels(scene_dict, levels, seed, threads, pass_spp):
     """Mitsuba at each spp of `levels`, each image rendered on its own with its own seed."""
     return [(spp, *mc.render_mitsuba(scene_dict, spp, seed + spp, threads, pass_spp))
@@ -280,14 +293,7 @@ def main():
         sdir = work / name
         sdir.mkdir(exist_ok=True)
         d = mitsuba_scene(scene, res, sdir)
-        ref_file = sdir / f"reference-{args.reference_spp}.npy"
-        if ref_file.exists():
-            ref = np.load(ref_file)
-        else:
-            t0 = time.perf_counter()
-            ref, _ = mc.render_mitsuba(d, args.reference_spp, 1, args.threads, args.pass_spp)
-            np.save(ref_file, ref)
-            print(f"{name}: reference in {time.perf_counter() - t0:.0f} s")
+        ref = cached_reference(d, sdir, name, args.reference_spp, args.threads, args.pass_spp)
         runs = {
             "tessera independent": render_tessera_levels(
                 scene, res, levels, 2, args.threads,

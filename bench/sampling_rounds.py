@@ -22,7 +22,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -76,14 +75,8 @@ def main():
     sdir.mkdir(parents=True, exist_ok=True)
     scene = sp.load_scene(ROOT / "assets/scenes" / f"{args.scene}.toml", args.depth)
     d = sp.mitsuba_scene(scene, res, sdir)
-    ref_file = sdir / f"reference-{args.reference_spp}.npy"
-    if ref_file.exists():
-        ref = np.load(ref_file)
-    else:
-        t0 = time.perf_counter()
-        ref, _ = mc.render_mitsuba(d, args.reference_spp, 1, args.threads, args.pass_spp)
-        np.save(ref_file, ref)
-        print(f"{args.scene}: reference in {time.perf_counter() - t0:.0f} s")
+    ref = sp.cached_reference(d, sdir, args.scene, args.reference_spp, args.threads,
+                              args.pass_spp)
 
     def mitsuba(sampler):
         ds = {**d, "sensor": {**d["sensor"], "sampler": {"type": sampler}}}
