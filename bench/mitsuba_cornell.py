@@ -110,10 +110,12 @@ def tessera_binary() -> Path:
     return exe
 
 
-def render_tessera(scene: Scene, res, spp, seed, threads, workdir: Path):
-    """`tessera render` with the stock chain, one sample per pixel per frame; returns the RGB
-    image and the render seconds the stats report (scene loading and BVH build excluded)."""
-    out, stats = workdir / f"tessera-{seed}-{spp}.exr", workdir / f"tessera-{seed}-{spp}.json"
+def render_tessera(scene: Scene, res, spp, seed, threads, workdir: Path, sets=(), tag=None):
+    """`tessera render` with the stock chain, one sample per pixel per frame, and the extra
+    `--set` values `sets`; returns the RGB image and the render seconds the stats report (scene
+    loading and BVH build excluded). The files are named by `tag` (default: seed and spp)."""
+    tag = tag or f"{seed}-{spp}"
+    out, stats = workdir / f"tessera-{tag}.exr", workdir / f"tessera-{tag}.json"
     cmd = [
         str(tessera_binary()), "render", str(scene.path),
         "--frames", str(spp), "--threads", str(threads),
@@ -121,6 +123,8 @@ def render_tessera(scene: Scene, res, spp, seed, threads, workdir: Path):
         "--set", f"engine.max_depth={scene.max_depth}",
         "--out", str(out), "--stats", str(stats), "--quiet",
     ]
+    for s in sets:
+        cmd += ["--set", s]
     subprocess.run(cmd, check=True)
     seconds = json.loads(stats.read_text())["seconds"]
     return read_exr_rgb(out), seconds

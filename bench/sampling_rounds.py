@@ -16,10 +16,8 @@ see bench/README.md for the set-up.
 """
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -31,19 +29,6 @@ import mitsuba_cornell as mc  # noqa: E402
 import sampling as sp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def render_tessera(scene, res, spp, threads, sets, workdir: Path, tag: str):
-    """One tessera render (seed 2); returns the RGB image and the render seconds."""
-    exr, stats = workdir / f"rounds-{tag}.exr", workdir / f"rounds-{tag}.json"
-    cmd = [str(mc.tessera_binary()), "render", str(scene.path), "--frames", str(spp),
-           "--threads", str(threads), "--resolution", f"{res[0]}x{res[1]}", "--seed", "2",
-           "--set", f"engine.max_depth={scene.max_depth}", "--out", str(exr),
-           "--stats", str(stats), "--quiet"]
-    for s in sets:
-        cmd += ["--set", s]
-    subprocess.run(cmd, check=True)
-    return mc.read_exr_rgb(exr), float(json.loads(stats.read_text())["seconds"])
 
 
 def main():
@@ -84,12 +69,12 @@ def main():
 
     samplers = args.mitsuba_samplers.split(",")
     runs = {
-        "tessera sobol": lambda: render_tessera(
-            scene, res, args.spp, args.threads,
-            ["engine.sampler=sobol", "jitter_sampler=sobol", *args.set], sdir, "sobol"),
-        "tessera independent": lambda: render_tessera(
-            scene, res, args.spp, args.threads,
-            ["engine.sampler=independent", *args.set], sdir, "independent"),
+        "tessera sobol": lambda: mc.render_tessera(
+            scene, res, args.spp, 2, args.threads, sdir,
+            ["engine.sampler=sobol", "jitter_sampler=sobol", *args.set], "rounds-sobol"),
+        "tessera independent": lambda: mc.render_tessera(
+            scene, res, args.spp, 2, args.threads, sdir,
+            ["engine.sampler=independent", *args.set], "rounds-independent"),
         **{f"mitsuba {s}": mitsuba(s) for s in samplers},
     }
     print(f"{args.scene} {res[0]}x{res[1]}, depth {args.depth}, {args.spp} spp, "
