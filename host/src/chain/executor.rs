@@ -10,7 +10,7 @@ use std::time::Instant;
 use tessera_sdk::abi::{CameraInfo, FrameContext, FrameInfo, PluginError};
 
 use super::services::{HostServices, SharedBuffers};
-use super::tiles::{TileGrid, TileRun};
+use super::tiles::{TileCosts, TileGrid, TileRun};
 use super::watchdog::{StageTimeout, Watch, Watchdog};
 use super::{Chain, ChainError};
 use crate::engine::Engine;
@@ -297,12 +297,13 @@ struct FrameTiles {
 fn run_frame_tiles(
     pool: &rayon::ThreadPool,
     grid: TileGrid,
+    costs: &TileCosts,
     only: Option<&[u32]>,
     services: &HostServices<'_>,
     run: TileRun<'_>,
 ) -> FrameTiles {
     services.in_tiles.store(true, Ordering::Release);
-    let _ = grid.run_some(pool, only, |tile| run.run(tile));
+    let _ = grid.run_by_cost(pool, only, costs, |tile| run.run(tile));
     if run.watch.is_some_and(|w| w.aborted()) {
         loop {
             std::thread::park();
@@ -334,6 +335,7 @@ pub fn render_resumable(
 ) -> Result<RenderOutcome, ChainError> {
     let (width, height) = (fb.width(), fb.height());
     let grid = TileGrid::new(width, height);
+    let costs = TileCosts::new(&grid);
     let own_buffers = SharedBuffers::default();
     let buffers = start_at.buffers.unwrap_or(&own_buffers);
     let mut progress = start_at.resume.cloned().unwrap_or_default();
@@ -398,7 +400,14 @@ pub fn render_resumable(
         }
 
         let run = TileRun::new(&ctx, chain, &shared, watch, frame);
-        let tiles = run_frame_tiles(&pool, grid, start_at.tiles.as_deref(), &services, run);
+        let tiles = run_frame_tiles(
+            &pool,
+            grid,
+            &costs,
+            start_at.tiles.as_deref(),
+            &services,
+            run,
+        );
         progress.rays_primary += tiles.primary;
         progress.nan_samples += tiles.nan;
         if tiles.failure.is_some() {

@@ -1,13 +1,13 @@
 //! Provides the tiles of a frame: the tile grid and its one-job-per-tile schedule over a
-//! thread pool, the scratch tile each worker thread reuses, the tile a worker is processing
+//! thread pool (most expensive tiles first), the scratch tile each worker thread reuses, the tile a worker is processing
 //! (for fault reports), and the run of one tile through RayGeneration -> Trace -> Shade ->
 //! merge.
 
 use std::cell::{Cell, RefCell};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use parking_lot::Mutex;
-use rayon::prelude::*;
 use tessera_sdk::abi::{FrameContext, RayPack, Tile, PACKS_PER_TILE, TILE_SIZE};
 
 use super::watchdog::Watch;
@@ -104,29 +104,101 @@ impl TileGrid {
         only: Option<&[u32]>,
         f: impl Fn(&mut Tile) -> Result<(), E> + Sync,
     ) -> Result<(), E> {
-        let all: Vec<u32>;
-        let indices = match only {
-            Some(list) => list,
-            None => {
-                all = (0..self.count()).collect();
-                &all
-            }
+        self.run_scheduled(pool, only, None, f)
+    }
+
+    /// [`TileGrid::run_some`], taking the tiles that cost most in `costs` first and recording
+    /// what each costs now (see [`TileCosts`]).
+    pub fn run_by_cost<E: Send>(
+        &self,
+        pool: &rayon::ThreadPool,
+        only: Option<&[u32]>,
+        costs: &TileCosts,
+        f: impl Fn(&mut Tile) -> Result<(), E> + Sync,
+    ) -> Result<(), E> {
+        self.run_scheduled(pool, only, Some(costs), f)
+    }
+
+    /// One job per tile: every pool thread takes the next tile of the order until none is
+    /// left or a tile fails (then the others finish the tile they hold and stop).
+    fn run_scheduled<E: Send>(
+        &self,
+        pool: &rayon::ThreadPool,
+        only: Option<&[u32]>,
+        costs: Option<&TileCosts>,
+        f: impl Fn(&mut Tile) -> Result<(), E> + Sync,
+    ) -> Result<(), E> {
+        let mut order: Vec<u32> = match only {
+            Some(list) => list.to_vec(),
+            None => (0..self.count()).collect(),
         };
-        pool.install(|| {
-            indices
-                .par_iter()
-                .copied()
-                // One job per tile: rayon's default splitting makes about two chunks per
-                // thread, and a chunk holding the expensive middle of the image leaves the
-                // other thread idle at the frame's barrier.
-                .with_max_len(1)
-                .try_for_each(|index| {
-                    with_scratch_tile(|tile| {
-                        self.place(tile, index);
-                        f(tile)
-                    })
-                })
-        })
+        if let Some(costs) = costs {
+            costs.order(&mut order);
+        }
+        let next = AtomicUsize::new(0);
+        let stop = AtomicBool::new(false);
+        let first_error: Mutex<Option<E>> = Mutex::new(None);
+        pool.broadcast(|_| {
+            while !stop.load(Ordering::Relaxed) {
+                let Some(&index) = order.get(next.fetch_add(1, Ordering::Relaxed)) else {
+                    break;
+                };
+                let started = Instant::now();
+                let done = with_scratch_tile(|tile| {
+                    self.place(tile, index);
+                    f(tile)
+                });
+                if let Some(costs) = costs {
+                    costs.record(index, started.elapsed());
+                }
+                if let Err(e) = done {
+                    first_error.lock().get_or_insert(e);
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+        });
+        first_error.into_inner().map_or(Ok(()), Err)
+    }
+}
+
+/// What each tile of a grid cost the last time it ran, so that a frame starts with its most
+/// expensive tiles (longest processing time first). A frame ends at a barrier: taken in
+/// row-major order, its last tile may be an expensive one that a single thread finishes while
+/// the others wait. With the cheap tiles last, the threads run out of work within a cheap
+/// tile of each other. The order changes which thread runs a tile, never what the tile
+/// computes, so images stay bit-identical (docs/architecture.md, "Random numbers").
+pub struct TileCosts {
+    /// Nanoseconds per tile index (0 = not run yet).
+    nanos: Vec<AtomicU64>,
+}
+
+impl TileCosts {
+    /// No costs known yet for the tiles of `grid` (the first frame runs in row-major order).
+    pub fn new(grid: &TileGrid) -> TileCosts {
+        TileCosts {
+            nanos: (0..grid.count()).map(|_| AtomicU64::new(0)).collect(),
+        }
+    }
+
+    /// Sorts `tiles` by their last cost, most expensive first; ties (such as tiles never run)
+    /// keep row-major order.
+    fn order(&self, tiles: &mut [u32]) {
+        let cost = |i: u32| {
+            self.nanos
+                .get(i as usize)
+                .map_or(0, |c| c.load(Ordering::Relaxed))
+        };
+        tiles.sort_by_key(|&i| (std::cmp::Reverse(cost(i)), i));
+    }
+
+    /// Records that tile `index` took `took`.
+    fn record(&self, index: u32, took: Duration) {
+        if let Some(c) = self.nanos.get(index as usize) {
+            c.store(
+                u64::try_from(took.as_nanos()).unwrap_or(u64::MAX).max(1),
+                Ordering::Relaxed,
+            );
+        }
     }
 }
 
@@ -255,5 +327,72 @@ mod tests {
             (tile.x0, tile.y0, tile.width, tile.height),
             (TILE_SIZE, TILE_SIZE, TILE_SIZE, 1)
         );
+    }
+
+    /// The tiles a pool thread takes, in the order it takes them.
+    fn visits(
+        grid: &TileGrid,
+        pool: &rayon::ThreadPool,
+        only: Option<&[u32]>,
+        costs: &TileCosts,
+    ) -> Vec<u32> {
+        let seen = Mutex::new(Vec::new());
+        let done: Result<(), ()> = grid.run_by_cost(pool, only, costs, |tile| {
+            seen.lock().push(tile.index);
+            Ok(())
+        });
+        assert!(done.is_ok());
+        seen.into_inner()
+    }
+
+    /// With no costs known a frame takes its tiles in row-major order; after that the most
+    /// expensive first, ties in row-major order, each tile exactly once, also for a subset
+    /// (`only`); on two threads every tile still runs exactly once.
+    #[test]
+    fn tiles_run_once_each_most_expensive_first() {
+        let grid = TileGrid::new(TILE_SIZE * 3, TILE_SIZE * 2);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let costs = TileCosts::new(&grid);
+        assert_eq!(visits(&grid, &one, None, &costs), [0, 1, 2, 3, 4, 5]);
+        for (tile, micros) in [(0, 5), (1, 40), (2, 5), (3, 90), (4, 1), (5, 5)] {
+            costs.record(tile, Duration::from_micros(micros));
+        }
+        assert_eq!(visits(&grid, &one, None, &costs), [3, 1, 0, 2, 5, 4]);
+        for (tile, micros) in [(0, 5), (1, 40), (2, 5), (3, 90), (4, 1), (5, 5)] {
+            costs.record(tile, Duration::from_micros(micros));
+        }
+        assert_eq!(visits(&grid, &one, Some(&[4, 0, 1]), &costs), [1, 0, 4]);
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let mut all = visits(&grid, &two, None, &costs);
+        all.sort_unstable();
+        assert_eq!(all, [0, 1, 2, 3, 4, 5]);
+    }
+
+    /// The first failing tile's error is returned and the remaining tiles are not started
+    /// (one thread: nothing runs after the failure).
+    #[test]
+    fn a_failing_tile_stops_the_frame() {
+        let grid = TileGrid::new(TILE_SIZE * 3, TILE_SIZE * 2);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let ran = Mutex::new(Vec::new());
+        let done = grid.run_some(&one, None, |tile| {
+            ran.lock().push(tile.index);
+            if tile.index == 2 {
+                Err(tile.index)
+            } else {
+                Ok(())
+            }
+        });
+        assert_eq!(done, Err(2));
+        assert_eq!(ran.into_inner(), [0, 1, 2]);
     }
 }

@@ -34,6 +34,18 @@ pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
     }
 }
 
+/// `power_heuristic(a, b) / a` for a > 0 (a light sample's MIS weight over its pdf) with one
+/// division: a / (a² + b²); 0 where that sum is 0 or not finite, as `power_heuristic` gives.
+#[inline]
+fn power_heuristic_over_first(a: f32, b: f32) -> f32 {
+    let s = a * a + b * b;
+    if s > 0.0 && s.is_finite() {
+        a / s
+    } else {
+        0.0
+    }
+}
+
 /// An emitting triangle as a light sample needs it: vertices, unit normal (the side it emits
 /// on), area and a ball around it, derived once when the engine is built.
 #[derive(Clone, Copy, Debug)]
@@ -97,6 +109,9 @@ pub(super) struct LightSample {
     pub pdf: f32,
 }
 
+/// The largest f32 below 1.
+const ONE_BELOW: f32 = 1.0 - f32::EPSILON * 0.5;
+
 /// Samples light `light` (or the headlight) from point `p`.
 #[inline]
 pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
@@ -104,7 +119,6 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
     light: u32,
     p: Vec3,
     u: [f32; 2],
-    uc: f32,
 ) -> Option<LightSample> {
     let scene = &engine.scene;
     let select = engine.light_selection_pdf();
@@ -148,11 +162,22 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             emission,
         } if AREA => {
             count!(engine, area);
+            // The triangle is chosen by area with u[0], which is then rescaled to [0, 1)
+            // within the triangle's share of the cdf (sample reuse, as Mitsuba's mesh
+            // emitters): the 2D point stays stratified over the whole light, where a separate
+            // number for the choice would give each triangle a random subset of the points.
             let total = *cdf.last()?;
-            let target = uc * total;
+            let target = u[0] * total;
             let i = cdf
                 .partition_point(|&c| c <= target)
                 .min(triangles.len() - 1);
+            let lo = if i == 0 { 0.0 } else { cdf[i - 1] };
+            let share = cdf[i] - lo;
+            let u = if share > 0.0 {
+                [((target - lo) / share).clamp(0.0, ONE_BELOW), u[1]]
+            } else {
+                u
+            };
             let emitter = engine.emitters.get(light as usize)?.get(i)?;
             let Emitter { tri, n, area, .. } = emitter;
             let (tri, n) = (tri, *n);
@@ -303,7 +328,7 @@ pub(super) struct NeeQuery<'a> {
     pub frame_index: u32,
     /// The numbers of (seed, pixel, frame_index).
     pub numbers: &'a tessera_sdk::sampler::PixelSample,
-    /// First random dimension of this vertex (uses `dim`, `dim + 1`, `dim + 2`).
+    /// First random dimension of this vertex (the light sample uses `dim` and `dim + 1`).
     pub dim: u32,
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
@@ -382,9 +407,8 @@ pub(super) fn direct_light<
         &other
     };
     let u = numbers.sample_2d(dim);
-    let uc = numbers.sample_1d(dim + 2);
     let origin = s.origin;
-    let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, uc) else {
+    let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u) else {
         return (Vec3::ZERO, 0);
     };
     let wi_l = q.frame.to_local(ls.wi);
@@ -435,7 +459,7 @@ pub(super) fn direct_light<
     }
     let weight = if ls.pdf > 0.0 {
         if q.mis {
-            power_heuristic(ls.pdf, pdf_b) / ls.pdf
+            power_heuristic_over_first(ls.pdf, pdf_b)
         } else {
             1.0 / ls.pdf
         }
@@ -683,8 +707,8 @@ mod tests {
                 }
             }
             for _ in 0..500u32 {
-                let (u, uc) = (rng.u2(), rng.f32());
-                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc)
+                let u = rng.u2();
+                let ls = sample_light::<false, true>(&engine, area_light, p, u)
                     .expect("the point sees the emitter's front");
                 let h = engine
                     .accel()
@@ -773,6 +797,70 @@ mod tests {
         );
     }
 
+    /// The one-division MIS weight of a light sample equals `power_heuristic(a, b) / a`
+    /// within 2 ulp-sized relative error (4e-7) over twelve decades of pdfs, and both give 0
+    /// where the squares overflow or underflow.
+    #[test]
+    fn light_weight_over_pdf_is_the_power_heuristic_over_the_pdf() {
+        let mut rng = crate::test_rng::Rng::new(17);
+        for _ in 0..100_000 {
+            let a = 10f32.powf(rng.f32() * 12.0 - 6.0);
+            let b = if rng.f32() < 0.1 {
+                0.0
+            } else {
+                10f32.powf(rng.f32() * 12.0 - 6.0)
+            };
+            let (fast, slow) = (power_heuristic_over_first(a, b), power_heuristic(a, b) / a);
+            assert!(
+                (fast - slow).abs() <= 4e-7 * slow,
+                "a {a}, b {b}: {fast} vs {slow}"
+            );
+        }
+        for (a, b) in [
+            (1e20f32, 1.0),
+            (1.0, 1e20),
+            (1e-30, 0.0),
+            (f32::INFINITY, 1.0),
+        ] {
+            assert_eq!(power_heuristic_over_first(a, b), 0.0, "a {a}, b {b}");
+            assert!(power_heuristic(a, b) / a < 1e-19, "a {a}, b {b}");
+        }
+    }
+
+    /// The triangle of a light sample is chosen with the 2D sample's first number (sample
+    /// reuse), so a stratified point set stays stratified over the whole light: the first 256
+    /// Sobol points of any pixel put exactly 128 samples on each of the lit floor's two
+    /// equal emitter triangles, from points sampled by solid angle (near) and by area (far).
+    /// A separate number for the choice gives each triangle a binomial share (standard
+    /// deviation 8).
+    #[test]
+    fn stratified_light_samples_split_exactly_by_triangle_area() {
+        let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        let area_light = area_light_index(&engine);
+        assert_eq!(engine.emitters[area_light as usize].len(), 2);
+        for p in [
+            Vec3::new(0.1, 0.5, 0.2),
+            Vec3::new(3.0, 0.01, -2.0),
+            Vec3::new(0.0, -30.0, 0.0),
+        ] {
+            for pixel in 0..6u32 {
+                let mut per_prim = std::collections::BTreeMap::new();
+                for frame in 0..256u32 {
+                    let u = tessera_sdk::sobol::sobol_2d(11, pixel, frame, 16);
+                    let ls = sample_light::<false, true>(&engine, area_light, p, u)
+                        .expect("the point sees the emitter's front");
+                    let h = engine
+                        .accel()
+                        .closest(p, ls.wi, f32::INFINITY)
+                        .expect("a light sample points at the light");
+                    *per_prim.entry(h.prim).or_insert(0u32) += 1;
+                }
+                let counts: Vec<u32> = per_prim.values().copied().collect();
+                assert_eq!(counts, [128, 128], "from {p}, pixel {pixel}: {per_prim:?}");
+            }
+        }
+    }
+
     /// With the default settings, light sampling goes by area far from the lit floor's light
     /// (the cheap bound decides: every sample's pdf is the area pdf r² / (cos_l A)) and by
     /// solid angle close to it (nearly every sample's pdf differs from the area pdf by over
@@ -790,8 +878,8 @@ mod tests {
         ] {
             let mut differ = 0;
             for _ in 0..64 {
-                let (u, uc) = (rng.u2(), rng.f32());
-                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc).unwrap();
+                let u = rng.u2();
+                let ls = sample_light::<false, true>(&engine, area_light, p, u).unwrap();
                 // The emitter is the 2 x 2 quad at y = 1 facing down.
                 let t = (1.0 - p.y) / ls.wi.y;
                 let area_pdf = t * t / (ls.wi.y * 4.0) * engine.light_selection_pdf();
@@ -822,8 +910,8 @@ mod tests {
             }
             let mut rng = crate::test_rng::Rng::new(9);
             for _ in 0..200 {
-                let (u, uc) = (rng.u2(), rng.f32());
-                let ls = sample_light::<false, true>(&engine, area_light, p, u, uc).unwrap();
+                let u = rng.u2();
+                let ls = sample_light::<false, true>(&engine, area_light, p, u).unwrap();
                 let h = engine.accel().closest(p, ls.wi, f32::INFINITY).unwrap();
                 // The emitter is the 2 x 2 quad at y = 1 facing down.
                 let cos_l = ls.wi.y;
