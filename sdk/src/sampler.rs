@@ -202,6 +202,24 @@ impl PixelSample {
             SamplerKind::Sobol => crate::sobol::sobol_2d_from(self.b, self.frame_rev, dimension),
         }
     }
+
+    /// Four numbers for dimensions `dimension` .. `dimension + 3`, stratified jointly by the
+    /// Sobol sampler ([`crate::sobol::sobol_4d`]). Independent: the first two are
+    /// [`PixelSample::sample_2d`]'s, the last two are hashed from the dimensions with the top
+    /// bit set, so that they never repeat a 1D number of `dimension + 2` or `dimension + 3`.
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_4d(&self, dimension: u32) -> [f32; 4] {
+        match self.kind {
+            SamplerKind::Independent => [
+                unit_of(hash_dimension(self.a, dimension)),
+                unit_of(hash_dimension(self.a, dimension + 1)),
+                unit_of(hash_dimension(self.a, dimension | 1 << 31)),
+                unit_of(hash_dimension(self.a, (dimension + 1) | 1 << 31)),
+            ],
+            SamplerKind::Sobol => crate::sobol::sobol_4d_from(self.b, self.frame_rev, dimension),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -210,7 +228,8 @@ mod tests {
     use crate::abi::StageKind;
 
     /// A pixel sample gives bit for bit the numbers of the per-call functions, for both
-    /// samplers, at 4,000 random (seed, pixel, frame) and dimensions up to 2^24.
+    /// samplers, at 4,000 random (seed, pixel, frame) and dimensions up to 2^24; its 4D
+    /// numbers are in [0, 1) and, independent, share no number with the 1D ones.
     #[test]
     fn pixel_samples_equal_the_per_call_numbers() {
         let mut h = 1u64;
@@ -230,6 +249,24 @@ mod tests {
                     );
                     let (a, b) = (ps.sample_2d(dim), kind.sample_2d(seed, pixel, frame, dim));
                     assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{kind:?} {dim}");
+                    let q = ps.sample_4d(dim);
+                    assert!(
+                        q.iter().all(|x| (0.0..1.0).contains(x)),
+                        "{kind:?} {dim}: {q:?}"
+                    );
+                    match kind {
+                        SamplerKind::Sobol => assert_eq!(
+                            q.map(f32::to_bits),
+                            crate::sobol::sobol_4d(seed, pixel, frame, dim).map(f32::to_bits)
+                        ),
+                        // The first two are the 2D numbers; the last two are not the 1D
+                        // numbers of the next dimensions (which a path draws elsewhere).
+                        SamplerKind::Independent => {
+                            assert_eq!([q[0], q[1]].map(f32::to_bits), a.map(f32::to_bits));
+                            assert_ne!(q[2], ps.sample_1d(dim + 2), "{dim}");
+                            assert_ne!(q[3], ps.sample_1d(dim + 3), "{dim}");
+                        }
+                    }
                 }
             }
         }

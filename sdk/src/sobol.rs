@@ -37,11 +37,48 @@ fn sobol0(i: u32) -> u32 {
     i.reverse_bits()
 }
 
-/// Sobol dimension 1 by bytes, bit-reversed: `SOBOL_DIM1_BYTES[b][x]` is the XOR of the
-/// columns `8 b .. 8 b + 8` of [`SOBOL_DIM1`] selected by the bits of `x`, each column
-/// bit-reversed (4 KiB). Bit reversal is linear over XOR, so the lookups give the reversed
-/// product, which is what the scramble works on.
-const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
+/// The generator matrix of the Sobol dimension with primitive polynomial of degree `s`,
+/// inner coefficients `a` (bit j - 1 from the top is a_j, Joe and Kuo's convention) and
+/// initial direction numbers `m[..s]`: column k is `m_k << (31 - k)` with
+/// m_k = 2 a_1 m_{k-1} ^ 4 a_2 m_{k-2} ^ ... ^ 2^s m_{k-s} ^ m_{k-s} (Joe and Kuo 2008).
+const fn generator(s: usize, a: u32, m: [u32; 3]) -> [u32; 32] {
+    let mut mk = [0u32; 32];
+    let mut k = 0;
+    while k < 32 {
+        if k < s {
+            mk[k] = m[k];
+        } else {
+            let mut v = mk[k - s] ^ (mk[k - s] << s);
+            let mut j = 1;
+            while j < s {
+                if (a >> (s - 1 - j)) & 1 != 0 {
+                    v ^= mk[k - j] << j;
+                }
+                j += 1;
+            }
+            mk[k] = v;
+        }
+        k += 1;
+    }
+    let mut cols = [0u32; 32];
+    let mut k = 0;
+    while k < 32 {
+        cols[k] = mk[k] << (31 - k);
+        k += 1;
+    }
+    cols
+}
+
+/// Sobol dimension 2 (Joe and Kuo's third: x^2 + x + 1, m = 1, 3).
+const SOBOL_DIM2: [u32; 32] = generator(2, 1, [1, 3, 0]);
+/// Sobol dimension 3 (Joe and Kuo's fourth: x^3 + x + 1, m = 1, 3, 1).
+const SOBOL_DIM3: [u32; 32] = generator(3, 1, [1, 3, 1]);
+
+/// A generator matrix by bytes, bit-reversed: `t[b][x]` is the XOR of the columns
+/// `8 b .. 8 b + 8` selected by the bits of `x`, each column bit-reversed (4 KiB). Bit
+/// reversal is linear over XOR, so the lookups give the reversed product, which is what the
+/// scramble works on.
+const fn byte_tables(cols: &[u32; 32]) -> [[u32; 256]; 4] {
     let mut t = [[0u32; 256]; 4];
     let mut b = 0;
     while b < 4 {
@@ -51,7 +88,7 @@ const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
             let mut j = 0;
             while j < 8 {
                 if x & (1 << j) != 0 {
-                    v ^= SOBOL_DIM1[8 * b + j].reverse_bits();
+                    v ^= cols[8 * b + j].reverse_bits();
                 }
                 j += 1;
             }
@@ -61,18 +98,30 @@ const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
         b += 1;
     }
     t
-};
+}
+
+/// Sobol dimension 1 by bytes, bit-reversed ([`byte_tables`]).
+const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = byte_tables(&SOBOL_DIM1);
+/// Sobol dimension 2 by bytes, bit-reversed.
+const SOBOL_DIM2_BYTES: [[u32; 256]; 4] = byte_tables(&SOBOL_DIM2);
+/// Sobol dimension 3 by bytes, bit-reversed.
+const SOBOL_DIM3_BYTES: [[u32; 256]; 4] = byte_tables(&SOBOL_DIM3);
+
+/// The bit-reversed product of the byte tables `t` with index `i`.
+#[inline(always)]
+fn product_reversed(t: &[[u32; 256]; 4], i: u32) -> u32 {
+    t[0][(i & 0xff) as usize]
+        ^ t[1][((i >> 8) & 0xff) as usize]
+        ^ t[2][((i >> 16) & 0xff) as usize]
+        ^ t[3][(i >> 24) as usize]
+}
 
 /// Sobol dimension 1 of index `i`, bit-reversed: the matrix-vector product over GF(2), one
 /// table lookup per byte of `i` (the shuffled indices use all 32 bits, so a loop over the bits
 /// would run 32 times).
 #[inline(always)]
 fn sobol1_reversed(i: u32) -> u32 {
-    let t = &SOBOL_DIM1_BYTES;
-    t[0][(i & 0xff) as usize]
-        ^ t[1][((i >> 8) & 0xff) as usize]
-        ^ t[2][((i >> 16) & 0xff) as usize]
-        ^ t[3][(i >> 24) as usize]
+    product_reversed(&SOBOL_DIM1_BYTES, i)
 }
 
 /// Sobol dimension 1 of index `i` (tests).
@@ -183,6 +232,40 @@ pub(crate) fn sobol_2d_from(prefix: u64, frame_rev: u32, dimension: u32) -> [f32
     [to_unit(both as u32), to_unit((both >> 32) as u32)]
 }
 
+/// A 4D Sobol point in [0, 1)^4 for (seed, pixel, frame) and the dimensions `dimension` ..
+/// `dimension + 3`: Sobol dimensions 0 to 3 of one shuffled index, each Owen-scrambled with
+/// its own seed. Where [`sobol_2d`] twice stratifies each pair alone (and pairs them at
+/// random), this stratifies the four dimensions jointly: the first 2^k frames form a
+/// (3,k,4)-net (t = the sum of the polynomial degrees less one), and each pair of the
+/// first two is a (0,k,2)-net, and of the last two a (2,k,2)-net (for k <= 10; t is 0 to 2).
+#[inline(always)]
+#[must_use]
+pub fn sobol_4d(seed: u64, pixel: u32, frame: u32, dimension: u32) -> [f32; 4] {
+    sobol_4d_from(prefixes(seed, pixel).1, frame.reverse_bits(), dimension)
+}
+
+/// [`sobol_4d`] from the 2D prefix of [`prefixes`] and the bit-reversed frame; its sequence
+/// is distinct from [`sobol_2d_from`]'s at the same dimension (another seed round).
+#[inline(always)]
+pub(crate) fn sobol_4d_from(prefix: u64, frame_rev: u32, dimension: u32) -> [f32; 4] {
+    let s = seed_of(prefix, dimension ^ 0x8000_0000);
+    let i = shuffled_index(frame_rev, s);
+    let t = (s ^ (s >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    let w = (t ^ (t >> 31)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    let x = owen_core(i, (s >> 32) as u32);
+    let y = owen_core(sobol1_reversed(i), (t >> 32) as u32);
+    let z = owen_core(product_reversed(&SOBOL_DIM2_BYTES, i), w as u32);
+    let q = owen_core(product_reversed(&SOBOL_DIM3_BYTES, i), (w >> 32) as u32);
+    let xy = (u64::from(x) << 32 | u64::from(y)).reverse_bits();
+    let zq = (u64::from(z) << 32 | u64::from(q)).reverse_bits();
+    [
+        to_unit(xy as u32),
+        to_unit((xy >> 32) as u32),
+        to_unit(zq as u32),
+        to_unit((zq >> 32) as u32),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,6 +297,79 @@ mod tests {
         // Column k alone is the generator's column k.
         for (k, column) in SOBOL_DIM1.iter().enumerate() {
             assert_eq!(sobol1_reversed(1 << k), column.reverse_bits());
+        }
+    }
+
+    /// [`generator`] reproduces dimension 1's matrix (x + 1, m = 1) and the direction numbers
+    /// m_k of Joe and Kuo's third and fourth dimensions (m_3 = 3 and 1 from the recurrence:
+    /// m_3 = 2 m_2 ^ 4 m_1 ^ m_1 = 3 and m_4 = 2 m_3 ^ 4 m_2 ^ m_2 = 9; for the fourth m_4 = 4 m_2 ^ 8 m_1 ^ m_1 = 5), and every
+    /// matrix is upper triangular with a unit diagonal (each dimension alone is a (0,k,1)
+    /// sequence).
+    #[test]
+    fn generator_matrices_follow_the_recurrence() {
+        assert_eq!(generator(1, 0, [1, 0, 0]), SOBOL_DIM1);
+        let m = |cols: &[u32; 32], k: usize| cols[k] >> (31 - k);
+        assert_eq!(
+            (0..4).map(|k| m(&SOBOL_DIM2, k)).collect::<Vec<_>>(),
+            [1, 3, 3, 9]
+        );
+        assert_eq!(
+            (0..4).map(|k| m(&SOBOL_DIM3, k)).collect::<Vec<_>>(),
+            [1, 3, 1, 5]
+        );
+        for cols in [&SOBOL_DIM1, &SOBOL_DIM2, &SOBOL_DIM3] {
+            for (k, c) in cols.iter().enumerate() {
+                // m_k is odd: column k's lowest set bit is bit 31 - k, its diagonal.
+                assert_eq!(c.trailing_zeros() as usize, 31 - k, "column {k}");
+            }
+        }
+    }
+
+    /// Points per cell of the 4D grid with 2^a[j] cells along axis j.
+    fn cells_4d(points: &[[f32; 4]], a: [u32; 4]) -> Vec<u32> {
+        let total: u32 = a.iter().sum();
+        let mut cells = vec![0u32; 1 << total];
+        for p in points {
+            let mut idx = 0usize;
+            for j in 0..4 {
+                idx = (idx << a[j]) | (p[j] * (1u32 << a[j]) as f32) as usize;
+            }
+            cells[idx] += 1;
+        }
+        cells
+    }
+
+    /// The first 2^k frames of a 4D point are a (3,k,4)-net, for k up to 10, scrambled and
+    /// shuffled as the sampler draws them: every elementary box of volume 2^(3-k) holds
+    /// exactly 8 points, for every shape. Its first two coordinates alone are a (0,k,2)-net
+    /// and its last two a (2,k,2)-net. No tolerance: the properties are exact.
+    #[test]
+    fn four_d_prefixes_are_3_k_4_nets() {
+        for (seed, pixel, dim) in [(0u64, 0u32, 19u32), (7, 12345, 27), (99, 7, 3)] {
+            for k in 3..=10u32 {
+                let pts: Vec<[f32; 4]> = (0..1u32 << k)
+                    .map(|f| sobol_4d(seed, pixel, f, dim))
+                    .collect();
+                let m = k - 3;
+                for a0 in 0..=m {
+                    for a1 in 0..=m - a0 {
+                        for a2 in 0..=m - a0 - a1 {
+                            let a = [a0, a1, a2, m - a0 - a1 - a2];
+                            let cells = cells_4d(&pts, a);
+                            assert!(
+                                cells.iter().all(|&c| c == 8),
+                                "seed {seed} pixel {pixel} dim {dim}, k = {k}, shape {a:?}"
+                            );
+                        }
+                    }
+                }
+                let first: Vec<[f32; 2]> = pts.iter().map(|p| [p[0], p[1]]).collect();
+                assert_eq!(net_violations(&first, k), 0, "first pair, k = {k}");
+                for a in 0..=k - 2 {
+                    let cells = cells_4d(&pts, [0, 0, a, k - 2 - a]);
+                    assert!(cells.iter().all(|&c| c == 4), "last pair, k = {k}, {a}");
+                }
+            }
         }
     }
 

@@ -88,7 +88,13 @@ impl RaySetup {
             org,
             k: [kx, ky, kz],
             k_off: &AXIS_OFFSETS[pick][swap],
-            shear: [dx / dz, dy / dz, 1.0 / dz],
+            // One division: the shear's x and y from its z by multiplication (a rounding
+            // more than dividing each, the same for every triangle the ray meets, which is
+            // all the watertight test needs; Embree shears with a reciprocal too).
+            shear: {
+                let sz = 1.0 / dz;
+                [dx * sz, dy * sz, sz]
+            },
         }
     }
 }
@@ -635,11 +641,9 @@ fn pack_tri_rays<S: Lanes>(b: &PackBoxes) -> [TriRay<S>; 4] {
     let swap = dz.cmplt(Vec4::ZERO);
     let (dx, dy) = (Vec4::select(swap, dy, dx), Vec4::select(swap, dx, dy));
     let (ox, oy) = (Vec4::select(swap, oy, ox), Vec4::select(swap, ox, oy));
-    let shear = [
-        (dx / dz).to_array(),
-        (dy / dz).to_array(),
-        (Vec4::ONE / dz).to_array(),
-    ];
+    // As `RaySetup::new`: one division per lane, so a lane shears exactly as a single ray.
+    let sz = Vec4::ONE / dz;
+    let shear = [(dx * sz).to_array(), (dy * sz).to_array(), sz.to_array()];
     let permuted = [ox.to_array(), oy.to_array(), oz.to_array()];
     let axes = [z0.bitmask(), z1.bitmask(), swap.bitmask()];
     let tri = |l: usize| tri_ray::<S>(&permuted, &shear, axes, l);

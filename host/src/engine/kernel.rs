@@ -146,6 +146,8 @@ pub fn radiance<
     // Product of the radiance scalings in beta from refractions (see `BsdfSample`).
     let mut radiance_scale = 1.0f32;
     let mut depth = 0u32;
+    // The light sample numbers of the next vertex, drawn with the bounce (see below).
+    let mut light_u: Option<[f32; 2]> = None;
     loop {
         let Some(h) = hit else {
             // Escaped: environment (MIS with its NEE) or constant background.
@@ -211,6 +213,7 @@ pub fn radiance<
                 numbers: &numbers,
                 dim,
                 mis: depth < max_depth,
+                u: light_u,
             };
             let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
             radiance += beta * l;
@@ -220,8 +223,12 @@ pub fn radiance<
         if depth >= max_depth {
             break;
         }
-        // Bounce.
-        let u = numbers.sample_2d(dim + 3);
+        // Bounce. Its direction and the next vertex's light sample are one 4D point: the
+        // one-bounce light they carry is a 4D integral, which a Sobol point stratifies
+        // jointly where two 2D points pair their strata at random.
+        let q4 = numbers.sample_4d(dim + 3);
+        let u = [q4[2], q4[3]];
+        light_u = Some([q4[0], q4[1]]);
         let (wi, weight, pdf, delta) = if GENERAL {
             count!(engine, general);
             let uc = numbers.sample_1d(dim + 5);

@@ -333,6 +333,9 @@ pub(super) struct NeeQuery<'a> {
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
     pub mis: bool,
+    /// The light sample's two numbers when the caller drew them (jointly with the bounce that
+    /// led here); used for the path's own sample index and light 0 only.
+    pub u: Option<[f32; 2]>,
 }
 
 /// Next-event estimation towards the frame's light, or towards every light when the settings
@@ -406,7 +409,10 @@ pub(super) fn direct_light<
         other = sampler.pixel_sample(seed, q.pixel, index);
         &other
     };
-    let u = numbers.sample_2d(dim);
+    let u = match q.u {
+        Some(u) if index == q.frame_index && dim == q.dim => u,
+        _ => numbers.sample_2d(dim),
+    };
     let origin = s.origin;
     let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u) else {
         return (Vec3::ZERO, 0);

@@ -117,6 +117,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 numbers: &numbers,
                 dim,
                 mis: gather,
+                u: None,
             };
             let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
             radiance += beta * l;
