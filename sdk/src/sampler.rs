@@ -230,6 +230,31 @@ mod tests {
     /// A pixel sample gives bit for bit the numbers of the per-call functions, for both
     /// samplers, at 4,000 random (seed, pixel, frame) and dimensions up to 2^24; its 4D
     /// numbers are in [0, 1) and, independent, share no number with the 1D ones.
+    /// The last two independent 4D numbers are not the 1D numbers of the next dimensions,
+    /// which a path draws for other decisions: over 50,000 samples their correlation is
+    /// near 0 (|r| < 0.02; the same numbers would give 1).
+    #[test]
+    fn independent_4d_numbers_are_uncorrelated_with_the_next_1d_ones() {
+        for offset in [2u32, 3] {
+            let n = 50_000u32;
+            let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+            for i in 0..n {
+                let ps = SamplerKind::Independent.pixel_sample(3, i, i / 7);
+                let x = f64::from(ps.sample_4d(19)[offset as usize]);
+                let y = f64::from(ps.sample_1d(19 + offset));
+                sx += x;
+                sy += y;
+                sxy += x * y;
+                sxx += x * x;
+                syy += y * y;
+            }
+            let n = f64::from(n);
+            let cov = sxy / n - sx * sy / (n * n);
+            let r = cov / ((sxx / n - (sx / n).powi(2)) * (syy / n - (sy / n).powi(2))).sqrt();
+            assert!(r.abs() < 0.02, "offset {offset}: r = {r}");
+        }
+    }
+
     #[test]
     fn pixel_samples_equal_the_per_call_numbers() {
         let mut h = 1u64;
@@ -259,12 +284,8 @@ mod tests {
                             q.map(f32::to_bits),
                             crate::sobol::sobol_4d(seed, pixel, frame, dim).map(f32::to_bits)
                         ),
-                        // The first two are the 2D numbers; the last two are not the 1D
-                        // numbers of the next dimensions (which a path draws elsewhere).
                         SamplerKind::Independent => {
                             assert_eq!([q[0], q[1]].map(f32::to_bits), a.map(f32::to_bits));
-                            assert_ne!(q[2], ps.sample_1d(dim + 2), "{dim}");
-                            assert_ne!(q[3], ps.sample_1d(dim + 3), "{dim}");
                         }
                     }
                 }

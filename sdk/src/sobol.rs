@@ -14,6 +14,10 @@
 //! - no table of samples per pixel, no sample count fixed in advance, and any frame range can
 //!   be evaluated on its own (farm splits, resume).
 //!
+//! [`sobol_4d`] stratifies four dimensions jointly instead: Sobol dimensions 0 to 3 of one
+//! shuffled index, a (3,k,4)-net whose first pair is the (0,k,2)-net above; its first two
+//! numbers are `sobol_2d`'s at `dimension ^ 2^31`, which no caller draws.
+//!
 //! The cost is four 32-bit hash rounds and four table lookups per 2D sample, about that of
 //! the independent sampler.
 
@@ -300,10 +304,10 @@ mod tests {
         }
     }
 
-    /// [`generator`] reproduces dimension 1's matrix (x + 1, m = 1) and the direction numbers
-    /// m_k of Joe and Kuo's third and fourth dimensions (m_3 = 3 and 1 from the recurrence:
-    /// m_3 = 2 m_2 ^ 4 m_1 ^ m_1 = 3 and m_4 = 2 m_3 ^ 4 m_2 ^ m_2 = 9; for the fourth m_4 = 4 m_2 ^ 8 m_1 ^ m_1 = 5), and every
-    /// matrix is upper triangular with a unit diagonal (each dimension alone is a (0,k,1)
+    /// [`generator`] reproduces dimension 1's matrix (x + 1, m = 1) and the first direction
+    /// numbers of Joe and Kuo's third dimension (m = 1, 3, then m_3 = 2 m_2 ^ 4 m_1 ^ m_1 = 3
+    /// and m_4 = 2 m_3 ^ 4 m_2 ^ m_2 = 9) and fourth (m = 1, 3, 1, then m_4 = 4 m_2 ^ 8 m_1 ^
+    /// m_1 = 5), and every column has its diagonal bit (each dimension alone is a (0,k,1)
     /// sequence).
     #[test]
     fn generator_matrices_follow_the_recurrence() {

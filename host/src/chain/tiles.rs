@@ -1,7 +1,7 @@
 //! Provides the tiles of a frame: the tile grid and its one-job-per-tile schedule over a
-//! thread pool (most expensive tiles first), the scratch tile each worker thread reuses, the tile a worker is processing
-//! (for fault reports), and the run of one tile through RayGeneration -> Trace -> Shade ->
-//! merge.
+//! thread pool (most expensive tiles first), the scratch tile each worker thread reuses, the
+//! tile a worker is processing (for fault reports), and the run of one tile through
+//! RayGeneration -> Trace -> Shade -> merge.
 
 use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};

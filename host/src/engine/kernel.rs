@@ -227,8 +227,8 @@ pub fn radiance<
         // one-bounce light they carry is a 4D integral, which a Sobol point stratifies
         // jointly where two 2D points pair their strata at random.
         let q4 = numbers.sample_4d(dim + 3);
-        let u = [q4[2], q4[3]];
-        light_u = Some([q4[0], q4[1]]);
+        let u = [q4[0], q4[1]];
+        light_u = Some([q4[2], q4[3]]);
         let (wi, weight, pdf, delta) = if GENERAL {
             count!(engine, general);
             let uc = numbers.sample_1d(dim + 5);

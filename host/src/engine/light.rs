@@ -112,6 +112,11 @@ pub(super) struct LightSample {
 /// The largest f32 below 1.
 const ONE_BELOW: f32 = 1.0 - f32::EPSILON * 0.5;
 
+/// Lights with more triangles than this choose the triangle from the light sample's first
+/// number refined by a third one (see [`sample_light`]): up to here each triangle sees at
+/// least 2^24 / 256 = 65,536 values of the first number on average.
+const FINE_CHOICE_ABOVE: usize = 256;
+
 /// Samples light `light` (or the headlight) from point `p`.
 #[inline]
 pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
@@ -119,6 +124,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
     light: u32,
     p: Vec3,
     u: [f32; 2],
+    fine: impl FnOnce() -> f32,
 ) -> Option<LightSample> {
     let scene = &engine.scene;
     let select = engine.light_selection_pdf();
@@ -166,15 +172,25 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
             // within the triangle's share of the cdf (sample reuse, as Mitsuba's mesh
             // emitters): the 2D point stays stratified over the whole light, where a separate
             // number for the choice would give each triangle a random subset of the points.
+            // u[0] has 24 bits, so a triangle holding 1/N of the area would see about
+            // 2^24 / N values of it; above FINE_CHOICE_ABOVE triangles the number `fine`
+            // fills in the bits below u[0]'s last (a jitter within one step of u[0], which
+            // keeps the stratification).
+            // In f64: the refinement lies below f32's resolution of u[0].
             let total = *cdf.last()?;
-            let target = u[0] * total;
+            let step = if triangles.len() > FINE_CHOICE_ABOVE {
+                f64::from(fine()) * (1.0 / f64::from(1u32 << 24))
+            } else {
+                0.0
+            };
+            let target = (f64::from(u[0]) + step) * f64::from(total);
             let i = cdf
-                .partition_point(|&c| c <= target)
+                .partition_point(|&c| f64::from(c) <= target)
                 .min(triangles.len() - 1);
-            let lo = if i == 0 { 0.0 } else { cdf[i - 1] };
-            let share = cdf[i] - lo;
+            let lo = if i == 0 { 0.0 } else { f64::from(cdf[i - 1]) };
+            let share = f64::from(cdf[i]) - lo;
             let u = if share > 0.0 {
-                [((target - lo) / share).clamp(0.0, ONE_BELOW), u[1]]
+                [(((target - lo) / share) as f32).clamp(0.0, ONE_BELOW), u[1]]
             } else {
                 u
             };
@@ -328,13 +344,17 @@ pub(super) struct NeeQuery<'a> {
     pub frame_index: u32,
     /// The numbers of (seed, pixel, frame_index).
     pub numbers: &'a tessera_sdk::sampler::PixelSample,
-    /// First random dimension of this vertex (the light sample uses `dim` and `dim + 1`).
+    /// First random dimension of this vertex: the light sample uses `dim` and `dim + 1`
+    /// unless it was drawn with the bounce that led here ([`NeeQuery::u`]), and `dim + 2`
+    /// for the triangle choice of lights with many triangles.
     pub dim: u32,
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
     pub mis: bool,
     /// The light sample's two numbers when the caller drew them (jointly with the bounce that
-    /// led here); used for the path's own sample index and light 0 only.
+    /// led here). Used by light 0 only, and only where every frame samples it at the path's
+    /// own index (one light, or `engine.lights=all`): with one light of several per frame,
+    /// light j draws at index frame / L, and its sequence must come from one set of numbers.
     pub u: Option<[f32; 2]>,
 }
 
@@ -409,12 +429,15 @@ pub(super) fn direct_light<
         other = sampler.pixel_sample(seed, q.pixel, index);
         &other
     };
+    let own_index =
+        engine.settings.lights == crate::engine::LightSelection::All || engine.light_count() <= 1;
     let u = match q.u {
-        Some(u) if index == q.frame_index && dim == q.dim => u,
+        Some(u) if q.light == 0 && own_index => u,
         _ => numbers.sample_2d(dim),
     };
     let origin = s.origin;
-    let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u) else {
+    let fine = || numbers.sample_1d(dim + 2);
+    let Some(ls) = sample_light::<ENV, AREA>(engine, q.light, origin, u, fine) else {
         return (Vec3::ZERO, 0);
     };
     let wi_l = q.frame.to_local(ls.wi);
@@ -714,7 +737,7 @@ mod tests {
             }
             for _ in 0..500u32 {
                 let u = rng.u2();
-                let ls = sample_light::<false, true>(&engine, area_light, p, u)
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5)
                     .expect("the point sees the emitter's front");
                 let h = engine
                     .accel()
@@ -835,10 +858,10 @@ mod tests {
 
     /// The triangle of a light sample is chosen with the 2D sample's first number (sample
     /// reuse), so a stratified point set stays stratified over the whole light: the first 256
-    /// Sobol points of any pixel put exactly 128 samples on each of the lit floor's two
-    /// equal emitter triangles, from points sampled by solid angle (near) and by area (far).
-    /// A separate number for the choice gives each triangle a binomial share (standard
-    /// deviation 8).
+    /// Sobol points of any pixel, 2D or the light's pair of a 4D point, put exactly 128
+    /// samples on each of the lit floor's two equal emitter triangles, from points near the
+    /// light and far from it. A separate number for the choice gives each triangle a binomial
+    /// share (standard deviation 8).
     #[test]
     fn stratified_light_samples_split_exactly_by_triangle_area() {
         let engine = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
@@ -852,8 +875,15 @@ mod tests {
             for pixel in 0..6u32 {
                 let mut per_prim = std::collections::BTreeMap::new();
                 for frame in 0..256u32 {
-                    let u = tessera_sdk::sobol::sobol_2d(11, pixel, frame, 16);
-                    let ls = sample_light::<false, true>(&engine, area_light, p, u)
+                    // The light's own 2D numbers at the first vertex, the second pair of
+                    // a bounce's 4D point at the next ones.
+                    let u = if pixel % 2 == 0 {
+                        tessera_sdk::sobol::sobol_2d(11, pixel, frame, 16)
+                    } else {
+                        let q = tessera_sdk::sobol::sobol_4d(11, pixel, frame, 19);
+                        [q[2], q[3]]
+                    };
+                    let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5)
                         .expect("the point sees the emitter's front");
                     let h = engine
                         .accel()
@@ -865,6 +895,47 @@ mod tests {
                 assert_eq!(counts, [128, 128], "from {p}, pixel {pixel}: {per_prim:?}");
             }
         }
+    }
+
+    /// A light of more than `FINE_CHOICE_ABOVE` triangles refines its choice with the third
+    /// number below the first one's last bit: an emissive icosphere of 1,280 triangles gives
+    /// different samples for the same 2D numbers and two third numbers (the first number's
+    /// 24 bits would leave each triangle about 13,000 values), on the same triangle; the
+    /// 2-triangle quad ignores the third number.
+    #[test]
+    fn many_triangle_lights_refine_the_choice_below_the_first_numbers_bits() {
+        let mut scene = Scene::empty("ball");
+        let mut lamp = Material::lambert("lamp", Vec3::ZERO);
+        lamp.emission = Vec3::ONE;
+        let lamp = scene.add_material(lamp);
+        scene
+            .add_mesh_grouped(&builtin::icosphere(Vec3::ZERO, 1.0, 3, false), lamp)
+            .unwrap();
+        scene.finish_lights();
+        let ball = Engine::new(scene, EngineSettings::default());
+        let quad = lit_floor(false, crate::engine::LightSelection::OnePerFrame);
+        let p = Vec3::new(0.0, 0.0, 6.0);
+        let mut rng = crate::test_rng::Rng::new(23);
+        let (mut differ, mut same_triangle) = (0, 0);
+        for _ in 0..200 {
+            let u = rng.u2();
+            let light = area_light_index(&ball);
+            assert!(ball.emitters[light as usize].len() > FINE_CHOICE_ABOVE);
+            let a = sample_light::<false, true>(&ball, light, p, u, || 0.1);
+            let b = sample_light::<false, true>(&ball, light, p, u, || 0.9);
+            if let (Some(a), Some(b)) = (a, b) {
+                differ += usize::from(a.wi != b.wi);
+                let hit = |w: Vec3| ball.accel().closest(p, w, f32::INFINITY).map(|h| h.prim);
+                same_triangle += usize::from(hit(a.wi) == hit(b.wi));
+            }
+            let light = area_light_index(&quad);
+            let q = Vec3::new(0.2, 0.3, 0.1);
+            let a = sample_light::<false, true>(&quad, light, q, u, || 0.1).unwrap();
+            let b = sample_light::<false, true>(&quad, light, q, u, || 0.9).unwrap();
+            assert_eq!(a.wi, b.wi, "the quad light used the third number");
+        }
+        assert!(differ > 60, "{differ} of the visible samples moved");
+        assert_eq!(differ, same_triangle, "a refinement changed the triangle");
     }
 
     /// With the default settings, light sampling goes by area far from the lit floor's light
@@ -885,7 +956,7 @@ mod tests {
             let mut differ = 0;
             for _ in 0..64 {
                 let u = rng.u2();
-                let ls = sample_light::<false, true>(&engine, area_light, p, u).unwrap();
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5).unwrap();
                 // The emitter is the 2 x 2 quad at y = 1 facing down.
                 let t = (1.0 - p.y) / ls.wi.y;
                 let area_pdf = t * t / (ls.wi.y * 4.0) * engine.light_selection_pdf();
@@ -917,7 +988,7 @@ mod tests {
             let mut rng = crate::test_rng::Rng::new(9);
             for _ in 0..200 {
                 let u = rng.u2();
-                let ls = sample_light::<false, true>(&engine, area_light, p, u).unwrap();
+                let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5).unwrap();
                 let h = engine.accel().closest(p, ls.wi, f32::INFINITY).unwrap();
                 // The emitter is the 2 x 2 quad at y = 1 facing down.
                 let cos_l = ls.wi.y;
