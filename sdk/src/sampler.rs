@@ -222,6 +222,24 @@ impl PixelSample {
     }
 }
 
+/// Pearson's correlation of the pairs `f(i)` for `i` in `0..n` (tests of decorrelation).
+#[cfg(test)]
+pub(crate) fn correlation(n: u32, f: impl Fn(u32) -> (f32, f32)) -> f64 {
+    let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (x, y) = f(i);
+        let (x, y) = (f64::from(x), f64::from(y));
+        sx += x;
+        sy += y;
+        sxy += x * y;
+        sxx += x * x;
+        syy += y * y;
+    }
+    let nf = f64::from(n);
+    let cov = sxy / nf - sx / nf * sy / nf;
+    cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,21 +254,10 @@ mod tests {
     #[test]
     fn independent_4d_numbers_are_uncorrelated_with_the_next_1d_ones() {
         for offset in [2u32, 3] {
-            let n = 50_000u32;
-            let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-            for i in 0..n {
+            let r = correlation(50_000, |i| {
                 let ps = SamplerKind::Independent.pixel_sample(3, i, i / 7);
-                let x = f64::from(ps.sample_4d(19)[offset as usize]);
-                let y = f64::from(ps.sample_1d(19 + offset));
-                sx += x;
-                sy += y;
-                sxy += x * y;
-                sxx += x * x;
-                syy += y * y;
-            }
-            let n = f64::from(n);
-            let cov = sxy / n - sx * sy / (n * n);
-            let r = cov / ((sxx / n - (sx / n).powi(2)) * (syy / n - (sy / n).powi(2))).sqrt();
+                (ps.sample_4d(19)[offset as usize], ps.sample_1d(19 + offset))
+            });
             assert!(r.abs() < 0.02, "offset {offset}: r = {r}");
         }
     }
@@ -350,20 +357,10 @@ mod tests {
     #[test]
     fn neighbouring_inputs_are_uncorrelated() {
         // Correlation between dimension d and d+1 over many pixels must be near 0 (|r| < 0.01).
-        let n = 100_000u32;
-        let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-        for i in 0..n {
+        let r = correlation(100_000, |i| {
             let [x, y] = sample_2d(42, i, 0, 0);
-            let (x, y) = (f64::from(x), f64::from(y));
-            sx += x;
-            sy += y;
-            sxy += x * y;
-            sxx += x * x;
-            syy += y * y;
-        }
-        let nf = f64::from(n);
-        let cov = sxy / nf - sx / nf * sy / nf;
-        let r = cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt();
+            (x, y)
+        });
         assert!(r.abs() < 0.01, "correlation {r}");
     }
 }

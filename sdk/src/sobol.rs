@@ -485,22 +485,7 @@ mod tests {
     /// pairs, is near 0 (|r| < 0.02 over 50,000 pairs).
     #[test]
     fn pixels_and_dimensions_are_decorrelated() {
-        let corr = |f: &dyn Fn(u32) -> (f32, f32)| {
-            let n = 50_000u32;
-            let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-            for i in 0..n {
-                let (x, y) = f(i);
-                let (x, y) = (f64::from(x), f64::from(y));
-                sx += x;
-                sy += y;
-                sxy += x * y;
-                sxx += x * x;
-                syy += y * y;
-            }
-            let nf = f64::from(n);
-            let cov = sxy / nf - sx / nf * sy / nf;
-            cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt()
-        };
+        let corr = |f: &dyn Fn(u32) -> (f32, f32)| crate::sampler::correlation(50_000, f);
         let r_pixel = corr(&|i| {
             (
                 sobol_2d(1, i % 1000, i / 1000, 16)[0],

@@ -690,6 +690,24 @@ mod tests {
         )
     }
 
+    /// A sample of area light `light` from `p` with numbers `u` (and 0.5 for the third) and
+    /// the closest hit along it; panics if the point does not see the light's front or the
+    /// ray misses everything.
+    fn sample_and_hit(
+        engine: &Engine,
+        light: u32,
+        p: Vec3,
+        u: [f32; 2],
+    ) -> (LightSample, crate::engine::Hit) {
+        let ls = sample_light::<false, true>(engine, light, p, u, || 0.5)
+            .expect("the point sees the emitter's front");
+        let h = engine
+            .accel()
+            .closest(p, ls.wi, f32::INFINITY)
+            .expect("a light sample points at the light");
+        (ls, h)
+    }
+
     /// The index of the scene's (first) area light.
     fn area_light_index(engine: &Engine) -> u32 {
         engine
@@ -737,12 +755,7 @@ mod tests {
             }
             for _ in 0..500u32 {
                 let u = rng.u2();
-                let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5)
-                    .expect("the point sees the emitter's front");
-                let h = engine
-                    .accel()
-                    .closest(p, ls.wi, f32::INFINITY)
-                    .expect("a light sample points at the light");
+                let (ls, h) = sample_and_hit(&engine, area_light, p, u);
                 assert_ne!(engine.tri_light[h.prim as usize], u32::MAX, "occluded");
                 assert!(
                     (h.t - ls.dist / (1.0 - 1e-4)).abs() <= 1e-3 * h.t,
@@ -883,12 +896,7 @@ mod tests {
                         let q = tessera_sdk::sobol::sobol_4d(11, pixel, frame, 19);
                         [q[2], q[3]]
                     };
-                    let ls = sample_light::<false, true>(&engine, area_light, p, u, || 0.5)
-                        .expect("the point sees the emitter's front");
-                    let h = engine
-                        .accel()
-                        .closest(p, ls.wi, f32::INFINITY)
-                        .expect("a light sample points at the light");
+                    let (_, h) = sample_and_hit(&engine, area_light, p, u);
                     *per_prim.entry(h.prim).or_insert(0u32) += 1;
                 }
                 let counts: Vec<u32> = per_prim.values().copied().collect();
