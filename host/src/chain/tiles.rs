@@ -143,12 +143,12 @@ impl TileGrid {
                 let Some(&index) = order.get(next.fetch_add(1, Ordering::Relaxed)) else {
                     break;
                 };
-                let started = Instant::now();
+                let started = costs.map(|c| (c, Instant::now()));
                 let done = with_scratch_tile(|tile| {
                     self.place(tile, index);
                     f(tile)
                 });
-                if let Some(costs) = costs {
+                if let Some((costs, started)) = started {
                     costs.record(index, started.elapsed());
                 }
                 if let Err(e) = done {
@@ -357,13 +357,15 @@ mod tests {
             .unwrap();
         let costs = TileCosts::new(&grid);
         assert_eq!(visits(&grid, &one, None, &costs), [0, 1, 2, 3, 4, 5]);
-        for (tile, micros) in [(0, 5), (1, 40), (2, 5), (3, 90), (4, 1), (5, 5)] {
-            costs.record(tile, Duration::from_micros(micros));
-        }
+        // A run records the tiles' real costs, so each check sets them first.
+        let set_costs = || {
+            for (tile, micros) in [(0, 5), (1, 40), (2, 5), (3, 90), (4, 1), (5, 5)] {
+                costs.record(tile, Duration::from_micros(micros));
+            }
+        };
+        set_costs();
         assert_eq!(visits(&grid, &one, None, &costs), [3, 1, 0, 2, 5, 4]);
-        for (tile, micros) in [(0, 5), (1, 40), (2, 5), (3, 90), (4, 1), (5, 5)] {
-            costs.record(tile, Duration::from_micros(micros));
-        }
+        set_costs();
         assert_eq!(visits(&grid, &one, Some(&[4, 0, 1]), &costs), [1, 0, 4]);
         let two = rayon::ThreadPoolBuilder::new()
             .num_threads(2)
