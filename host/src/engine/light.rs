@@ -15,6 +15,7 @@
 
 use glam::Vec3;
 use tessera_sdk::abi::HEADLIGHT;
+use tessera_sdk::sampler::DIM_PLUGIN_BASE;
 
 use tessera_sdk::spherical;
 
@@ -384,20 +385,44 @@ pub(super) fn direct_lights<
     (sum, rays)
 }
 
+/// Dimensions each light owns at a vertex: more than every bounce's own (8 per bounce from
+/// `DIM_PATH_BASE`, for depth <= 1000).
+const LIGHT_SPAN: u32 = 1 << 13;
+/// Lights below this index draw from the engine's range, below the plugins' (128 blocks).
+const LOW_LIGHTS: u32 = DIM_PLUGIN_BASE / LIGHT_SPAN;
+/// Where the dimensions of the other lights start: above the three stage slots' ranges
+/// (`DIM_PLUGIN_BASE` to `DIM_PLUGIN_BASE + 3 DIM_STAGE_SPAN`).
+const HIGH_LIGHT_BASE: u32 = 1 << 23;
+/// Blocks above [`HIGH_LIGHT_BASE`]: every dimension stays below 2^31, whose bit tags the
+/// seeds of the 4D points. Only the lights beyond the 261,248th share dimensions again.
+const HIGH_LIGHTS: u32 = ((1 << 31) - HIGH_LIGHT_BASE) / LIGHT_SPAN;
+
+/// Dimension `dim` (a vertex's own) of light `light`'s block: light 0 uses the vertex's own
+/// dimensions, lights below [`LOW_LIGHTS`] the blocks above them, the next ones blocks above
+/// the plugins' ranges.
+#[inline]
+fn light_dimension(dim: u32, light: u32) -> u32 {
+    if light < LOW_LIGHTS {
+        dim + light * LIGHT_SPAN
+    } else {
+        HIGH_LIGHT_BASE + (light - LOW_LIGHTS) % HIGH_LIGHTS * LIGHT_SPAN + dim
+    }
+}
+
 /// The sample index and first dimension of light `q.light`'s numbers at this vertex.
 ///
-/// Light j draws from dimensions offset by j * 2^13 (above every bounce's own, 8 per bounce
-/// for depth <= 1000, and below the plugins' range), so lights never share numbers. With one
-/// light per frame, light j is sampled in the frames f = m L + j only; its index is then m,
-/// so that each light sees consecutive indices. A stratified sequence (Sobol) restricted to
-/// every L-th index is no longer stratified, and its error does not vanish like 1/N.
+/// Light j draws from its own block of dimensions ([`light_dimension`]), so lights never
+/// share numbers. With one light per frame, light j is sampled in the frames f = m L + j
+/// only; its index is then m, so that each light sees consecutive indices. A stratified
+/// sequence (Sobol) restricted to every L-th index is no longer stratified, and its error
+/// does not vanish like 1/N.
 #[inline]
 fn light_sample_index(engine: &Engine, q: &NeeQuery<'_>) -> (u32, u32) {
-    let count = engine.light_count();
-    let dim = q.dim + ((q.light & 127) << 13);
     if q.light == HEADLIGHT {
         return (q.frame_index, q.dim);
     }
+    let count = engine.light_count();
+    let dim = light_dimension(q.dim, q.light);
     match engine.settings.lights {
         crate::engine::LightSelection::OnePerFrame if count > 1 => (q.frame_index / count, dim),
         _ => (q.frame_index, dim),
@@ -903,6 +928,38 @@ mod tests {
                 assert_eq!(counts, [128, 128], "from {p}, pixel {pixel}: {per_prim:?}");
             }
         }
+    }
+
+    /// Every light's block of dimensions is its own: for the first 261,248 lights, the blocks
+    /// from the first vertex's dimension to the last one's at depth 1000 are disjoint, none
+    /// overlaps the plugins' ranges, and all lie below 2^31; the next light wraps around.
+    /// Before, lights j and j + 128 drew the same numbers.
+    #[test]
+    fn lights_draw_from_disjoint_dimensions() {
+        use tessera_sdk::sampler::{DIM_PATH_BASE, DIM_STAGE_SPAN};
+        let last = DIM_PATH_BASE + 1000 * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
+        let plugins = DIM_PLUGIN_BASE..DIM_PLUGIN_BASE + 3 * DIM_STAGE_SPAN;
+        let mut blocks: Vec<(u32, u32)> = (0..LOW_LIGHTS + HIGH_LIGHTS)
+            .map(|l| (light_dimension(DIM_PATH_BASE, l), light_dimension(last, l)))
+            .collect();
+        for &(a, b) in &blocks {
+            assert!(a <= b && b < 1 << 31, "block {a}..={b}");
+            assert!(
+                b < plugins.start || a >= plugins.end,
+                "block {a}..={b} in the plugins'"
+            );
+        }
+        blocks.sort_unstable();
+        assert!(blocks.windows(2).all(|w| w[0].1 < w[1].0));
+        assert_eq!(light_dimension(DIM_PATH_BASE, 0), DIM_PATH_BASE);
+        assert_ne!(
+            light_dimension(DIM_PATH_BASE, 5),
+            light_dimension(DIM_PATH_BASE, 133)
+        );
+        assert_eq!(
+            light_dimension(DIM_PATH_BASE, LOW_LIGHTS + HIGH_LIGHTS),
+            light_dimension(DIM_PATH_BASE, LOW_LIGHTS)
+        );
     }
 
     /// A light of more than `FINE_CHOICE_ABOVE` triangles refines its choice with the third

@@ -57,6 +57,7 @@ use oren_nayar::oren_nayar;
 use phong::{sample_power_cosine, PhongLobes};
 use sanitize::{
     colour, exponent_param, ior, is_unit, random_unit, safe_normalize, unit_interval, COS_EPSILON,
+    ONE_MINUS_EPSILON,
 };
 
 /// `1 / (2 pi)`.
@@ -217,9 +218,13 @@ impl Bsdf {
                 if uc < p_transmit {
                     return make_sample(-wo, Vec3::splat(lobes.t / p_transmit), p_transmit, true);
                 }
-                // Reuse uc for the diffuse/specular choice.
-                let uc = (uc - p_transmit) / (1.0 - p_transmit);
-                let wi = if uc < lobes.p_diffuse {
+                // The diffuse or specular lobe is chosen with u[0], which is then rescaled
+                // to [0, 1) within the lobe's share (sample reuse, as for a light's
+                // triangle): a stratified 2D point set stays stratified over each lobe,
+                // where a separate number would give each lobe a random subset of it.
+                let (lobe_u, diffuse) = split_unit(u[0], lobes.p_diffuse);
+                let u = [lobe_u, u[1]];
+                let wi = if diffuse {
                     warp::square_to_cosine_hemisphere(u)
                 } else {
                     sample_power_cosine(reflect_z(wo), lobes.n, u)
@@ -366,6 +371,17 @@ fn make_sample(wi: Vec3, weight: Vec3, pdf: f32, delta: bool) -> Option<BsdfSamp
         delta,
         radiance_scale: 1.0,
     })
+}
+
+/// Splits a number `u` in [0, 1) at the probability `p` in [0, 1]: whether `u < p`, and `u`
+/// rescaled to [0, 1) within its side (sample reuse: a choice of a lobe that leaves the number
+/// usable for the lobe's own sample). Equal steps of `u` on one side stay equal steps.
+fn split_unit(u: f32, p: f32) -> (f32, bool) {
+    if u < p {
+        ((u / p).min(ONE_MINUS_EPSILON), true)
+    } else {
+        (((u - p) / (1.0 - p)).min(ONE_MINUS_EPSILON), false)
+    }
 }
 
 /// Mirror direction of `w` about the normal `+Z`.

@@ -135,6 +135,58 @@ mod tests {
         );
     }
 
+    /// The diffuse or specular lobe is chosen with the first number of the 2D sample, which
+    /// is then rescaled for the lobe (sample reuse): the 256 points of a Sobol net put exactly
+    /// p_diffuse * 256 samples in the diffuse lobe. A separate number for the choice (as
+    /// before) gives a binomial share (standard deviation 8). A shininess of 1e6 keeps every
+    /// specular sample within 0.35 degrees of the mirror direction (cos alpha = u^(1/(n+1))
+    /// for u >= 2^-24); 10 degrees above the horizon, the cosine lobe puts about 4e-6 of its
+    /// samples within 0.5 degrees of it.
+    #[test]
+    fn stratified_samples_split_exactly_between_phong_lobes() {
+        let wo = dir(80.0, 30.0);
+        let mirror = reflect_z(wo);
+        for (kd, ks, diffuse) in [(0.4, 0.4, 128u32), (0.6, 0.2, 192), (0.1, 0.3, 64)] {
+            let b = Bsdf::phong(Vec3::splat(kd), Vec3::splat(ks), 1e6, 0.0);
+            for pixel in 0..6u32 {
+                let mut near_mirror = 0u32;
+                for frame in 0..256u32 {
+                    let u = tessera_sdk::sobol::sobol_2d(3, pixel, frame, 8);
+                    let s = b.sample(wo, u, 0.5).expect("a reflection");
+                    if s.wi.dot(mirror) > 0.5f32.to_radians().cos() {
+                        near_mirror += 1;
+                    }
+                }
+                assert_eq!(
+                    256 - near_mirror,
+                    diffuse,
+                    "kd {kd}, ks {ks}, pixel {pixel}"
+                );
+            }
+        }
+    }
+
+    /// Splitting equal steps of a number at p leaves equal steps on each side: 1024 steps
+    /// split at 1/4 give 256 values below, one in each 256th of [0, 1) after rescaling, and
+    /// 768 above, one in each 768th.
+    #[test]
+    fn split_unit_keeps_equal_steps_on_both_sides() {
+        let (mut below, mut above) = (vec![0u32; 256], vec![0u32; 768]);
+        for i in 0..1024u32 {
+            let u = (i as f32 + 0.5) / 1024.0;
+            let (r, low) = super::super::split_unit(u, 0.25);
+            assert!((0.0..1.0).contains(&r), "{u} -> {r}");
+            if low {
+                below[(r * 256.0) as usize] += 1;
+            } else {
+                above[(r * 768.0) as usize] += 1;
+            }
+        }
+        assert!(below.iter().chain(&above).all(|&c| c == 1));
+        assert_eq!(super::super::split_unit(0.0, 0.0), (0.0, false));
+        assert!(super::super::split_unit(0.9, 1.0).1);
+    }
+
     /// Phong transparency: chosen with probability t, weight t/t = 1;
     /// from behind only the transmission exists (weight t, pdf 1).
     #[test]
@@ -144,7 +196,9 @@ mod tests {
         let s = b.sample(wo, [0.5, 0.5], 0.29).expect("transmission");
         assert!(s.delta && s.wi == -wo && s.weight == Vec3::ONE);
         assert!(rel_close(s.pdf, 0.3, 1e-6));
-        let s = b.sample(wo, [0.5, 0.5], 0.31).expect("reflection");
+        // u[0] = 0.5 would choose the specular lobe (p_diffuse = 0.5) at the rim of its warp
+        // (u = 0 after rescaling: 90 degrees from the mirror direction, below the surface).
+        let s = b.sample(wo, [0.25, 0.5], 0.31).expect("reflection");
         assert!(!s.delta && s.wi.z > 0.0);
         let s = b.sample(-wo, [0.5, 0.5], 0.9).expect("from behind");
         assert!(s.delta && s.wi == wo && vec_rel_close(s.weight, Vec3::splat(0.3), 1e-6));
