@@ -224,9 +224,12 @@ pub fn apply_host_keys(
         *target = v
             .parse::<u32>()
             .ok()
-            .filter(|&n| n <= 1000)
+            .filter(|&n| n <= crate::engine::MAX_DEPTH)
             .ok_or_else(|| {
-                CliError::input(format!("--set {k}={v}: expected an integer 0..=1000"))
+                CliError::input(format!(
+                    "--set {k}={v}: expected an integer 0..={}",
+                    crate::engine::MAX_DEPTH
+                ))
             })?;
     }
     Ok(rest)

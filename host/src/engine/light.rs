@@ -937,7 +937,8 @@ mod tests {
     #[test]
     fn lights_draw_from_disjoint_dimensions() {
         use tessera_sdk::sampler::{DIM_PATH_BASE, DIM_STAGE_SPAN};
-        let last = DIM_PATH_BASE + 1000 * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
+        let last =
+            DIM_PATH_BASE + crate::engine::MAX_DEPTH * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
         let plugins = DIM_PLUGIN_BASE..DIM_PLUGIN_BASE + 3 * DIM_STAGE_SPAN;
         let mut blocks: Vec<(u32, u32)> = (0..LOW_LIGHTS + HIGH_LIGHTS)
             .map(|l| (light_dimension(DIM_PATH_BASE, l), light_dimension(last, l)))
@@ -960,6 +961,30 @@ mod tests {
             light_dimension(DIM_PATH_BASE, LOW_LIGHTS + HIGH_LIGHTS),
             light_dimension(DIM_PATH_BASE, LOW_LIGHTS)
         );
+    }
+
+    /// The engine clamps a library caller's depth to `MAX_DEPTH`, the depth the light blocks
+    /// above are sized for (the command line and scene files refuse or clamp larger ones).
+    #[test]
+    fn the_engine_clamps_the_depth_light_blocks_are_sized_for() {
+        let mut scene = Scene::empty("floor");
+        let m = scene.add_material(Material::lambert("floor", Vec3::splat(0.5)));
+        scene
+            .add_mesh_grouped(
+                &builtin::quad([-1.0, 0.0, -1.0], [0.0, 0.0, 2.0], [2.0, 0.0, 0.0]),
+                m,
+            )
+            .unwrap();
+        scene.finish_lights();
+        for (asked, got) in [(7, 7), (1000, 1000), (5000, 1000), (u32::MAX, 1000)] {
+            let settings = EngineSettings {
+                max_depth: asked,
+                integrator: Integrator::Path,
+                ..EngineSettings::default()
+            };
+            let engine = Engine::new(scene.clone(), settings);
+            assert_eq!(engine.settings.max_depth, got, "asked for {asked}");
+        }
     }
 
     /// A light of more than `FINE_CHOICE_ABOVE` triangles refines its choice with the third

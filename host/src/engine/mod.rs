@@ -39,7 +39,8 @@ pub use tessera_sdk::sampler::SamplerKind;
 pub struct EngineSettings {
     /// Seed of every random number.
     pub seed: u64,
-    /// Maximum number of bounces after the primary hit (0 = direct light only).
+    /// Maximum number of bounces after the primary hit (0 = direct light only), at most
+    /// [`MAX_DEPTH`]: the engine clamps it there.
     pub max_depth: u32,
     /// Bounce from which Russian roulette may end paths: after the bounce sampled at path
     /// vertex `rr_depth` (0 = the primary hit) the path survives with probability
@@ -64,6 +65,8 @@ pub struct EngineSettings {
     /// rule; `inf`: always by area.
     pub area_spread_max: f32,
 }
+
+pub use crate::scene::MAX_DEPTH;
 
 /// The default [`EngineSettings::area_spread_max`]: where the area pdf varies by at most 4x
 /// over a triangle, the second moment of a light sample of constant radiance grows by at most
@@ -183,10 +186,11 @@ impl Engine {
     /// optionally forced kernel flags (the benchmark's all-effects kernel).
     pub fn with_effects(
         mut scene: Scene,
-        settings: EngineSettings,
+        mut settings: EngineSettings,
         effects: Effects,
         force: Option<KernelFlags>,
     ) -> Self {
+        settings.max_depth = settings.max_depth.min(MAX_DEPTH);
         let general = scene.materials.iter().any(|m| {
             !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
         });

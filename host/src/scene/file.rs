@@ -307,7 +307,7 @@ fn parse_render(r: &mut Table<'_>, scene: &mut Scene) -> Result<(), SceneError> 
         scene.frames = f.max(1);
     }
     if let Some(d) = r.u32("max_depth")? {
-        scene.max_depth = d.min(1000);
+        scene.max_depth = d.min(super::MAX_DEPTH);
     }
     if let Some(name) = r.str("integrator")? {
         scene.integrator = super::Integrator::parse(name).ok_or_else(|| {

@@ -175,14 +175,15 @@ impl Bsdf {
         self.eval_pdf(wo, wi).1
     }
 
-    /// Samples wi from two uniform numbers `u` and a third `uc` for lobe
-    /// selection. None if no valid direction (e.g. wo below horizon for
-    /// opaque materials, zero weight).
+    /// Samples wi from two uniform numbers `u` and a third `uc` for the
+    /// choice of a delta lobe. None if no valid direction (e.g. wo below
+    /// horizon for opaque materials, zero weight).
     ///
     /// Lambert / Oren–Nayar: cosine-weighted. Phong: delta transmission with
-    /// probability t (probability 1 if the Phong lobe is black or `wo` is
-    /// below the surface), else diffuse vs specular by the relative max
-    /// channels of `kd` and `ks`; the specular lobe is sampled around the
+    /// probability t, chosen with `uc` (probability 1 if the Phong lobe is
+    /// black or `wo` is below the surface), else diffuse vs specular by the
+    /// relative max channels of `kd` and `ks`, chosen with `u[0]` (then
+    /// rescaled for the lobe: [`split_unit`]); the specular lobe is sampled around the
     /// mirror direction with pdf `(n+1)/(2pi) cos^n alpha`. Conductor: half
     /// vector from `D(h) cos(theta_h)`. Dielectric: reflection with
     /// probability F (exact Fresnel), else refraction; TIR always reflects.

@@ -135,32 +135,51 @@ mod tests {
         );
     }
 
+    /// The first number of the 2D sample at the concentric map's inverse: the `u[0]` that
+    /// `warp::square_to_cosine_hemisphere` turned into the local direction `w`.
+    fn cosine_warp_u0(w: Vec3) -> f32 {
+        let r = (w.x * w.x + w.y * w.y).sqrt();
+        let dx = if w.x.abs() > w.y.abs() {
+            r.copysign(w.x)
+        } else {
+            r.copysign(w.y) * (w.x / w.y).atan() * 4.0 / std::f32::consts::PI
+        };
+        (dx + 1.0) * 0.5
+    }
+
     /// The diffuse or specular lobe is chosen with the first number of the 2D sample, which
-    /// is then rescaled for the lobe (sample reuse): the 256 points of a Sobol net put exactly
-    /// p_diffuse * 256 samples in the diffuse lobe. A separate number for the choice (as
-    /// before) gives a binomial share (standard deviation 8). A shininess of 1e6 keeps every
-    /// specular sample within 0.35 degrees of the mirror direction (cos alpha = u^(1/(n+1))
-    /// for u >= 2^-24); 10 degrees above the horizon, the cosine lobe puts about 4e-6 of its
-    /// samples within 0.5 degrees of it.
+    /// is then rescaled for the lobe (sample reuse), so each lobe's samples stay stratified:
+    /// of the 256 points of a Sobol net, exactly p_diffuse * 256 go to the diffuse lobe, and
+    /// their first numbers as the cosine warp received them (recovered by inverting it) fall
+    /// one in each of that many equal intervals of [0, 1). A separate number for the choice
+    /// gives each lobe a subset of the points that is not stratified (and, if independent, a
+    /// binomial share of them). A shininess of 1e6 keeps every specular sample within 0.35
+    /// degrees of the mirror direction (cos alpha = u^(1/(n+1)) for u >= 2^-24); 10 degrees
+    /// above the horizon, the cosine lobe puts about 1.3e-5 of its samples within 0.5 degrees
+    /// of it.
     #[test]
-    fn stratified_samples_split_exactly_between_phong_lobes() {
+    fn stratified_samples_stay_stratified_within_each_phong_lobe() {
         let wo = dir(80.0, 30.0);
         let mirror = reflect_z(wo);
-        for (kd, ks, diffuse) in [(0.4, 0.4, 128u32), (0.6, 0.2, 192), (0.1, 0.3, 64)] {
+        for (kd, ks, diffuse) in [(0.4, 0.4, 128usize), (0.6, 0.2, 192), (0.1, 0.3, 64)] {
             let b = Bsdf::phong(Vec3::splat(kd), Vec3::splat(ks), 1e6, 0.0);
             for pixel in 0..6u32 {
-                let mut near_mirror = 0u32;
+                let mut per_interval = vec![0u32; diffuse];
+                let mut specular = 0;
                 for frame in 0..256u32 {
                     let u = tessera_sdk::sobol::sobol_2d(3, pixel, frame, 8);
                     let s = b.sample(wo, u, 0.5).expect("a reflection");
                     if s.wi.dot(mirror) > 0.5f32.to_radians().cos() {
-                        near_mirror += 1;
+                        specular += 1;
+                    } else {
+                        let u0 = cosine_warp_u0(s.wi);
+                        per_interval[((u0 * diffuse as f32) as usize).min(diffuse - 1)] += 1;
                     }
                 }
-                assert_eq!(
-                    256 - near_mirror,
-                    diffuse,
-                    "kd {kd}, ks {ks}, pixel {pixel}"
+                assert_eq!(256 - specular, diffuse, "kd {kd}, ks {ks}, pixel {pixel}");
+                assert!(
+                    per_interval.iter().all(|&c| c == 1),
+                    "kd {kd}, ks {ks}, pixel {pixel}: {per_interval:?}"
                 );
             }
         }
