@@ -22,8 +22,10 @@ fn a_bad_output_path_is_refused_before_frame_0() {
     let d = dir.path();
     std::fs::write(d.join("file"), "").unwrap();
     std::fs::create_dir(d.join("sub")).unwrap();
-    let cases: [(&str, &str, &str); 9] = [
+    let cases: [(&str, &str, &str); 11] = [
         ("--out", "/nonexistent_dir/x.exr", "does not exist"),
+        ("--out", "x.png", "writes OpenEXR, not .png"),
+        ("--png", "p.exr", "writes PNG, not .exr"),
         ("--png", "nope/x.png", "does not exist"),
         ("--stats", "file/s.json", "not a directory"),
         ("--mask", "sub", "is a directory"),

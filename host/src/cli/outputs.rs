@@ -66,8 +66,48 @@ pub fn check_all(outputs: &[Output]) -> Result<(), CliError> {
         if let Some(first) = outputs[..i].iter().find(|p| same_file(&p.path, &o.path)) {
             return Err(bad(format!("also given as {}", first.flag)));
         }
+        check_extension(o).map_err(bad)?;
     }
     Ok(())
+}
+
+/// The format an output flag writes: its name and file extension.
+fn format_of(flag: &str) -> Option<(&'static str, &'static str)> {
+    match flag {
+        "--out" => Some(("OpenEXR", "exr")),
+        "--png" | "--mask" | "--heatmap" | "--diff" => Some(("PNG", "png")),
+        "--stats" => Some(("JSON", "json")),
+        _ => None,
+    }
+}
+
+/// Extensions of file formats a reader would take a file's name for.
+const KNOWN_EXTENSIONS: &[&str] = &[
+    "exr", "png", "json", "jpg", "jpeg", "tif", "tiff", "bmp", "hdr", "ppm", "pfm", "webp",
+];
+
+/// Refuses a path whose extension names another format than its flag writes (`--out x.png`
+/// would be OpenEXR under a PNG's name). Names without an extension or with another one
+/// (`job`, `part.3`) pass: farm and split renders name their parts freely.
+fn check_extension(o: &Output) -> Result<(), String> {
+    let Some((format, ext)) = format_of(o.flag) else {
+        return Ok(());
+    };
+    let Some(given) = o.path.extension().and_then(|e| e.to_str()) else {
+        return Ok(());
+    };
+    let given = given.to_ascii_lowercase();
+    if given == ext || !KNOWN_EXTENSIONS.contains(&given.as_str()) {
+        return Ok(());
+    }
+    let hint = match given.as_str() {
+        "png" => "; a PNG preview is --png FILE.png",
+        "exr" => "; the OpenEXR image is --out FILE.exr",
+        _ => "",
+    };
+    Err(format!(
+        "writes {format}, not .{given} (name it .{ext}{hint})"
+    ))
 }
 
 /// Checks a report directory: an existing writable directory, or a new one whose parent is an
@@ -197,5 +237,38 @@ mod tests {
         assert!(e.message.contains("does not exist"), "{}", e.message);
         // The probe file is gone.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    /// A known image or data extension other than the flag's format is refused (the file's
+    /// content would not match its name); the flag's own, in any case, and names without a
+    /// known extension pass.
+    #[test]
+    fn an_extension_naming_another_format_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = |name: &str| dir.path().join(name);
+        for (flag, name, cause) in [
+            ("--out", "x.png", "writes OpenEXR, not .png"),
+            ("--out", "x.JPG", "writes OpenEXR, not .jpg"),
+            ("--png", "x.exr", "writes PNG, not .exr"),
+            ("--mask", "m.tiff", "writes PNG, not .tiff"),
+            ("--stats", "s.png", "writes JSON, not .png"),
+        ] {
+            let e = check_all(&[out(flag, &p(name))]).unwrap_err();
+            assert_eq!(e.code, 2);
+            assert!(e.message.starts_with(flag), "{flag} {name}: {}", e.message);
+            assert!(e.message.contains(cause), "{flag} {name}: {}", e.message);
+        }
+        for (flag, name) in [
+            ("--out", "x.exr"),
+            ("--out", "x.EXR"),
+            ("--out", "job"),
+            ("--out", "part.3"),
+            ("--png", "p.png"),
+            ("--heatmap", "h.PNG"),
+            ("--stats", "s.json"),
+            ("--checkpoint", "c.png"),
+        ] {
+            assert!(check_all(&[out(flag, &p(name))]).is_ok(), "{flag} {name}");
+        }
     }
 }
