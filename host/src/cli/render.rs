@@ -224,11 +224,11 @@ pub fn apply_host_keys(
         *target = v
             .parse::<u32>()
             .ok()
-            .filter(|&n| n <= crate::engine::MAX_DEPTH)
+            .filter(|&n| n <= crate::scene::MAX_DEPTH)
             .ok_or_else(|| {
                 CliError::input(format!(
                     "--set {k}={v}: expected an integer 0..={}",
-                    crate::engine::MAX_DEPTH
+                    crate::scene::MAX_DEPTH
                 ))
             })?;
     }

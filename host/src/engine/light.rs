@@ -386,7 +386,7 @@ pub(super) fn direct_lights<
 }
 
 /// Dimensions each light owns at a vertex: more than every bounce's own (8 per bounce from
-/// `DIM_PATH_BASE`, for depth <= 1000).
+/// `DIM_PATH_BASE`, for depth <= `MAX_DEPTH`; checked below).
 const LIGHT_SPAN: u32 = 1 << 13;
 /// Lights below this index draw from the engine's range, below the plugins' (128 blocks).
 const LOW_LIGHTS: u32 = DIM_PLUGIN_BASE / LIGHT_SPAN;
@@ -396,6 +396,16 @@ const HIGH_LIGHT_BASE: u32 = 1 << 23;
 /// Blocks above [`HIGH_LIGHT_BASE`]: every dimension stays below 2^31, whose bit tags the
 /// seeds of the 4D points. Only the lights beyond the 261,248th share dimensions again.
 const HIGH_LIGHTS: u32 = ((1 << 31) - HIGH_LIGHT_BASE) / LIGHT_SPAN;
+
+// The layout's premises: a path's dimensions fit in a block, and the high blocks start above
+// the stage slots' ranges.
+const _: () = assert!(
+    tessera_sdk::sampler::DIM_PATH_BASE
+        + (crate::scene::MAX_DEPTH + 1) * super::kernel::DIMS_PER_BOUNCE
+        <= LIGHT_SPAN
+);
+const _: () =
+    assert!(HIGH_LIGHT_BASE >= DIM_PLUGIN_BASE + 3 * tessera_sdk::sampler::DIM_STAGE_SPAN);
 
 /// Dimension `dim` (a vertex's own) of light `light`'s block: light 0 uses the vertex's own
 /// dimensions, lights below [`LOW_LIGHTS`] the blocks above them, the next ones blocks above
@@ -938,7 +948,7 @@ mod tests {
     fn lights_draw_from_disjoint_dimensions() {
         use tessera_sdk::sampler::{DIM_PATH_BASE, DIM_STAGE_SPAN};
         let last =
-            DIM_PATH_BASE + crate::engine::MAX_DEPTH * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
+            DIM_PATH_BASE + crate::scene::MAX_DEPTH * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
         let plugins = DIM_PLUGIN_BASE..DIM_PLUGIN_BASE + 3 * DIM_STAGE_SPAN;
         let mut blocks: Vec<(u32, u32)> = (0..LOW_LIGHTS + HIGH_LIGHTS)
             .map(|l| (light_dimension(DIM_PATH_BASE, l), light_dimension(last, l)))

@@ -27,7 +27,7 @@ use glam::Vec3;
 use tessera_sdk::abi::{HitPack, RayPack, SamplePack, ShadeQuery, SurfaceInfo, HEADLIGHT, LANES};
 
 pub use crate::scene::Integrator;
-use crate::scene::{Light, Scene};
+use crate::scene::{Light, Scene, MAX_DEPTH};
 pub use bvh::{Accel, Hit};
 pub use effects::Effects;
 use kernel::{KernelFlags, KernelFn};
@@ -65,8 +65,6 @@ pub struct EngineSettings {
     /// rule; `inf`: always by area.
     pub area_spread_max: f32,
 }
-
-pub use crate::scene::MAX_DEPTH;
 
 /// The default [`EngineSettings::area_spread_max`]: where the area pdf varies by at most 4x
 /// over a triangle, the second moment of a light sample of constant radiance grows by at most
@@ -174,7 +172,9 @@ impl Engine {
     /// Derives the effect set (the scene's, minus its and the settings' switches), reduces the
     /// scene to it, picks the specialised kernel and builds the BVH.
     pub fn new(mut scene: Scene, mut settings: EngineSettings) -> Self {
-        scene.max_depth = settings.max_depth;
+        // The scene and its effects see the clamped depth too (`with_effects` clamps the
+        // settings for callers that come with their own effects).
+        scene.max_depth = settings.max_depth.min(MAX_DEPTH);
         scene.integrator = settings.integrator;
         let effects = Effects::derive(&scene).with_overrides(&scene.effect_overrides);
         effects::reduce_scene(&mut scene, &effects);
