@@ -29,11 +29,12 @@
 //!
 //! The file is written to a temporary file beside the target, fsynced, renamed over the target,
 //! and the directory is fsynced: a crash or `kill -9` at any moment leaves either the previous
-//! checkpoint or the new one, never a mixture.
+//! checkpoint or the new one, never a mixture. A symbolic link, device or FIFO stays what it is
+//! (film/write.rs).
 
 use std::fs::File;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::hash::{hash64, Hasher64};
 use super::services::BufferView;
@@ -224,15 +225,6 @@ impl Sink {
     }
 }
 
-/// The temporary file a checkpoint is written to before the rename.
-fn temp_path(path: &Path) -> Result<PathBuf, CheckpointError> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| err(path, "not a file name"))?
-        .to_string_lossy();
-    Ok(path.with_file_name(format!(".{name}.tmp-{}", std::process::id())))
-}
-
 /// Writes a checkpoint of the render state atomically (see the module docs); returns its size
 /// in bytes.
 pub fn write(
@@ -243,21 +235,14 @@ pub fn write(
     fb: Pixels<'_>,
     buffers: &[BufferView<'_>],
 ) -> Result<u64, CheckpointError> {
-    let tmp = temp_path(path)?;
-    let result = write_file(&tmp, [identity, settings], progress, fb, buffers).and_then(|size| {
-        std::fs::rename(&tmp, path)?;
-        // The rename is durable only once the directory entry is: fsync the directory.
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        File::open(dir)?.sync_all()?;
-        Ok(size)
-    });
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(path, e)
+    let mut size = 0;
+    crate::film::write::write_replacing(path, crate::film::write::Durability::Synced, |tmp| {
+        size = write_file(tmp, [identity, settings], progress, fb, buffers)
+            .map_err(|e| e.to_string())?;
+        Ok(())
     })
+    .map_err(|e| err(path, e))?;
+    Ok(size)
 }
 
 fn write_file(
@@ -548,6 +533,7 @@ pub fn parse(bytes: &[u8]) -> Result<Checkpoint, String> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    use std::path::PathBuf;
 
     fn sample() -> (Vec<(String, String)>, Progress, Framebuffer, Vec<u8>) {
         let identity = vec![

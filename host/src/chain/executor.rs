@@ -70,6 +70,11 @@ pub struct RenderOutcome {
     pub shared_buffer_bytes: u64,
     /// The error that stopped the render, if any (the image so far is still valid).
     pub error: Option<String>,
+    /// Tiles of the frame that failed which merged into the framebuffer before it stopped: the
+    /// image then holds `frames` complete frames plus these tiles of the next one.
+    pub partial_tiles: u32,
+    /// Tiles a frame renders (every tile, or those of `RenderStart::tiles`).
+    pub frame_tiles: u32,
     /// Render restarts (camera changes).
     pub resets: u32,
     /// Whether the stop flag ended the render.
@@ -80,6 +85,31 @@ pub struct RenderOutcome {
     pub aovs: Vec<crate::film::aov::AovImage>,
     /// The counters at the end (what a checkpoint stores).
     pub progress: Progress,
+}
+
+impl RenderOutcome {
+    /// What the image of this outcome holds, for messages: "image of the 3 completed frames",
+    /// or, after a failure inside a frame, "image of the 1 completed frame plus 14 of 16 tiles
+    /// of frame 1". The EXR's `samples` channel has each pixel's count either way.
+    pub fn image_contents(&self) -> String {
+        image_contents(
+            self.frames,
+            self.partial_tiles,
+            self.frame_tiles,
+            self.epoch_frames,
+        )
+    }
+}
+
+/// [`RenderOutcome::image_contents`] of `frames` complete frames plus `partial` of `tiles`
+/// tiles of the epoch's frame `frame` (the one that did not complete).
+pub fn image_contents(frames: u32, partial: u32, tiles: u32, frame: u32) -> String {
+    let plural = if frames == 1 { "" } else { "s" };
+    let whole = format!("image of the {frames} completed frame{plural}");
+    if partial == 0 {
+        return whole;
+    }
+    format!("{whole} plus {partial} of {tiles} tiles of frame {frame}")
 }
 
 /// Progress of a render at a frame boundary: with the framebuffer and the shared buffers, all
@@ -287,6 +317,8 @@ struct FrameTiles {
     primary: u64,
     /// Non-finite samples refused.
     nan: u64,
+    /// Tiles merged.
+    merged: u32,
     /// The message of what stopped the frame, if anything did.
     failure: Option<String>,
 }
@@ -318,6 +350,7 @@ fn run_frame_tiles(
     FrameTiles {
         primary: run.primary.load(Ordering::Relaxed),
         nan: run.nan.load(Ordering::Relaxed),
+        merged: run.merged.load(Ordering::Relaxed),
         failure,
     }
 }
@@ -354,7 +387,13 @@ pub fn render_resumable(
     let watch: Option<&Watch> = watchdog.as_ref().map(|w| &*w.watch);
     // The engine's counter is cumulative over the process; a frame adds its difference.
     let mut secondary_mark = engine.secondary_rays();
-    let mut outcome = RenderOutcome::default();
+    let mut outcome = RenderOutcome {
+        frame_tiles: start_at
+            .tiles
+            .as_ref()
+            .map_or(grid.count(), |t| t.len() as u32),
+        ..RenderOutcome::default()
+    };
     let start = Instant::now();
     // Time spent in `on_frame`, excluded from the render time.
     let mut paused = 0.0f64;
@@ -385,7 +424,7 @@ pub fn render_resumable(
         }
         let shared = fb.shared();
         if let Some(w) = watch {
-            w.set_framebuffer(shared.raw());
+            w.set_frame(shared.raw(), outcome.frame_tiles);
         }
         let ctx = FrameContext {
             info: frame_info(engine, frame, epoch, width, height, camera),
@@ -412,6 +451,7 @@ pub fn render_resumable(
         progress.nan_samples += tiles.nan;
         if tiles.failure.is_some() {
             outcome.error = tiles.failure;
+            outcome.partial_tiles = tiles.merged;
             break;
         }
         if let Err(e) = each_stage(chain, "end_frame", frame, |s| {

@@ -4,7 +4,7 @@
 //! RayGeneration -> Trace -> Shade -> merge.
 
 use std::cell::{Cell, RefCell};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use parking_lot::Mutex;
@@ -219,6 +219,8 @@ pub struct TileRun<'a> {
     pub primary: AtomicU64,
     /// Non-finite samples refused by the merge.
     pub nan: AtomicU64,
+    /// Tiles merged into the framebuffer.
+    pub merged: AtomicU32,
     /// The first stage failure of the frame.
     pub failure: Mutex<Option<String>>,
 }
@@ -244,6 +246,7 @@ impl<'a> TileRun<'a> {
             frame,
             primary: AtomicU64::new(0),
             nan: AtomicU64::new(0),
+            merged: AtomicU32::new(0),
             failure: Mutex::new(None),
         }
     }
@@ -301,8 +304,9 @@ impl<'a> TileRun<'a> {
         // SAFETY: each tile index is processed by exactly one thread in this frame.
         let counts = unsafe { self.framebuffer.merge_tile(tile) };
         self.nan.fetch_add(counts.non_finite, Ordering::Relaxed);
+        self.merged.fetch_add(1, Ordering::Relaxed);
         if let Some(w) = watch {
-            w.leave(worker);
+            w.merged(worker);
         }
         Ok(())
     }

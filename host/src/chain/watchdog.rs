@@ -26,6 +26,12 @@ pub struct Hang {
     pub framebuffer: Framebuffer,
     /// Frames completed before the hang.
     pub frames: u32,
+    /// The hung frame's number within its epoch.
+    pub frame: u32,
+    /// Tiles of the hung frame that merged into `framebuffer` before the hang.
+    pub partial_tiles: u32,
+    /// Tiles the hung frame renders.
+    pub frame_tiles: u32,
 }
 
 /// The caller's reaction to a hang. It must end the process (write outputs, then exit):
@@ -61,6 +67,9 @@ pub struct Watch {
     abort: AtomicBool,
     done: AtomicBool,
     frames_done: AtomicU32,
+    /// Tiles of the current frame merged, and how many it renders.
+    merged: AtomicU32,
+    frame_tiles: AtomicU32,
     framebuffer: Mutex<Option<RawFramebuffer>>,
 }
 
@@ -106,9 +115,18 @@ impl Watch {
         }
     }
 
-    /// The render loop publishes the framebuffer of the frame being run.
-    pub fn set_framebuffer(&self, fb: RawFramebuffer) {
+    /// The render loop publishes the framebuffer of the frame being run and the number of
+    /// tiles it renders.
+    pub fn set_frame(&self, fb: RawFramebuffer, tiles: u32) {
         *self.framebuffer.lock() = Some(fb);
+        self.merged.store(0, Ordering::SeqCst);
+        self.frame_tiles.store(tiles, Ordering::SeqCst);
+    }
+
+    /// Worker `thread` merged its tile into the framebuffer and is done with it.
+    pub fn merged(&self, thread: usize) {
+        self.merged.fetch_add(1, Ordering::SeqCst);
+        self.leave(thread);
     }
 
     /// The render loop completed a frame.
@@ -155,6 +173,8 @@ impl Watchdog {
             abort: AtomicBool::new(false),
             done: AtomicBool::new(false),
             frames_done: AtomicU32::new(0),
+            merged: AtomicU32::new(0),
+            frame_tiles: AtomicU32::new(0),
             framebuffer: Mutex::new(None),
         });
         let w = Arc::clone(&watch);
@@ -195,6 +215,9 @@ impl Watchdog {
                         message,
                         framebuffer,
                         frames: w.frames_done.load(Ordering::SeqCst),
+                        frame: busy.frame,
+                        partial_tiles: w.merged.load(Ordering::SeqCst),
+                        frame_tiles: w.frame_tiles.load(Ordering::SeqCst),
                     });
                     return;
                 }

@@ -37,7 +37,13 @@ pub struct BenchArgs {
     #[arg(long, value_name = "WxH", value_parser = parse_resolution, default_value = "512x512")]
     pub resolution: (u32, u32),
     /// Frames per measurement.
-    #[arg(long, value_name = "N", default_value_t = 8)]
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = 8,
+        value_parser = super::parse_frames,
+        allow_negative_numbers = true
+    )]
     pub frames: u32,
     /// Throughput only: interleaved repeats of the four measurements per thread count; the
     /// fastest run of each is printed, the chain's overhead between the fastest runs, and the

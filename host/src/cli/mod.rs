@@ -90,7 +90,7 @@ pub enum Command {
 pub struct PluginDirs {
     /// Extra directory to search for plugin libraries (repeatable; searched before
     /// TESSERA_PLUGIN_PATH and the executable's directory).
-    #[arg(long = "plugin-dir", value_name = "DIR")]
+    #[arg(long = "plugin-dir", value_name = "DIR", value_parser = parse_plugin_dir)]
     pub plugin_dir: Vec<PathBuf>,
 }
 
@@ -121,6 +121,32 @@ pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
         ));
     }
     Ok((w, h))
+}
+
+/// Parses a frame count (`--frames`): an integer >= 1. Negative numbers reach this parser
+/// (the flags say `allow_negative_numbers`) so they are refused for what they are.
+pub fn parse_frames(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<i128>() {
+        Ok(n) if (1..=i128::from(u32::MAX)).contains(&n) => Ok(n as u32),
+        Ok(_) => Err(format!(
+            "`{s}`: expected a frame count 1..={} (a render needs at least one frame)",
+            u32::MAX
+        )),
+        Err(_) => Err(format!("`{s}`: expected a frame count >= 1")),
+    }
+}
+
+/// Parses a `--plugin-dir`: an existing directory, so a typo is not silently searched.
+pub fn parse_plugin_dir(s: &str) -> Result<PathBuf, String> {
+    let p = PathBuf::from(s);
+    match std::fs::metadata(&p) {
+        Ok(m) if m.is_dir() => Ok(p),
+        Ok(_) => Err(format!("`{s}` is not a directory")),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(format!("directory `{s}` does not exist"))
+        }
+        Err(e) => Err(format!("`{s}`: {e}")),
+    }
 }
 
 /// Parses `KEY=VALUE`.
@@ -171,12 +197,7 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
                     }
                 }
                 _ => {
-                    let text = e.to_string();
-                    let line = text
-                        .lines()
-                        .find(|l| !l.trim().is_empty())
-                        .unwrap_or("invalid arguments");
-                    eprintln!("{}", line.trim());
+                    eprintln!("{}", one_line(&e.to_string()));
                     2
                 }
             };
@@ -200,9 +221,46 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> i32 {
     }
 }
 
+/// The first paragraph of a clap error as one line: "the following required arguments were
+/// not provided:" continues with the arguments on the next lines, which must not be cut off.
+fn one_line(text: &str) -> String {
+    let line = text
+        .lines()
+        .skip_while(|l| l.trim().is_empty())
+        .take_while(|l| !l.trim().is_empty())
+        .map(str::trim)
+        .collect::<Vec<_>>()
+        .join(" ");
+    if line.is_empty() {
+        "error: invalid arguments".into()
+    } else {
+        line
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_clap_error_keeps_its_whole_first_paragraph() {
+        let text = "error: the following required arguments were not provided:\n  <PARTS>...\n  \
+                    --out <FILE>\n\nUsage: tessera merge --out <FILE> <PARTS>...\n";
+        assert_eq!(
+            one_line(text),
+            "error: the following required arguments were not provided: <PARTS>... --out <FILE>"
+        );
+        assert_eq!(one_line("\n\n"), "error: invalid arguments");
+    }
+
+    #[test]
+    fn frame_counts_are_positive_integers() {
+        assert_eq!(parse_frames("12"), Ok(12));
+        for bad in ["0", "-5", "4294967296", "1.5", "x", ""] {
+            assert!(parse_frames(bad).is_err(), "{bad}");
+        }
+        assert!(parse_frames("-5").unwrap_err().contains("frame count"));
+    }
 
     #[test]
     fn resolution_parsing_refuses_zero_and_absurd_sizes() {

@@ -4,7 +4,7 @@
 //! rescue path in the working directory, else the temporary directory, and the error names both.
 //!
 //! Test hook: `TESSERA_TEST_FAIL_WRITE=FLAG[,FLAG...]` (flags without dashes: `out`, `png`,
-//! `stats`, `mask`, `heatmap`, `diff`) makes the final write of those outputs fail as a full
+//! `stats`, `mask`, `heatmap`, `diff`, `checkpoint` for the final checkpoint) makes the final write of those outputs fail as a full
 //! disk would, after the check passed. It exists so the end-to-end tests can prove the rescue.
 
 use std::path::{Path, PathBuf};
@@ -21,32 +21,15 @@ pub struct Output {
     pub path: PathBuf,
 }
 
-/// The directory a file is written into (`.` for a bare file name).
-pub fn parent_dir(path: &Path) -> PathBuf {
-    match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    }
-}
+pub use crate::film::write::{check_dir_writable, parent_dir};
 
-/// Checks that `dir` exists, is a directory and accepts new files, by creating and removing a
-/// probe file: permission bits say nothing about read-only mounts, ACLs or quotas.
-pub fn check_dir_writable(dir: &Path) -> Result<(), String> {
-    match std::fs::metadata(dir) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Err(format!("directory {} does not exist", dir.display()))
-        }
-        Err(e) => return Err(format!("directory {}: {e}", dir.display())),
-        Ok(m) if !m.is_dir() => return Err(format!("{} is not a directory", dir.display())),
-        Ok(_) => {}
-    }
-    let probe = dir.join(format!(".tessera-probe-{}", std::process::id()));
-    std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&probe)
-        .map_err(|e| format!("directory {} is not writable: {e}", dir.display()))?;
-    let _ = std::fs::remove_file(&probe);
+/// Checks that `path` will be writable as what it is (film/write.rs): a new or regular file in
+/// a writable directory, a symbolic link's target, a device or FIFO that opens for writing. A
+/// directory, socket or block device is refused. Stale temporary files of the path left by a
+/// killed process are removed.
+pub fn check_path(path: &Path) -> Result<(), String> {
+    let target = crate::film::write::check_writable(path)?;
+    crate::film::write::remove_stale_temps(target.path());
     Ok(())
 }
 
@@ -56,13 +39,7 @@ pub fn check_all(outputs: &[Output]) -> Result<(), CliError> {
     for (i, o) in outputs.iter().enumerate() {
         let bad =
             |cause: String| CliError::input(format!("{} {}: {cause}", o.flag, o.path.display()));
-        if o.path.file_name().is_none() {
-            return Err(bad("not a file name".into()));
-        }
-        if o.path.is_dir() {
-            return Err(bad("is a directory".into()));
-        }
-        check_dir_writable(&parent_dir(&o.path)).map_err(bad)?;
+        check_path(&o.path).map_err(bad)?;
         if let Some(first) = outputs[..i].iter().find(|p| same_file(&p.path, &o.path)) {
             return Err(bad(format!("also given as {}", first.flag)));
         }
@@ -120,20 +97,23 @@ pub fn check_report_dir(flag: &str, dir: &Path) -> Result<(), CliError> {
     check_dir_writable(&parent_dir(dir)).map_err(bad)
 }
 
-/// Whether two output paths name the same file (spelled alike, or the same file on disk).
+/// Whether two output paths name the same file (spelled alike, or the same file on disk once
+/// symbolic links are followed).
 pub fn same_file(a: &Path, b: &Path) -> bool {
     if a == b {
         return true;
     }
     let canon = |p: &Path| {
-        let dir = std::fs::canonicalize(parent_dir(p)).ok()?;
-        Some(dir.join(p.file_name()?))
+        let target = crate::film::write::resolve(p).ok()?;
+        let t = target.path();
+        let dir = std::fs::canonicalize(parent_dir(t)).ok()?;
+        Some(dir.join(t.file_name()?))
     };
     matches!((canon(a), canon(b)), (Some(x), Some(y)) if x == y)
 }
 
 /// Whether the test hook makes the write of `flag` fail.
-fn injected_failure(flag: &str) -> bool {
+pub fn injected_failure(flag: &str) -> bool {
     std::env::var("TESSERA_TEST_FAIL_WRITE").is_ok_and(|v| {
         v.split(',')
             .any(|f| f.trim().trim_start_matches('-') == flag.trim_start_matches('-'))
@@ -162,7 +142,7 @@ impl Rescued {
 }
 
 /// Candidate rescue paths for `path`: the working directory, then the temporary directory.
-fn rescue_paths(path: &Path) -> Vec<PathBuf> {
+pub fn rescue_paths(path: &Path) -> Vec<PathBuf> {
     let name = path
         .file_name()
         .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());

@@ -60,7 +60,13 @@ pub struct RenderArgs {
     #[arg(long, value_name = "LIB")]
     pub shade: Option<String>,
     /// Number of frames (one sample per active pixel each). Defaults to the scene's.
-    #[arg(long, value_name = "N", conflicts_with = "until_converged")]
+    #[arg(
+        long,
+        value_name = "N",
+        conflicts_with = "until_converged",
+        value_parser = super::parse_frames,
+        allow_negative_numbers = true
+    )]
     pub frames: Option<u32>,
     /// Run until no pixel is active (adaptive chains); --frames-cap bounds it.
     #[arg(long)]
@@ -71,7 +77,13 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub noise: Option<f64>,
     /// Upper bound on frames with --until-converged.
-    #[arg(long, value_name = "N", default_value_t = 100_000)]
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = 100_000,
+        value_parser = super::parse_frames,
+        allow_negative_numbers = true
+    )]
     pub frames_cap: u32,
     /// Stop after this many seconds of rendering (checked between frames).
     #[arg(long, value_name = "SECS")]
@@ -332,6 +344,11 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         args.until_converged |= args.frames.is_none();
     }
     let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
+    if checkpoint_path.is_none() && args.explicit.iter().any(|e| e == "checkpoint_every") {
+        return Err(CliError::input(
+            "--checkpoint-every: there is no checkpoint to write; add --checkpoint FILE",
+        ));
+    }
     chain::check_repeats(&args.set).map_err(CliError::input)?;
 
     // Every output is checked before the scene is built: a typo must not cost a render.
@@ -344,11 +361,8 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             "--resume"
         };
         let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", p.display()));
-        if p.is_dir() {
-            return Err(bad("is a directory".into()));
-        }
-        outputs::check_dir_writable(&outputs::parent_dir(p)).map_err(bad)?;
-        if let Some(o) = plan.iter().find(|o| o.path == *p) {
+        outputs::check_path(p).map_err(bad)?;
+        if let Some(o) = plan.iter().find(|o| outputs::same_file(&o.path, p)) {
             return Err(bad(format!("also given as {}", o.flag)));
         }
     }
@@ -596,7 +610,11 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         buffers: Some(&buffers),
         stage_timeout: stage_timeout.map(|limit| StageTimeout {
             limit,
-            on_hang: on_hang(plan.clone(), stats_ctx.clone()),
+            on_hang: on_hang(
+                plan.clone(),
+                stats_ctx.clone(),
+                checkpointer.as_ref().map(Checkpointer::pending),
+            ),
         }),
         aovs: aov_requests,
         camera: None,
@@ -637,76 +655,40 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         } else {
             c.finish();
         }
-        checkpoint_note = match (&c.failure, c.written) {
-            (Some(e), _) => format!(", checkpoint failed: {e}"),
+        checkpoint_note = match (c.failure_note(), c.written) {
+            (Some(e), _) => format!(", {e}"),
             (None, 0) => ", no checkpoint written".to_string(),
             (None, _) => format!(", checkpoint {}", c.path.display()),
         };
     }
+    let checkpoint_failure = checkpointer.as_ref().and_then(Checkpointer::failure_note);
 
-    // Outputs: the image so far is written even when the render stopped on an error.
-    let mut stats = stats_ctx.json(&outcome);
-    let part = split.as_ref().map(|s| {
-        let meta = s.meta(&part_identity, &outcome);
-        s.stats(&meta, &mut stats);
-        meta
-    });
-    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
+    // Outputs: the image so far is written even when the render stopped on an error. The
+    // stats go last and record every output or checkpoint that failed.
+    let part = split.as_ref().map(|s| s.meta(&part_identity, &outcome));
+    let stats = |rescued: &[Rescued]| {
+        let failures: Vec<String> = checkpoint_failure
+            .iter()
+            .cloned()
+            .chain(rescued.iter().map(Rescued::describe))
+            .collect();
+        let mut stats = stats_ctx.json(&outcome, &failures);
+        if let (Some(s), Some(meta)) = (&split, &part) {
+            s.stats(meta, &mut stats);
+        }
+        stats
+    };
+    let (written, rescued) =
+        write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
     if !args.quiet {
-        let secs = outcome.seconds.max(1e-9);
-        eprintln!(
-            "tessera: {scene_name} {width}x{height}, {} frames in {:.2} s ({:.2} Mrays/s primary, \
-             {:.2} Mrays/s total), chain {}/{}/{}, {threads} threads{}{}{} -> {}{}",
-            outcome.frames,
-            outcome.seconds,
-            outcome.rays_primary as f64 / secs / 1e6,
-            outcome.rays_total as f64 / secs / 1e6,
-            chain.raygen.name(),
-            chain.trace.name(),
-            chain.shade.name(),
-            if outcome.converged { ", converged" } else { "" },
-            crate::film::aov::find(&outcome.aovs, AovMeaning::ERROR_ESTIMATE).map_or(
-                String::new(),
-                |a| {
-                    let e = crate::film::aov::error_summary(a);
-                    format!(", estimated error mean {:.4} p99 {:.4}", e.mean, e.p99)
-                }
-            ),
-            if outcome.nan_samples > 0 {
-                format!(", {} non-finite samples dropped", outcome.nan_samples)
-            } else {
-                String::new()
-            },
-            written
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", "),
-            checkpointer.as_ref().map_or_else(String::new, |c| {
-                if c.written > 0 {
-                    format!(
-                        " (checkpoints: {} x {:.1} MB, {:.3} s writing, the render waited \
-                         {:.3} s for periodic ones)",
-                        c.written,
-                        c.bytes as f64 / 1e6,
-                        c.seconds,
-                        c.blocked_seconds
-                    )
-                } else {
-                    String::new()
-                }
-            })
-        );
+        print_summary(&outcome, &stats_ctx, &chain, &written, checkpointer.as_ref());
     }
-    if !rescued.is_empty() {
-        return Err(CliError::runtime(
-            rescued
-                .iter()
-                .map(Rescued::describe)
-                .collect::<Vec<_>>()
-                .join("; "),
-        ));
-    }
+    let image = outcome.image_contents();
+    let failures: Vec<String> = rescued
+        .iter()
+        .map(Rescued::describe)
+        .chain(checkpoint_failure.clone())
+        .collect();
     if outcome.interrupted {
         let resume_hint = checkpointer
             .as_ref()
@@ -714,28 +696,91 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             .map_or_else(String::new, |c| {
                 format!(" (continue with --resume {})", c.path.display())
             });
+        let also = failures
+            .iter()
+            .filter(|f| Some(*f) != checkpoint_failure.as_ref())
+            .map(|f| format!("; {f}"))
+            .collect::<String>();
         return Err(CliError {
             code: 130,
             message: format!(
-                "interrupted: image of the {} completed frames written{checkpoint_note}, stats \
-                 marked incomplete{resume_hint}",
-                outcome.frames
+                "interrupted: {image} written{checkpoint_note}, stats marked \
+                 incomplete{resume_hint}{also}"
             ),
         });
     }
     if let Some(e) = outcome.error {
+        let also = rescued
+            .iter()
+            .map(|r| format!("; {}", r.describe()))
+            .collect::<String>();
         return Err(CliError::runtime(format!(
-            "{e} (image of the {} completed frames written{checkpoint_note}, stats marked \
-             incomplete)",
-            outcome.frames
+            "{e} ({image} written{checkpoint_note}, stats marked incomplete{also})"
         )));
     }
-    if let Some(c) = checkpointer.as_ref().filter(|c| c.failure.is_some()) {
+    if !failures.is_empty() {
         return Err(CliError::runtime(format!(
-            "--checkpoint {}: the image was written, the checkpoint was not: {}",
-            c.path.display(),
-            c.failure.as_deref().unwrap_or_default()
+            "{} (the render completed; stats marked incomplete)",
+            failures.join("; ")
         )));
     }
     Ok(())
+}
+
+/// The summary line of a render that ran (not with `--quiet`).
+fn print_summary(
+    outcome: &chain::RenderOutcome,
+    ctx: &StatsContext,
+    chain: &chain::Chain,
+    written: &[PathBuf],
+    checkpointer: Option<&Checkpointer>,
+) {
+    let secs = outcome.seconds.max(1e-9);
+    eprintln!(
+        "tessera: {} {}x{}, {} frames in {:.2} s ({:.2} Mrays/s primary, {:.2} Mrays/s \
+         total), chain {}/{}/{}, {} threads{}{}{} -> {}{}",
+        ctx.scene_name,
+        ctx.width,
+        ctx.height,
+        outcome.frames,
+        outcome.seconds,
+        outcome.rays_primary as f64 / secs / 1e6,
+        outcome.rays_total as f64 / secs / 1e6,
+        chain.raygen.name(),
+        chain.trace.name(),
+        chain.shade.name(),
+        ctx.threads,
+        if outcome.converged { ", converged" } else { "" },
+        crate::film::aov::find(&outcome.aovs, AovMeaning::ERROR_ESTIMATE).map_or(
+            String::new(),
+            |a| {
+                let e = crate::film::aov::error_summary(a);
+                format!(", estimated error mean {:.4} p99 {:.4}", e.mean, e.p99)
+            }
+        ),
+        if outcome.nan_samples > 0 {
+            format!(", {} non-finite samples dropped", outcome.nan_samples)
+        } else {
+            String::new()
+        },
+        written
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        checkpointer.map_or_else(String::new, |c| {
+            if c.written > 0 {
+                format!(
+                    " (checkpoints: {} x {:.1} MB, {:.3} s writing, the render waited {:.3} s \
+                     for periodic ones)",
+                    c.written,
+                    c.bytes as f64 / 1e6,
+                    c.seconds,
+                    c.blocked_seconds
+                )
+            } else {
+                String::new()
+            }
+        })
+    );
 }

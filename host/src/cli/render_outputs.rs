@@ -68,8 +68,9 @@ pub struct StatsContext {
 }
 
 impl StatsContext {
-    /// The stats JSON of `outcome`.
-    pub fn json(&self, outcome: &chain::RenderOutcome) -> serde_json::Value {
+    /// The stats JSON of `outcome`; `failures` are the outputs and checkpoint that could not
+    /// be written where asked (the render is then not complete either).
+    pub fn json(&self, outcome: &chain::RenderOutcome, failures: &[String]) -> serde_json::Value {
         let pixels = f64::from(self.width) * f64::from(self.height);
         json!({
             "scene": self.scene_name,
@@ -104,28 +105,37 @@ impl StatsContext {
             },
             "resets": outcome.resets,
             "interrupted": outcome.interrupted,
-            "complete": outcome.error.is_none() && !outcome.interrupted,
-            "error": outcome.error,
+            "partial_frame": (outcome.partial_tiles > 0).then(|| json!({
+                "frame": outcome.epoch_frames,
+                "tiles_merged": outcome.partial_tiles,
+                "tiles": outcome.frame_tiles,
+            })),
+            "complete": outcome.error.is_none() && !outcome.interrupted && failures.is_empty(),
+            "error": outcome.error.clone().or_else(|| {
+                (!failures.is_empty()).then(|| failures.join("; "))
+            }),
+            "write_failures": failures,
         })
     }
 }
 
 /// Writes every output of `plan` (rescuing failed writes), returning the paths written and the
-/// rescued failures. `layers` names the AOVs that go into the EXR (`all` for every collected
-/// one). The AOVs were checked against the chain before the render; a PNG view whose AOV the
-/// render could not collect (it stopped on an error, or ran no frame) is skipped. A `part` of a
-/// split render writes its EXR as a part (film/part.rs) and its PNG cropped to its region.
+/// rescued failures. The stats JSON is written last, as `stats` makes it from the failures of
+/// the others, so it records them. `layers` names the AOVs that go into the EXR (`all` for
+/// every collected one). The AOVs were checked against the chain before the render; a PNG
+/// view whose AOV the render could not collect (it stopped on an error, or ran no frame) is
+/// skipped. A `part` of a split render writes its EXR as a part (film/part.rs) and its PNG
+/// cropped to its region.
 pub fn write_outputs(
     plan: &[Output],
     fb: &Framebuffer,
     outcome: &chain::RenderOutcome,
-    stats: &serde_json::Value,
+    stats: &dyn Fn(&[Rescued]) -> serde_json::Value,
     layers: &[String],
     part: Option<&crate::film::part::PartMeta>,
 ) -> Result<(Vec<PathBuf>, Vec<Rescued>), CliError> {
     use crate::film::aov;
     let (mut written, mut rescued) = (Vec::new(), Vec::new());
-    let stats_text = serde_json::to_string_pretty(stats).map_err(CliError::runtime)?;
     let all = layers.iter().any(|l| l == "all");
     let exr_layers: Vec<aov::AovImage> = outcome
         .aovs
@@ -134,7 +144,9 @@ pub fn write_outputs(
         .cloned()
         .collect();
     let aovs = &outcome.aovs;
-    for o in plan {
+    let (images, stats_outputs): (Vec<&Output>, Vec<&Output>) =
+        plan.iter().partition(|o| o.flag != "--stats");
+    for o in images {
         let missing = match o.flag {
             "--mask" => aov::find(aovs, tessera_sdk::abi::AovMeaning::ACTIVE_MASK).is_none(),
             "--diff" => aov::find(aovs, tessera_sdk::abi::AovMeaning::DIFFERENCE).is_none(),
@@ -162,30 +174,51 @@ pub fn write_outputs(
                 }
                 None => output::write_png(p, fb),
             },
-            "--stats" => output::write_text(p, &stats_text),
             "--mask" => aov::write_mask(p, fb, aovs).map(|_| ()),
             "--heatmap" => aov::write_heatmap(p, fb),
             _ => aov::write_diff(p, fb, aovs).map(|_| ()),
         });
-        match result {
-            Ok(p) => written.push(p),
-            Err(r) => {
-                if let Some(p) = &r.rescue {
-                    written.push(p.clone());
-                }
-                rescued.push(r);
-            }
-        }
+        record(result, &mut written, &mut rescued);
+    }
+    for o in stats_outputs {
+        let text = serde_json::to_string_pretty(&stats(&rescued)).map_err(CliError::runtime)?;
+        let result = outputs::write_or_rescue(o, |p| output::write_text(p, &text));
+        record(result, &mut written, &mut rescued);
     }
     Ok((written, rescued))
 }
 
-/// The `--stage-timeout` reaction: write the image so far (EXR, PNG, stats; with rescue), print
-/// the one-line report and exit 1. Runs on the watchdog thread while the render is blocked.
-pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang {
+/// Files one output's result: the path written (the asked one or the rescue), the failure.
+fn record(result: Result<PathBuf, Rescued>, written: &mut Vec<PathBuf>, rescued: &mut Vec<Rescued>) {
+    match result {
+        Ok(p) => written.push(p),
+        Err(r) => {
+            if let Some(p) = &r.rescue {
+                written.push(p.clone());
+            }
+            rescued.push(r);
+        }
+    }
+}
+
+/// The `--stage-timeout` reaction: write the image so far (EXR, PNG, stats; with rescue), wait
+/// for a checkpoint being written, print the one-line report and exit 1. Runs on the watchdog
+/// thread while the render is blocked.
+pub fn on_hang(
+    plan: Vec<Output>,
+    ctx: StatsContext,
+    checkpoint: Option<super::resume::PendingCheckpoint>,
+) -> chain::watchdog::OnHang {
     Box::new(move |hang: Hang| {
+        // The checkpoint of the last frame boundary may still be on its way to disk.
+        let checkpoint_note = checkpoint
+            .as_ref()
+            .map(super::resume::PendingCheckpoint::wait);
         let outcome = chain::RenderOutcome {
             frames: hang.frames,
+            epoch_frames: hang.frame,
+            partial_tiles: hang.partial_tiles,
+            frame_tiles: hang.frame_tiles,
             error: Some(hang.message.clone()),
             ..Default::default()
         };
@@ -194,17 +227,21 @@ pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang 
             .filter(|o| matches!(o.flag, "--out" | "--png" | "--stats"))
             .cloned()
             .collect();
+        let checkpoint_failure = checkpoint_note.clone().and_then(Result::err);
+        let stats = |rescued: &[Rescued]| {
+            let failures: Vec<String> = checkpoint_failure
+                .iter()
+                .cloned()
+                .chain(rescued.iter().map(Rescued::describe))
+                .collect();
+            ctx.json(&outcome, &failures)
+        };
         // No AOVs: asking a stage to fill them could block behind the hung call.
-        let note = match write_outputs(
-            &images,
-            &hang.framebuffer,
-            &outcome,
-            &ctx.json(&outcome),
-            &[],
-            None,
-        ) {
+        let mut note = match write_outputs(&images, &hang.framebuffer, &outcome, &stats, &[], None)
+        {
             Ok((written, rescued)) if rescued.is_empty() => format!(
-                "image so far written to {}",
+                "{} written to {}",
+                outcome.image_contents(),
                 written
                     .iter()
                     .map(|p| p.display().to_string())
@@ -218,6 +255,10 @@ pub fn on_hang(plan: Vec<Output>, ctx: StatsContext) -> chain::watchdog::OnHang 
                 .join("; "),
             Err(e) => e.message,
         };
+        if let Some(n) = checkpoint_note {
+            note.push_str("; ");
+            note.push_str(&n.unwrap_or_else(|e| e));
+        }
         eprintln!("error: {} ({note})", hang.message);
         std::process::exit(1);
     })

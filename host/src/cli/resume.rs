@@ -28,6 +28,16 @@ pub enum Every {
     Frames(u32),
 }
 
+impl std::fmt::Display for Every {
+    /// The `--checkpoint-every` text that parses back to this interval.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Every::Seconds(s) => write!(f, "{s:?}s"),
+            Every::Frames(n) => write!(f, "{n}f"),
+        }
+    }
+}
+
 /// Parses `--checkpoint-every`: `90`, `90s`, `15m`, `2h` (wall time) or `100f` (frames).
 pub fn parse_every(s: &str) -> Result<Every, String> {
     let t = s.trim();
@@ -262,6 +272,7 @@ pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
     if let Some(h) = args.region_halo {
         s.push(("region-halo".into(), h.to_string()));
     }
+    s.push(("checkpoint-every".into(), args.checkpoint_every.to_string()));
     if args.until_converged {
         s.push(("until-converged".into(), args.frames_cap.to_string()));
     } else if let Some(f) = args.frames {
@@ -308,6 +319,9 @@ pub fn apply_settings(args: &mut RenderArgs, saved: &[(String, String)]) -> Resu
             "region-halo" if !given("region_halo") => {
                 args.region_halo = Some(v.parse().map_err(|_| bad(k, v))?)
             }
+            "checkpoint-every" if !given("checkpoint_every") => {
+                args.checkpoint_every = parse_every(v).map_err(|_| bad(k, v))?
+            }
             "frames" if !g_frames => args.frames = Some(v.parse().map_err(|_| bad(k, v))?),
             "until-converged" if !g_frames => {
                 args.until_converged = true;
@@ -335,6 +349,47 @@ struct Snapshot {
 /// A background write: its thread returns (bytes, seconds) or the error.
 type Pending = std::thread::JoinHandle<Result<(u64, f64), String>>;
 
+/// The background write in flight, shared with the `--stage-timeout` reaction, which must
+/// wait for it before the process ends.
+#[derive(Default)]
+struct Background {
+    /// The write and the frames its snapshot holds.
+    pending: Option<(Pending, u32)>,
+    /// Frames of the last checkpoint written.
+    last_frames: Option<u32>,
+}
+
+/// A handle on a [`Checkpointer`]'s background write, for a thread that ends the process
+/// (the `--stage-timeout` reaction): [`PendingCheckpoint::wait`] lets the write finish.
+#[derive(Clone)]
+pub struct PendingCheckpoint {
+    path: PathBuf,
+    background: Arc<parking_lot::Mutex<Background>>,
+}
+
+impl PendingCheckpoint {
+    /// Waits for the write in flight, if any; says what the checkpoint file holds (`Ok`) or
+    /// why the last write failed (`Err`).
+    pub fn wait(&self) -> Result<String, String> {
+        let mut b = self.background.lock();
+        if let Some((handle, frames)) = b.pending.take() {
+            match handle.join() {
+                Ok(Ok(_)) => b.last_frames = Some(frames),
+                Ok(Err(e)) => return Err(format!("checkpoint failed: {e}")),
+                Err(_) => return Err("checkpoint failed: the writer thread panicked".into()),
+            }
+        }
+        Ok(match b.last_frames {
+            Some(n) => format!(
+                "checkpoint {} holds {n} frame{}",
+                self.path.display(),
+                if n == 1 { "" } else { "s" }
+            ),
+            None => "no checkpoint written".into(),
+        })
+    }
+}
+
 /// Writes checkpoints at the requested interval and at the end, and remembers what it wrote.
 ///
 /// Periodic checkpoints are written on a background thread from a copy of the state, so the
@@ -349,7 +404,7 @@ pub struct Checkpointer {
     identity: Arc<Vec<(String, String)>>,
     settings: Arc<Vec<(String, String)>>,
     last: Instant,
-    pending: Option<Pending>,
+    background: Arc<parking_lot::Mutex<Background>>,
     /// Checkpoints written.
     pub written: u32,
     /// Bytes of the last checkpoint.
@@ -361,6 +416,8 @@ pub struct Checkpointer {
     pub blocked_seconds: f64,
     /// The last write failure, if any (a periodic failure does not stop the render).
     pub failure: Option<String>,
+    /// Where the final checkpoint went when its own path failed.
+    pub rescue: Option<PathBuf>,
     quiet: bool,
 }
 
@@ -379,14 +436,37 @@ impl Checkpointer {
             identity: Arc::new(identity),
             settings: Arc::new(settings),
             last: Instant::now(),
-            pending: None,
+            background: Arc::default(),
             written: 0,
             bytes: 0,
             seconds: 0.0,
             blocked_seconds: 0.0,
             failure: None,
+            rescue: None,
             quiet,
         }
+    }
+
+    /// A handle that lets another thread wait for the background write.
+    pub fn pending(&self) -> PendingCheckpoint {
+        PendingCheckpoint {
+            path: self.path.clone(),
+            background: Arc::clone(&self.background),
+        }
+    }
+
+    /// The failure of the checkpoint, for the error line and the stats, if it failed: the
+    /// cause, and where it went instead.
+    pub fn failure_note(&self) -> Option<String> {
+        let e = self.failure.as_ref()?;
+        Some(match &self.rescue {
+            Some(r) => format!(
+                "--checkpoint {e}; written to {} instead (continue with --resume {})",
+                r.display(),
+                r.display()
+            ),
+            None => format!("--checkpoint {e}"),
+        })
     }
 
     /// Records a write's result; a failed periodic write is a warning (`warn`), a failed final
@@ -410,13 +490,17 @@ impl Checkpointer {
 
     /// Waits for the background write, if any, and records its result.
     fn finish_pending(&mut self) {
-        if let Some(p) = self.pending.take() {
-            let result = p.join().unwrap_or_else(|_| {
+        let taken = self.background.lock().pending.take();
+        if let Some((handle, frames)) = taken {
+            let result = handle.join().unwrap_or_else(|_| {
                 Err(format!(
                     "{}: the writer thread panicked",
                     self.path.display()
                 ))
             });
+            if result.is_ok() {
+                self.background.lock().last_frames = Some(frames);
+            }
             self.record(result, true);
         }
     }
@@ -430,7 +514,13 @@ impl Checkpointer {
             Every::Seconds(s) => self.last.elapsed() >= Duration::from_secs_f64(s),
             Every::Frames(n) => b.progress.frames.is_multiple_of(n),
         };
-        if !due || self.pending.as_ref().is_some_and(|p| !p.is_finished()) {
+        if !due {
+            return;
+        }
+        let busy = (self.background.lock().pending.as_ref()).is_some_and(|(p, _)| !p.is_finished());
+        // A due time-based checkpoint waits for the next frame while a write is running; a
+        // frame-based one waits for that write: the user asked for this very frame.
+        if busy && matches!(self.every, Every::Seconds(_)) {
             return;
         }
         self.finish_pending();
@@ -477,7 +567,7 @@ impl Checkpointer {
                 .map_err(|e| e.to_string())
             });
         match spawned {
-            Ok(handle) => self.pending = Some(handle),
+            Ok(handle) => self.background.lock().pending = Some((handle, b.progress.frames)),
             Err(e) => self.record(
                 Err(format!(
                     "{}: cannot start a writer: {e}",
@@ -490,15 +580,38 @@ impl Checkpointer {
         self.last = Instant::now();
     }
 
-    /// Writes a checkpoint of `b` now, after any background write.
+    /// Writes a checkpoint of `b` now, after any background write. If its path fails, it goes
+    /// to a rescue path (the working directory, else the temporary directory), as the image
+    /// outputs do.
     pub fn write(&mut self, b: &FrameBoundary<'_>) {
         self.finish_pending();
         let t = Instant::now();
-        let result = b
-            .buffers
+        let first = if super::outputs::injected_failure("checkpoint") {
+            Err(format!(
+                "{}: injected write failure (TESSERA_TEST_FAIL_WRITE)",
+                self.path.display()
+            ))
+        } else {
+            self.write_to(&self.path, b)
+        };
+        let result = first.map(|bytes| (bytes, t.elapsed().as_secs_f64()));
+        if result.is_err() {
+            self.rescue = super::outputs::rescue_paths(&self.path)
+                .into_iter()
+                .find(|p| p.parent().is_some_and(Path::is_dir) && self.write_to(p, b).is_ok());
+        } else {
+            self.background.lock().last_frames = Some(b.progress.frames);
+        }
+        self.record(result, false);
+        self.last = Instant::now();
+    }
+
+    /// Writes a checkpoint of `b` to `path`; returns its size.
+    fn write_to(&self, path: &Path, b: &FrameBoundary<'_>) -> Result<u64, String> {
+        b.buffers
             .with_all(|views| {
                 checkpoint::write(
-                    &self.path,
+                    path,
                     &self.identity,
                     &self.settings,
                     b.progress,
@@ -506,10 +619,7 @@ impl Checkpointer {
                     views,
                 )
             })
-            .map(|bytes| (bytes, t.elapsed().as_secs_f64()))
-            .map_err(|e| e.to_string());
-        self.record(result, false);
-        self.last = Instant::now();
+            .map_err(|e| e.to_string())
     }
 
     /// Waits for a background write (the render ended on an error: no final checkpoint).

@@ -12,6 +12,7 @@ pub mod exr;
 pub mod metrics;
 pub mod output;
 pub mod part;
+pub mod write;
 
 use tessera_sdk::abi::{FramebufferView, Tile, LANES, PACKS_PER_TILE};
 use tessera_sdk::prelude::lane_pixel;

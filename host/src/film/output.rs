@@ -1,10 +1,10 @@
 //! Provides the image outputs: OpenEXR (R, G, B, a `samples` channel and the stages' AOVs as
 //! layers) through the exr crate,
-//! an sRGB PNG preview, and atomic writing (temporary file + rename) so a crash never leaves a
-//! truncated file behind.
+//! an sRGB PNG preview, each written through [`super::write`] so a crash never leaves a
+//! truncated file behind and a device, FIFO or symbolic link stays what it is.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use exr::prelude::*;
 use std::result::Result;
@@ -28,30 +28,15 @@ fn err(path: &Path, message: impl std::fmt::Display) -> OutputError {
     }
 }
 
-/// Writes `path` atomically: `write` fills a temporary file in the same directory, which is
-/// renamed over `path` only when complete.
+/// Writes `path` without destroying what it is ([`super::write`]): a regular file or a new
+/// one by a temporary file renamed into place, a symbolic link's target, a device or a FIFO in
+/// place. `write` fills the file at the path it is given.
 pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), OutputError> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !dir.is_dir() {
-        return Err(err(path, "directory does not exist"));
-    }
-    let name = path
-        .file_name()
-        .ok_or_else(|| err(path, "not a file name"))?
-        .to_string_lossy();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(path, e));
-    }
-    Ok(())
+    super::write::write_replacing(path, super::write::Durability::Atomic, write)
+        .map_err(|e| err(path, e))
 }
 
 /// Writes the framebuffer as an EXR: linear R, G, B (f32) and `samples` (u32, the per-pixel

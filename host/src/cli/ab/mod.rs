@@ -48,7 +48,9 @@ pub struct AbArgs {
         long,
         value_name = "LIST",
         value_delimiter = ',',
-        default_value = "100,300,1000"
+        default_value = "100,300,1000",
+        value_parser = super::parse_frames,
+        allow_negative_numbers = true
     )]
     pub frames: Vec<u32>,
     /// Thread counts.
