@@ -458,3 +458,112 @@ fn a_resume_after_a_camera_change_continues_the_new_epoch_exactly() {
         );
     }
 }
+
+/// The checkpoints a render wrote, from its summary line ("checkpoints: N x ...").
+fn checkpoints_written(o: &std::process::Output) -> u32 {
+    let err = stderr(o);
+    err.split("checkpoints: ")
+        .nth(1)
+        .and_then(|r| r.split(" x ").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no checkpoint count in: {err}"))
+}
+
+/// D2: `--checkpoint-every` is stored in the checkpoint, so `--resume` keeps the interval (not
+/// the 60 s default); an explicit flag on resume overrides it.
+#[test]
+fn the_checkpoint_interval_is_kept_on_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = scene(d);
+    let render = |args: &[&str]| {
+        let mut a = vec!["render"];
+        a.extend_from_slice(args);
+        let o = run_in(d, &a);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        o
+    };
+    let first = render(&[
+        &s,
+        "--frames",
+        "2",
+        "--checkpoint",
+        "c.ckpt",
+        "--checkpoint-every",
+        "1f",
+        "--out",
+        "a.exr",
+    ]);
+    // Frames 1 and 2, and the final one.
+    assert_eq!(checkpoints_written(&first), 3);
+    let c = tessera::chain::checkpoint::read(&d.join("c.ckpt")).unwrap();
+    assert!(
+        c.settings
+            .iter()
+            .any(|(k, v)| k == "checkpoint-every" && v == "1f"),
+        "{:?}",
+        c.settings
+    );
+    // Resumed to 5 frames: frames 3, 4 and 5 (every frame, as stored), and the final one.
+    let resumed = render(&["--resume", "c.ckpt", "--frames", "5", "--out", "b.exr"]);
+    assert_eq!(checkpoints_written(&resumed), 4);
+    // An explicit interval wins: every 2 frames from 6 to 8 is frames 6 and 8, and the final.
+    let explicit = render(&[
+        "--resume",
+        "c.ckpt",
+        "--frames",
+        "8",
+        "--checkpoint-every",
+        "2f",
+        "--out",
+        "c.exr",
+    ]);
+    assert_eq!(checkpoints_written(&explicit), 3);
+}
+
+/// D4: with a stage that hangs in frame 2 and `--checkpoint-every 1f`, the checkpoint holds
+/// both completed frames after the watchdog ended the process (a frame-based checkpoint waits
+/// for the write in flight instead of skipping a frame, and the watchdog lets the last write
+/// finish), and the render resumes from it.
+#[test]
+fn a_hang_leaves_the_checkpoint_of_every_completed_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let lib = plugin_lib("fixture-hang-shade");
+    let o = run_in(
+        d,
+        &[
+            "render",
+            "--resolution",
+            "96x64",
+            "--frames",
+            "10",
+            "--threads",
+            "2",
+            "--shade",
+            lib.to_str().unwrap(),
+            "--stage-timeout",
+            "1",
+            "--checkpoint",
+            "c.ckpt",
+            "--checkpoint-every",
+            "1f",
+            "--out",
+            "x.exr",
+            "--quiet",
+        ],
+    );
+    assert_one_line_error(
+        &o,
+        1,
+        &["did not return", "checkpoint c.ckpt holds 2 frames"],
+    );
+    let c = tessera::chain::checkpoint::read(&d.join("c.ckpt")).unwrap();
+    assert_eq!(c.progress.frames, 2);
+    let leftovers: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}

@@ -317,3 +317,107 @@ fn help_works_everywhere() {
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
 }
+
+/// D3: after a stage fails inside a frame, the message and the stats say exactly what the image
+/// holds: the completed frames plus the failed frame's tiles that merged, as the EXR's sample
+/// counts show.
+#[test]
+fn a_failed_frame_states_the_tiles_its_image_holds() {
+    let d = tmp();
+    let lib = plugin_lib("fixture-panic-shade");
+    let o = run_in(
+        d.path(),
+        &[
+            "render",
+            "--resolution",
+            "128x128",
+            "--frames",
+            "6",
+            "--threads",
+            "2",
+            "--shade",
+            lib.to_str().unwrap(),
+            "--out",
+            "x.exr",
+            "--stats",
+            "s.json",
+            "--quiet",
+        ],
+    );
+    assert_one_line_error(
+        &o,
+        1,
+        &[
+            "panicked at",
+            "image of the 1 completed frame plus ",
+            " of 16 tiles of frame 1",
+        ],
+    );
+    let err = stderr(&o);
+    let merged: u64 = err
+        .split("completed frame plus ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no tile count in: {err}"));
+    let stats = read_stats(&d.path().join("s.json"));
+    assert_eq!(stats["frames"], 1);
+    assert_eq!(stats["partial_frame"]["tiles_merged"], merged);
+    assert_eq!(stats["partial_frame"]["tiles"], 16);
+    assert_eq!(stats["partial_frame"]["frame"], 1);
+    let samples = read_exr(&d.path().join("x.exr")).unwrap().samples.unwrap();
+    let twice = samples.iter().filter(|&&s| s == 2).count() as u64;
+    assert_eq!(
+        twice,
+        merged * 32 * 32,
+        "pixels with the failed frame's sample"
+    );
+    assert!(samples.iter().all(|&s| s == 1 || s == 2));
+}
+
+/// D9, D10 and D11 at the command line: missing arguments are named; a zero or negative frame
+/// count, a checkpoint interval without a checkpoint and a missing plugin directory are refused
+/// before any work, each in one line naming the flag.
+#[test]
+fn flags_that_were_silently_accepted_or_cut_short_are_one_whole_line() {
+    let d = tmp();
+    for (args, needles) in [
+        (vec!["merge", "a.exr"], vec!["required", "--out <FILE.exr>"]),
+        (
+            vec!["merge", "--out", "x.exr"],
+            vec!["required", "<PART.exr>"],
+        ),
+        (vec!["farm", "slurm"], vec!["required", "<SCENE>"]),
+        (
+            vec!["render", "--frames", "0"],
+            vec!["--frames", "frame count"],
+        ),
+        (
+            vec!["render", "--frames", "-5"],
+            vec!["--frames", "`-5`", "frame count"],
+        ),
+        (
+            vec!["ab", "--frames", "0,10"],
+            vec!["--frames", "frame count"],
+        ),
+        (
+            vec!["render", "--checkpoint-every", "5"],
+            vec!["--checkpoint-every", "--checkpoint FILE"],
+        ),
+        (
+            vec!["render", "--plugin-dir", "/nonexistent"],
+            vec!["--plugin-dir", "/nonexistent", "does not exist"],
+        ),
+        (
+            vec!["plugins", "--plugin-dir", "/nonexistent"],
+            vec!["--plugin-dir", "does not exist"],
+        ),
+    ] {
+        let o = run_in(d.path(), &args);
+        assert_one_line_error(&o, 2, &needles);
+        assert!(
+            std::fs::read_dir(d.path()).unwrap().next().is_none(),
+            "{args:?} wrote something"
+        );
+    }
+}

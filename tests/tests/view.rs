@@ -3,6 +3,10 @@
 //! image `render --frames N` makes; a drag restarts the render (new epoch, all pixels active);
 //! the HUD's frame counter advances; the A|B split shows A's image left and B's right, two
 //! different images. Without a display the viewer fails in one line.
+//!
+//! Without `xvfb-run` and `xdotool` the X server test prints `SKIPPED` and why and returns;
+//! with `TESSERA_REQUIRE_XVFB=1` (set by `.ci/run`, which installs them) their absence is a
+//! failure instead.
 
 use std::path::Path;
 use std::process::Command;
@@ -45,10 +49,19 @@ fn view_without_a_display_fails_in_one_line() {
 
 #[test]
 fn view_under_xvfb_converges_resets_on_a_drag_and_splits_a_and_b() {
-    assert!(
-        Path::new("/usr/bin/xvfb-run").exists() && Path::new("/usr/bin/xdotool").exists(),
-        "this test needs Debian's xvfb and xdotool (.ci/run installs them)"
-    );
+    if !(Path::new("/usr/bin/xvfb-run").exists() && Path::new("/usr/bin/xdotool").exists()) {
+        let why = "this test needs Debian's xvfb and xdotool (.ci/run installs them)";
+        assert!(
+            std::env::var_os("TESSERA_REQUIRE_XVFB").is_none(),
+            "TESSERA_REQUIRE_XVFB is set but {why}"
+        );
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "\nSKIPPED view test (view_under_xvfb_...): {why}\n"
+        );
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let scene = repo_root().join("tests/scenes/noisy.toml");
     let scene = scene.to_str().unwrap();

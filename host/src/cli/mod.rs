@@ -126,13 +126,20 @@ pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
 /// Parses a frame count (`--frames`): an integer >= 1. Negative numbers reach this parser
 /// (the flags say `allow_negative_numbers`) so they are refused for what they are.
 pub fn parse_frames(s: &str) -> Result<u32, String> {
-    match s.trim().parse::<i128>() {
-        Ok(n) if (1..=i128::from(u32::MAX)).contains(&n) => Ok(n as u32),
-        Ok(_) => Err(format!(
-            "`{s}`: expected a frame count 1..={} (a render needs at least one frame)",
-            u32::MAX
+    match parse_frame_count(s)? {
+        0 => Err(format!(
+            "`{s}`: expected a frame count >= 1 (a render needs at least one frame)"
         )),
-        Err(_) => Err(format!("`{s}`: expected a frame count >= 1")),
+        n => Ok(n),
+    }
+}
+
+/// Parses a frame count that may be 0 (`render --frames`, where 0 with `--checkpoint` writes
+/// the starting state of a render).
+pub fn parse_frame_count(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<i128>() {
+        Ok(n) if (0..=i128::from(u32::MAX)).contains(&n) => Ok(n as u32),
+        _ => Err(format!("`{s}`: expected a frame count 1..={}", u32::MAX)),
     }
 }
 

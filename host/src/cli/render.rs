@@ -64,7 +64,7 @@ pub struct RenderArgs {
         long,
         value_name = "N",
         conflicts_with = "until_converged",
-        value_parser = super::parse_frames,
+        value_parser = super::parse_frame_count,
         allow_negative_numbers = true
     )]
     pub frames: Option<u32>,
@@ -347,6 +347,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     if checkpoint_path.is_none() && args.explicit.iter().any(|e| e == "checkpoint_every") {
         return Err(CliError::input(
             "--checkpoint-every: there is no checkpoint to write; add --checkpoint FILE",
+        ));
+    }
+    if args.frames == Some(0) && checkpoint_path.is_none() {
+        return Err(CliError::input(
+            "--frames 0: expected a frame count >= 1 (nothing would be rendered; 0 is only for \
+             writing a render's starting state with --checkpoint)",
         ));
     }
     chain::check_repeats(&args.set).map_err(CliError::input)?;
@@ -678,10 +684,15 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         }
         stats
     };
-    let (written, rescued) =
-        write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
+    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
     if !args.quiet {
-        print_summary(&outcome, &stats_ctx, &chain, &written, checkpointer.as_ref());
+        print_summary(
+            &outcome,
+            &stats_ctx,
+            &chain,
+            &written,
+            checkpointer.as_ref(),
+        );
     }
     let image = outcome.image_contents();
     let failures: Vec<String> = rescued

@@ -189,7 +189,11 @@ pub fn write_outputs(
 }
 
 /// Files one output's result: the path written (the asked one or the rescue), the failure.
-fn record(result: Result<PathBuf, Rescued>, written: &mut Vec<PathBuf>, rescued: &mut Vec<Rescued>) {
+fn record(
+    result: Result<PathBuf, Rescued>,
+    written: &mut Vec<PathBuf>,
+    rescued: &mut Vec<Rescued>,
+) {
     match result {
         Ok(p) => written.push(p),
         Err(r) => {

@@ -56,7 +56,16 @@ pub fn resolve(path: &Path) -> Result<Target, String> {
     let mut p = path.to_path_buf();
     for _ in 0..MAX_LINKS {
         let meta = match std::fs::symlink_metadata(&p) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Target::File(p)),
+            // A missing file, or a missing or non-directory parent, which the directory
+            // check names.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
+                return Ok(Target::File(p))
+            }
             Err(e) => return Err(e.to_string()),
             Ok(m) => m,
         };
@@ -134,8 +143,8 @@ pub fn check_dir_writable(dir: &Path) -> Result<(), String> {
 }
 
 /// Checks, before any work, that `path` will be writable as what it is: a file's directory
-/// accepts new files; a device or FIFO opens for writing (a FIFO without a reader yet is
-/// fine: the write will wait for one). Returns what the path is.
+/// accepts new files; a device opens for writing; a FIFO may be written by this process (it
+/// is not opened: the write will wait for a reader). Returns what the path is.
 pub fn check_writable(path: &Path) -> Result<Target, String> {
     if path.file_name().is_none() {
         return Err("not a file name".into());
@@ -143,46 +152,61 @@ pub fn check_writable(path: &Path) -> Result<Target, String> {
     let target = resolve(path)?;
     match &target {
         Target::File(p) => check_dir_writable(&parent_dir(p))?,
-        Target::Stream(p) => open_stream(p, true).map(drop).or_else(|e| {
-            if is_fifo_without_reader(&e) {
-                Ok(())
-            } else {
-                Err(format!("not writable: {e}"))
-            }
-        })?,
+        Target::Stream(p) if is_fifo(p) => {
+            // Opening a FIFO would meet a waiting reader and hand it an empty stream: ask
+            // for permission instead.
+            may_write(p).map_err(|e| format!("not writable: {e}"))?
+        }
+        Target::Stream(p) => open_stream(p, true)
+            .map(drop)
+            .map_err(|e| format!("not writable: {e}"))?,
     }
     Ok(target)
 }
 
+#[cfg(unix)]
+fn is_fifo(p: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::metadata(p).is_ok_and(|m| m.file_type().is_fifo())
+}
+
+#[cfg(not(unix))]
+fn is_fifo(_: &Path) -> bool {
+    false
+}
+
+/// Whether this process may write `p` (access(2) with W_OK), without opening it.
+#[cfg(target_os = "linux")]
+fn may_write(p: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(p.as_os_str().as_bytes())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    // SAFETY: `c` is a valid NUL-terminated path for the duration of the call.
+    if unsafe { libc::access(c.as_ptr(), libc::W_OK) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn may_write(_: &Path) -> std::io::Result<()> {
+    Ok(())
+}
+
 /// Opens a device or FIFO for writing, never creating or truncating it; `probe` opens without
-/// blocking (a FIFO without a reader then fails with ENXIO).
+/// blocking (used for devices only: see [`check_writable`]).
 fn open_stream(p: &Path, probe: bool) -> std::io::Result<File> {
     let mut o = OpenOptions::new();
     o.write(true);
-    #[cfg(unix)]
+    #[cfg(target_os = "linux")]
     if probe {
         use std::os::unix::fs::OpenOptionsExt;
-        o.custom_flags(libc_nonblock());
+        o.custom_flags(libc::O_NONBLOCK);
     }
-    #[cfg(not(unix))]
+    #[cfg(not(target_os = "linux"))]
     let _ = probe;
     o.open(p)
-}
-
-#[cfg(all(unix, target_os = "linux"))]
-fn libc_nonblock() -> i32 {
-    libc::O_NONBLOCK
-}
-
-#[cfg(all(unix, not(target_os = "linux")))]
-fn libc_nonblock() -> i32 {
-    // O_NONBLOCK on the BSDs and macOS.
-    0x0004
-}
-
-fn is_fifo_without_reader(e: &std::io::Error) -> bool {
-    // ENXIO: "no such device or address", a FIFO opened for writing with no reader.
-    e.raw_os_error() == Some(6)
 }
 
 /// This host's name, for temporary file names (a shared file system sees several hosts).
@@ -216,11 +240,7 @@ fn temp_prefix(target: &Path) -> Result<String, String> {
 /// The temporary file of this process for `target`, beside it.
 pub fn temp_path(target: &Path) -> Result<PathBuf, String> {
     let prefix = temp_prefix(target)?;
-    Ok(target.with_file_name(format!(
-        "{prefix}{}-{}",
-        host_name(),
-        std::process::id()
-    )))
+    Ok(target.with_file_name(format!("{prefix}{}-{}", host_name(), std::process::id())))
 }
 
 /// Whether process `pid` of this host is gone.
@@ -376,7 +396,10 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&real).unwrap(), "new");
         // No temporary file beside the link or the target.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
-        assert_eq!(std::fs::read_dir(dir.path().join("sub")).unwrap().count(), 1);
+        assert_eq!(
+            std::fs::read_dir(dir.path().join("sub")).unwrap().count(),
+            1
+        );
         // A dangling link is written through: its target is created.
         let dangling = dir.path().join("d.json");
         std::os::unix::fs::symlink("sub/new.json", &dangling).unwrap();
@@ -393,12 +416,13 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let fifo = dir.path().join("f.json");
         mkfifo(&fifo);
-        // Without a reader the check passes (the write will wait for one).
-        assert!(matches!(check_writable(&fifo), Ok(Target::Stream(_))));
+        // A reader already waits: the check must not hand it an empty stream.
         let reader = {
             let fifo = fifo.clone();
             std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
         };
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert!(matches!(check_writable(&fifo), Ok(Target::Stream(_))));
         write_text(&fifo, "through the pipe").unwrap();
         assert_eq!(reader.join().unwrap(), "through the pipe");
         assert!(std::fs::symlink_metadata(&fifo)
@@ -406,6 +430,34 @@ mod tests {
             .file_type()
             .is_fifo());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    /// Device nodes made in a temporary directory (root only: `mknod`), never the system's:
+    /// the null device (1, 3) and the full device (1, 7).
+    #[test]
+    fn a_device_is_written_in_place_and_its_write_error_reported() {
+        use std::os::unix::fs::FileTypeExt;
+        let dir = tempfile::tempdir().unwrap();
+        let (null, full) = (dir.path().join("null.exr"), dir.path().join("full.exr"));
+        let made = [(&null, "3"), (&full, "7")].iter().all(|(p, minor)| {
+            std::process::Command::new("mknod")
+                .arg(p)
+                .args(["c", "1", minor])
+                .status()
+                .is_ok_and(|s| s.success())
+        });
+        if !made {
+            eprintln!("SKIPPED: mknod needs root");
+            return;
+        }
+        write_text(&null, "discarded").unwrap();
+        let e = write_text(&full, "no room").unwrap_err();
+        assert!(e.contains("No space left"), "{e}");
+        for p in [&null, &full] {
+            let kind = std::fs::symlink_metadata(p).unwrap().file_type();
+            assert!(kind.is_char_device(), "{} was replaced", p.display());
+        }
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
     }
 
     #[test]
