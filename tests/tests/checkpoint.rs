@@ -556,7 +556,11 @@ fn a_hang_leaves_the_checkpoint_of_every_completed_frame() {
     assert_one_line_error(
         &o,
         1,
-        &["did not return", "checkpoint c.ckpt holds 2 frames"],
+        &[
+            "did not return",
+            "image of the 2 completed frames",
+            "checkpoint c.ckpt holds 2 frames",
+        ],
     );
     let c = tessera::chain::checkpoint::read(&d.join("c.ckpt")).unwrap();
     assert_eq!(c.progress.frames, 2);
