@@ -9,7 +9,6 @@ use tessera_sdk::abi::{
 };
 use tessera_sdk::prelude::lane_pixel;
 
-use super::render::HOST_KEYS;
 use super::{parse_resolution, CliError, PluginDirs};
 use crate::chain::services::{HostServices, SharedBuffers};
 use crate::chain::{
@@ -289,7 +288,7 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
     let stock = load_preset(&registry, "stock")?;
     let adaptive = load_preset(&registry, "adaptive")?;
     let adaptive_sets =
-        route_sets(&[&adaptive], &stage_sets, HOST_KEYS).map_err(CliError::input)?;
+        route_sets(&[&adaptive], &stage_sets, &crate::engine::keys::names()).map_err(CliError::input)?;
     let engine = Engine::new(scene, settings);
     println!(
         "scene {} {}x{}, integrator {}; --set {:?}; times in seconds to reach each \

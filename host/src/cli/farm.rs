@@ -214,7 +214,7 @@ fn probe(args: &RenderArgs) -> Result<((u32, u32), u32, String, bool), CliError>
         &registry,
         &spec,
         &[&scene_sets, &plugin_sets],
-        render::HOST_KEYS,
+        &crate::engine::keys::names(),
     )
     .map_err(CliError::input)?;
     let stateful = chain

@@ -16,30 +16,11 @@ use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
-use crate::engine::{LightSelection, SamplerKind};
 use crate::film::Framebuffer;
 use crate::scene;
 
 /// Set by the SIGINT/SIGTERM handler.
 static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-/// `--set` keys the host handles itself.
-pub const HOST_KEYS: &[&str] = &[
-    "integrator",
-    "engine.max_depth",
-    "engine.rr_depth",
-    "engine.sampler",
-    "engine.lights",
-    "engine.solid_angle_min",
-    "engine.area_spread_max",
-    "effects.shadows",
-    "effects.glossy",
-    "effects.mirror",
-    "effects.refraction",
-    "effects.environment",
-    "effects.area_lights",
-    "effects.indirect",
-];
 
 /// Arguments of `tessera render`.
 #[derive(clap::Args, Debug, Clone)]
@@ -168,83 +149,14 @@ pub struct RenderArgs {
     pub explicit: Vec<String>,
 }
 
-/// Splits the host's own keys off `sets` and applies them to `settings` and the effect
-/// overrides.
+/// Splits the host's own keys (engine/keys.rs) off `sets` and applies them to `settings` and
+/// the effect overrides; returns the stage keys.
 pub fn apply_host_keys(
     sets: &[(String, String)],
     settings: &mut EngineSettings,
     overrides: &mut crate::scene::EffectOverrides,
 ) -> Result<Vec<(String, String)>, CliError> {
-    let mut rest = Vec::new();
-    for (k, v) in sets {
-        if crate::engine::effects::parse_override(k, v, overrides).map_err(CliError::input)? {
-            continue;
-        }
-        if k == "integrator" {
-            settings.integrator = crate::scene::Integrator::parse(v).ok_or_else(|| {
-                CliError::input(format!(
-                    "--set integrator={v}: unknown integrator (known: {})",
-                    crate::scene::Integrator::NAMES.join(", ")
-                ))
-            })?;
-            continue;
-        }
-        if k == "engine.sampler" {
-            settings.sampler = SamplerKind::parse(v).ok_or_else(|| {
-                CliError::input(format!(
-                    "--set engine.sampler={v}: unknown sampler (known: {})",
-                    SamplerKind::NAMES.join(", ")
-                ))
-            })?;
-            continue;
-        }
-        if k == "engine.lights" {
-            settings.lights = LightSelection::parse(v).ok_or_else(|| {
-                CliError::input(format!(
-                    "--set engine.lights={v}: unknown light selection (known: {})",
-                    LightSelection::NAMES.join(", ")
-                ))
-            })?;
-            continue;
-        }
-        if k == "engine.solid_angle_min" {
-            let min = tessera_sdk::spherical::MIN_SOLID_ANGLE;
-            settings.solid_angle_min = v.parse::<f32>().ok().filter(|&x| x >= min).ok_or_else(|| {
-                CliError::input(format!(
-                    "--set engine.solid_angle_min={v}: expected steradians >= {min} (`inf`: always by area)"
-                ))
-            })?;
-            continue;
-        }
-        if k == "engine.area_spread_max" {
-            settings.area_spread_max =
-                v.parse::<f32>().ok().filter(|&x| x >= 1.0).ok_or_else(|| {
-                    CliError::input(format!(
-                        "--set engine.area_spread_max={v}: expected a factor >= 1 (1: never by this rule, `inf`: always by area)"
-                    ))
-                })?;
-            continue;
-        }
-        let target = match k.as_str() {
-            "engine.max_depth" => &mut settings.max_depth,
-            "engine.rr_depth" => &mut settings.rr_depth,
-            _ => {
-                rest.push((k.clone(), v.clone()));
-                continue;
-            }
-        };
-        *target = v
-            .parse::<u32>()
-            .ok()
-            .filter(|&n| n <= crate::scene::MAX_DEPTH)
-            .ok_or_else(|| {
-                CliError::input(format!(
-                    "--set {k}={v}: expected an integer 0..={}",
-                    crate::scene::MAX_DEPTH
-                ))
-            })?;
-    }
-    Ok(rest)
+    crate::engine::keys::apply_host_keys(sets, settings, overrides).map_err(CliError::input)
 }
 
 /// The chain spec from `--chain` and the per-stage overrides.
@@ -410,7 +322,12 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let registry = Registry::new(&args.dirs.plugin_dir);
     let spec = chain_spec(&args)?;
     let mut chain =
-        chain::build_chain_layered(&registry, &spec, &[&scene_sets, &plugin_sets], HOST_KEYS)
+        chain::build_chain_layered(
+            &registry,
+            &spec,
+            &[&scene_sets, &plugin_sets],
+            &crate::engine::keys::names(),
+        )
             .map_err(CliError::input)?;
     let aov_requests = plan_aovs(&args, &chain, &plan)?;
     let emits_null = chain
@@ -541,25 +458,9 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             params.insert(key, v);
         }
     }
-    params.insert(
-        "integrator".into(),
-        json!(engine.settings.integrator.name()),
-    );
-    params.insert("engine.max_depth".into(), json!(engine.settings.max_depth));
-    params.insert("engine.rr_depth".into(), json!(engine.settings.rr_depth));
-    params.insert(
-        "engine.sampler".into(),
-        json!(engine.settings.sampler.name()),
-    );
-    params.insert("engine.lights".into(), json!(engine.settings.lights.name()));
-    params.insert(
-        "engine.solid_angle_min".into(),
-        json!(engine.settings.solid_angle_min.to_string()),
-    );
-    params.insert(
-        "engine.area_spread_max".into(),
-        json!(engine.settings.area_spread_max.to_string()),
-    );
+    for (k, v) in crate::engine::keys::values(&engine.settings) {
+        params.insert(k.into(), v);
+    }
     let stats_ctx = StatsContext {
         scene_name: scene_name.clone(),
         width,

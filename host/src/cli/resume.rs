@@ -180,34 +180,10 @@ pub fn identity(
             id.push((format!("{stage}.{}", p.name), value_text(&p.value)));
         }
     }
-    id.push((
-        "integrator".into(),
-        engine.settings.integrator.name().to_string(),
-    ));
-    id.push((
-        "engine.max_depth".into(),
-        engine.settings.max_depth.to_string(),
-    ));
-    id.push((
-        "engine.rr_depth".into(),
-        engine.settings.rr_depth.to_string(),
-    ));
-    id.push((
-        "engine.sampler".into(),
-        engine.settings.sampler.name().to_string(),
-    ));
-    id.push((
-        "engine.lights".into(),
-        engine.settings.lights.name().to_string(),
-    ));
-    id.push((
-        "engine.solid_angle_min".into(),
-        engine.settings.solid_angle_min.to_string(),
-    ));
-    id.push((
-        "engine.area_spread_max".into(),
-        engine.settings.area_spread_max.to_string(),
-    ));
+    for (k, v) in crate::engine::keys::values(&engine.settings) {
+        let text = v.as_str().map_or_else(|| v.to_string(), str::to_string);
+        id.push((k.to_string(), text));
+    }
     id.push(("effects".into(), engine.effects.names().join(",")));
     id.push((
         "camera-change-at".into(),

@@ -16,6 +16,7 @@ macro_rules! count {
 
 pub mod bvh;
 pub mod effects;
+pub mod keys;
 pub mod kernel;
 mod light;
 mod simd;

@@ -17,7 +17,6 @@ use tessera_sdk::abi::AovMeaning;
 
 use crate::chain::services::SharedBuffers;
 use crate::chain::{self, Chain, ChainSpec, Progress, Registry, RenderLimits, RenderStart};
-use crate::cli::render::HOST_KEYS;
 use crate::engine::Engine;
 use crate::film::aov::{self, AovImage};
 use crate::film::output::{self, srgb8};
@@ -171,7 +170,12 @@ impl Session {
     }
 
     fn build(&self, spec: &ChainSpec, sets: &[(String, String)]) -> Result<Chain, String> {
-        chain::build_chain_layered(&self.registry, spec, &[&self.scene_sets, sets], HOST_KEYS)
+        chain::build_chain_layered(
+            &self.registry,
+            spec,
+            &[&self.scene_sets, sets],
+            &crate::engine::keys::names(),
+        )
             .map_err(|e| e.to_string())
     }
 
