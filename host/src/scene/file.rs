@@ -186,8 +186,9 @@ fn resolve(base: &Path, file: &str) -> PathBuf {
 
 /// Loads a TOML scene file.
 pub fn load(path: &Path) -> Result<Scene, SceneError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| SceneError::Invalid(format!("{}: {e}", path.display())))?;
+    let bad = |e: &dyn std::fmt::Display| SceneError::Invalid(format!("{}: {e}", path.display()));
+    let bytes = super::input::read_regular(path).map_err(|e| bad(&e))?;
+    let text = String::from_utf8(bytes).map_err(|_| bad(&"not UTF-8 text"))?;
     parse(&text, path)
 }
 
@@ -221,7 +222,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         b.finish()?;
     }
     if let Some(mut e) = root.sub("environment")? {
-        scene.environment = Some(std::sync::Arc::new(parse_environment(&mut e, base)?));
+        parse_environment(&mut e, base, &mut scene)?;
         e.finish()?;
     }
 
@@ -303,11 +304,13 @@ fn parse_render(r: &mut Table<'_>, scene: &mut Scene) -> Result<(), SceneError> 
             .ok_or_else(|| r.err("resolution", "expected [width, height], each 1..=32768"))?;
         scene.resolution = (res.0 as u32, res.1 as u32);
     }
-    if let Some(f) = r.u32("frames")? {
-        scene.frames = f.max(1);
+    // Out-of-range values are errors, as `--set engine.max_depth` and `--frames` are, not
+    // clamped: a render of zero frames or a depth the engine cannot take is a mistake.
+    if let Some(f) = r.u32_in("frames", 1..=u32::MAX)? {
+        scene.frames = f;
     }
-    if let Some(d) = r.u32("max_depth")? {
-        scene.max_depth = d.min(super::MAX_DEPTH);
+    if let Some(d) = r.u32_in("max_depth", 0..=super::MAX_DEPTH)? {
+        scene.max_depth = d;
     }
     if let Some(name) = r.str("integrator")? {
         scene.integrator = super::Integrator::parse(name).ok_or_else(|| {
@@ -367,14 +370,25 @@ fn parse_camera(c: &mut Table<'_>) -> Result<CameraDesc, SceneError> {
 }
 
 /// `[environment]`: the map `file` (relative to the scene file), `intensity` and `rotation`.
-fn parse_environment(e: &mut Table<'_>, base: &Path) -> Result<EnvMap, SceneError> {
+/// Texels that are not finite are set to 0 by the map and reported as a warning.
+fn parse_environment(e: &mut Table<'_>, base: &Path, scene: &mut Scene) -> Result<(), SceneError> {
     let file = e.str("file")?.ok_or_else(|| e.err("file", "missing"))?;
     let intensity = e.f32_or("intensity", 1.0)?;
     let rot = e.f32_or("rotation", 0.0)?;
     if intensity < 0.0 {
         return Err(e.err("intensity", "must not be negative"));
     }
-    EnvMap::load(&resolve(base, file), intensity, rot).map_err(|err| e.err("file", err))
+    let path = resolve(base, file);
+    let map = EnvMap::load(&path, intensity, rot).map_err(|err| e.err("file", err))?;
+    if map.non_finite_texels() > 0 {
+        scene.warnings.push(format!(
+            "{}: {} non-finite texels set to 0",
+            path.display(),
+            map.non_finite_texels()
+        ));
+    }
+    scene.environment = Some(std::sync::Arc::new(map));
+    Ok(())
 }
 
 /// The materials meshes can name: the `[[material]]` tables in order, then the default grey.
@@ -425,6 +439,10 @@ fn parse_mesh(
         (None, Some(shape)) => vec![(builtin_shape(&mut m, shape)?, material)],
     };
     let from_file = m.table.contains_key("file");
+    let located = match m.table.get("file").and_then(Value::as_str) {
+        Some(f) => format!("{}: {f}", m.located("file")),
+        None => m.located("shape"),
+    };
     let mut meshes: Vec<MeshData> = parts.iter_mut().map(|(p, _)| std::mem::take(p)).collect();
     transform_meshes(&mut meshes, &mut m)?;
     // Scans come without normals: smooth them unless asked not to (after the transform,
@@ -443,10 +461,18 @@ fn parse_mesh(
         }
     }
     m.finish()?;
+    let before = (scene.triangles.len(), scene.dropped_triangles);
     for (mesh, (_, mat)) in meshes.iter().zip(&parts) {
         scene
             .add_mesh_grouped(mesh, *mat)
             .map_err(|e| SceneError::Invalid(format!("{file}: {e}")))?;
+    }
+    if from_file && scene.triangles.len() == before.0 {
+        // Not an error: the rest of the scene may still be worth rendering.
+        let why = super::why_no_triangles(scene.dropped_triangles - before.1);
+        scene
+            .warnings
+            .push(format!("{located}: adds no triangles ({why})"));
     }
     Ok(())
 }

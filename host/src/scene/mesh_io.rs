@@ -48,9 +48,10 @@ pub(crate) const MAX_DECOMPRESSED_BYTES: u64 = 4 << 30;
 /// Gzip magic bytes.
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
-/// Reads a whole file into memory.
+/// Reads a whole regular file into memory, refusing directories, devices and FIFOs before
+/// opening them (see [`super::input`]).
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
-    std::fs::read(path).map_err(|source| MeshError::Io {
+    super::input::read_regular(path).map_err(|source| MeshError::Io {
         path: path.display().to_string(),
         source,
     })
@@ -164,6 +165,41 @@ mod tests {
         let err = maybe_gunzip(&[0x1f, 0x8b, 0, 0], "bad.gz").unwrap_err();
         let msg = err.to_string();
         assert!(msg.starts_with("bad.gz: invalid gzip data"), "{msg}");
+    }
+
+    /// The PLY and OFF readers refuse a symlink to `/dev/zero` (which would be read until
+    /// memory runs out) before reading, naming the link and the kind of file; a symlink to a
+    /// regular mesh file reads as the file does.
+    #[cfg(unix)]
+    #[test]
+    fn links_to_devices_are_refused_and_links_to_files_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let off = dir.path().join("tri.off");
+        std::fs::write(&off, "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n").unwrap();
+        let link = dir.path().join("link.off");
+        std::os::unix::fs::symlink(&off, &link).unwrap();
+        assert_eq!(
+            crate::scene::off::load_off(&link).unwrap(),
+            crate::scene::off::load_off(&off).unwrap()
+        );
+        for name in ["zero.ply", "zero.off"] {
+            let zero = dir.path().join(name);
+            std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+            let e = if name.ends_with(".ply") {
+                crate::scene::ply::load_ply(&zero)
+            } else {
+                crate::scene::off::load_off(&zero)
+            }
+            .unwrap_err();
+            assert!(matches!(e, MeshError::Io { .. }), "{e:?}");
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "{}: not a regular file (a character device)",
+                    zero.display()
+                )
+            );
+        }
     }
 
     #[test]

@@ -6,6 +6,7 @@ pub mod builtin;
 pub mod camera;
 pub mod envmap;
 pub mod file;
+mod input;
 pub mod mesh;
 mod mesh_io;
 pub mod obj;
@@ -21,6 +22,7 @@ use glam::Vec3;
 pub use bsdf::Bsdf;
 pub use camera::CameraDesc;
 pub use envmap::EnvMap;
+use input::NotReadable;
 pub use mesh::{MeshData, MeshError};
 
 /// The most bounces a path takes (`max_depth` of a scene file, `--set engine.max_depth`, and
@@ -215,6 +217,9 @@ pub struct Scene {
     pub headlight_intensity: Vec3,
     /// Triangles dropped at load (zero area or non-finite), for the warning.
     pub dropped_triangles: usize,
+    /// Problems the loader worked around, one line each naming the file (a mesh that adds no
+    /// triangles, environment texels set to 0), for the front end to print as warnings.
+    pub warnings: Vec<String>,
 }
 
 impl Scene {
@@ -254,6 +259,7 @@ impl Scene {
             frames: 32,
             headlight_intensity: Vec3::ONE,
             dropped_triangles: 0,
+            warnings: Vec::new(),
         }
     }
 
@@ -368,13 +374,30 @@ pub fn face_normal(v: &[Vec3; 3]) -> Vec3 {
     (v[1] - v[0]).cross(v[2] - v[0]).normalize_or_zero()
 }
 
-/// Loads a scene from a built-in name or a mesh file (.obj, .ply, .ply.gz, .off); a mesh file
-/// is framed automatically and lit by the headlight.
+/// Loads a scene from a built-in name or a scene file (.toml) or a mesh file (.obj, .ply,
+/// .ply.gz, .off); a mesh file is framed automatically and lit by the headlight. A path that
+/// does not exist, a directory, or a device or FIFO is refused before anything is opened.
 pub fn load(spec: &str) -> Result<Scene, SceneError> {
     if let Some(scene) = builtin::by_name(spec) {
         return Ok(scene);
     }
     let path = Path::new(spec);
+    match input::refusal(path) {
+        None => {}
+        // A name without an extension may have been meant as a built-in.
+        Some(NotReadable::Missing) if path.extension().is_none() => {
+            return Err(SceneError::Invalid(format!(
+                "{spec}: does not exist, and no built-in scene has that name (built-ins: {})",
+                builtin::NAMES.join(", ")
+            )))
+        }
+        Some(NotReadable::Directory) => {
+            return Err(SceneError::Invalid(format!(
+                "{spec}: is a directory, not a scene file"
+            )))
+        }
+        Some(why) => return Err(SceneError::Invalid(format!("{spec}: {why}"))),
+    }
     let lower = spec.to_ascii_lowercase();
     let ext = path
         .extension()
@@ -388,10 +411,6 @@ pub fn load(spec: &str) -> Result<Scene, SceneError> {
             mesh_scene(path, ply::load_ply(path)?)
         }
         "off" => mesh_scene(path, off::load_off(path)?),
-        _ if !path.exists() => Err(SceneError::Invalid(format!(
-            "{spec}: no such file and no built-in scene of that name (built-ins: {})",
-            builtin::NAMES.join(", ")
-        ))),
         _ => Err(SceneError::Invalid(format!(
             "{spec}: unsupported scene format `.{ext}` (supported: .toml, .obj, .ply, .ply.gz, .off)"
         ))),
@@ -449,19 +468,29 @@ pub fn mesh_scene(path: &Path, mut mesh: MeshData) -> Result<Scene, SceneError> 
     finish_file_scene(scene, path)
 }
 
-/// Finishes a scene made of one mesh file: refuses it without usable triangles, gives it the
-/// grey background, frames it automatically and prepares its lights.
+/// Finishes a scene made of one mesh file: refuses it without usable triangles (a render of
+/// nothing is a mistake), gives it the grey background, frames it automatically and prepares
+/// its lights.
 pub(crate) fn finish_file_scene(mut scene: Scene, path: &Path) -> Result<Scene, SceneError> {
     if scene.triangles.is_empty() {
         return Err(SceneError::Invalid(format!(
-            "{}: contains no usable triangles",
-            path.display()
+            "{}: no triangles ({})",
+            path.display(),
+            why_no_triangles(scene.dropped_triangles)
         )));
     }
     scene.background = Vec3::splat(0.6);
     frame_automatically(&mut scene);
     scene.finish_lights();
     Ok(scene)
+}
+
+/// Why a mesh file gave no triangles when `dropped` of its triangles were dropped.
+pub(crate) fn why_no_triangles(dropped: usize) -> String {
+    match dropped {
+        0 => "the file has no faces".to_string(),
+        n => format!("all {n} are degenerate or non-finite"),
+    }
 }
 
 /// Frames the bounding box of the scene with the camera looking from the front-right-above,
@@ -481,4 +510,115 @@ pub fn frame_automatically(scene: &mut Scene) {
         fov_deg: fov,
     };
     scene.headlight_intensity = Vec3::splat(dist * dist * 1.5);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The message of `load(spec)`'s error (it must fail), checked to be one line naming `spec`.
+    fn load_error(spec: &str) -> String {
+        match load(spec) {
+            Ok(s) => panic!("{spec} loaded as {}", s.name),
+            Err(e) => {
+                let e = e.to_string();
+                assert!(e.starts_with(&format!("{spec}: ")), "{e}");
+                assert_eq!(e.lines().count(), 1, "{e}");
+                e
+            }
+        }
+    }
+
+    /// A directory, a missing path (with or without a scene extension) and a character device
+    /// given as the scene each say what they are, before anything is opened.
+    #[test]
+    fn scenes_that_are_no_files_say_what_they_are() {
+        let dir = tempfile::tempdir().unwrap();
+        let sub = dir.path().join("some_dir");
+        std::fs::create_dir(&sub).unwrap();
+        let spec = format!("{}/", sub.display());
+        let e = load_error(&spec);
+        assert!(e.ends_with(": is a directory, not a scene file"), "{e}");
+        for name in ["gone.toml", "gone.obj", "gone.ply", "gone.off", "gone"] {
+            let spec = dir.path().join(name).display().to_string();
+            let e = load_error(&spec);
+            assert!(e.contains("does not exist"), "{e}");
+        }
+        #[cfg(unix)]
+        {
+            let zero = dir.path().join("zero.ply");
+            std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+            let e = load_error(&zero.display().to_string());
+            assert!(
+                e.ends_with("not a regular file (a character device)"),
+                "{e}"
+            );
+        }
+    }
+
+    /// A FIFO given as the scene or as a scene's mesh is refused without being opened (opening
+    /// one blocks until a writer comes); the load runs on a thread so that a regression fails
+    /// instead of hanging the suite.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn fifos_are_refused_without_blocking() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("pipe.ply");
+        let c = std::ffi::CString::new(fifo.display().to_string()).unwrap();
+        // SAFETY: `c` is a valid NUL-terminated path inside the temporary directory.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0, "mkfifo");
+        let scene = dir.path().join("s.toml");
+        std::fs::write(&scene, "[[mesh]]\nfile = \"pipe.ply\"\n").unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let specs = [fifo.display().to_string(), scene.display().to_string()];
+        std::thread::spawn(move || {
+            for spec in specs {
+                let _ = tx.send(load(&spec).map(|s| s.name).map_err(|e| e.to_string()));
+            }
+        });
+        for _ in 0..2 {
+            let got = rx
+                .recv_timeout(std::time::Duration::from_secs(60))
+                .expect("loading a FIFO blocked");
+            let e = got.expect_err("a FIFO is no mesh");
+            assert!(e.contains("not a regular file (a FIFO)"), "{e}");
+        }
+    }
+
+    /// A mesh file with no faces given as the scene is an error saying so (a render of nothing
+    /// is a mistake); one whose faces are all degenerate says that instead.
+    #[test]
+    fn bare_mesh_files_without_triangles_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases = [
+            (
+                "empty.obj",
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\n",
+                "no triangles (the file has no faces)",
+            ),
+            (
+                "empty.off",
+                "OFF\n1 0 0\n0 0 0\n",
+                "no triangles (the file has no faces)",
+            ),
+            (
+                "empty.ply",
+                "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n\
+                 property float z\nelement face 0\nproperty list uchar int vertex_indices\n\
+                 end_header\n",
+                "no triangles (the file has no faces)",
+            ),
+            (
+                "flat.off",
+                "OFF\n3 2 0\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n3 2 1 0\n",
+                "no triangles (all 2 are degenerate or non-finite)",
+            ),
+        ];
+        for (name, text, want) in cases {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            let e = load_error(&p.display().to_string());
+            assert!(e.ends_with(want), "{e}");
+        }
+    }
 }

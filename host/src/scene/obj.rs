@@ -5,6 +5,7 @@ use std::path::Path;
 
 use glam::Vec3;
 
+use super::input::read_regular;
 use super::{finish_file_scene, Bsdf, Material, MeshData, Scene, SceneError};
 
 /// Meshes (each with its material index, if any) and the materials of an OBJ file.
@@ -14,18 +15,35 @@ pub type ObjContents = (Vec<(MeshData, Option<usize>)>, Vec<Material>);
 /// returned material list (index `materials.len()` stands for "no material": default grey).
 pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
     let shown = path.display();
-    if !path.is_file() {
-        return Err(SceneError::Invalid(format!("{shown}: no such file")));
-    }
+    let bytes = read_regular(path).map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ..Default::default()
     };
+    // MTL libraries pass the same check as the OBJ (a `mtllib` naming a FIFO must not block);
+    // tobj's error cannot carry why, so the first refusal is kept here.
+    let mtl_refusal = std::cell::RefCell::new(None::<String>);
+    let load_mtl = |name: &Path| {
+        let full = path.parent().map_or(name.to_path_buf(), |p| p.join(name));
+        match read_regular(&full) {
+            Ok(text) => tobj::load_mtl_buf(&mut std::io::Cursor::new(text)),
+            Err(e) => {
+                mtl_refusal
+                    .borrow_mut()
+                    .get_or_insert_with(|| format!("{}: {e}", full.display()));
+                Err(tobj::LoadError::OpenFileFailed)
+            }
+        }
+    };
     let (models, materials) =
-        tobj::load_obj(path, &options).map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
+        tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &options, load_mtl)
+            .map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
     let materials = materials.map_err(|e| {
-        SceneError::Invalid(format!("{shown}: material library could not be read: {e}"))
+        let cause = mtl_refusal.take().unwrap_or_else(|| e.to_string());
+        SceneError::Invalid(format!(
+            "{shown}: material library could not be read: {cause}"
+        ))
     })?;
     let materials = materials.iter().map(material_from_mtl).collect();
     let meshes = models

@@ -52,11 +52,16 @@
 //! No method panics. Zero, non-finite, tiny or huge directions are handled:
 //! zero and non-finite directions give zero radiance and zero pdf. Texel
 //! values are sanitised on construction: non-finite texels become 0 (and are
-//! counted, see [`EnvMap::non_finite_texels`]), negative components are
-//! clamped to 0, values are multiplied by the intensity and capped at
-//! `1e30`, and texels whose luminance is below `1e-30` times the mean
-//! luminance are flushed to 0 so that every texel with non-zero radiance has
-//! a pdf that is representable (non-zero) in `f32`.//!
+//! counted, see [`EnvMap::non_finite_texels`]; a scene file reports the count
+//! as a warning), negative components are clamped to 0 (without a warning:
+//! lossy compression such as DWAB leaves small negative ringing in most real
+//! maps, every committed one included), values are multiplied by the
+//! intensity and capped at `1e30`, and texels whose luminance is below
+//! `1e-30` times the mean luminance are flushed to 0 so that every texel with
+//! non-zero radiance has a pdf that is representable (non-zero) in `f32`.
+//! Files that are not regular (a directory, a device, a FIFO) are refused
+//! before they are opened.
+//!
 //! The map, its construction and its lookups live here; the sampling
 //! distribution (CDFs, [`EnvMap::sample`], [`EnvMap::pdf`]) is in
 //! [`sampling`]. Files are read by [`crate::film::exr`].
@@ -149,11 +154,19 @@ impl EnvMap {
     /// # Errors
     ///
     /// Returns an [`EnvMapError`] naming the file and the cause when the file
-    /// cannot be read, is not an OpenEXR file, is truncated or corrupt, has
-    /// no layer with R/G/B (or Y) channels (the message names the missing
-    /// channels), has subsampled colour channels, has zero size, or is larger
-    /// than 2^28 texels ([`crate::film::exr::MAX_TEXELS`]).
+    /// cannot be read or is not a regular file (a directory, a device, a
+    /// FIFO), is not an OpenEXR file, is truncated or corrupt, has no layer
+    /// with R/G/B (or Y) channels (the message names the missing channels),
+    /// has subsampled colour channels, has zero size, or is larger than 2^28
+    /// texels ([`crate::film::exr::MAX_TEXELS`]).
     pub fn load(path: &Path, intensity: f32, rotation_deg: f32) -> Result<EnvMap, EnvMapError> {
+        // A device or FIFO would be read forever or block; refused before it is opened.
+        if let Some(why) = crate::scene::input::refusal(path) {
+            return Err(EnvMapError {
+                path: path.display().to_string(),
+                message: format!("cannot read file: {why}"),
+            });
+        }
         let image = read_exr(path).map_err(|e| EnvMapError {
             path: e.path,
             message: e.message,

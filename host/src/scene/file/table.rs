@@ -36,8 +36,13 @@ impl<'a> Table<'a> {
         }
     }
 
+    /// "FILE: `KEY`", the start of a message about key `k`.
+    pub(super) fn located(&self, k: &str) -> String {
+        format!("{}: `{}`", self.file, self.key(k))
+    }
+
     pub(super) fn err(&self, k: &str, msg: impl std::fmt::Display) -> SceneError {
-        SceneError::Invalid(format!("{}: `{}`: {msg}", self.file, self.key(k)))
+        SceneError::Invalid(format!("{}: {msg}", self.located(k)))
     }
 
     pub(super) fn get(&mut self, k: &'static str) -> Option<&'a Value> {
@@ -66,12 +71,27 @@ impl<'a> Table<'a> {
         Ok(self.f32(k)?.unwrap_or(d))
     }
 
+    /// An integer of `0..=u32::MAX`.
     pub(super) fn u32(&mut self, k: &'static str) -> Result<Option<u32>, SceneError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(Value::Integer(i)) if *i >= 0 && *i <= i64::from(u32::MAX) => Ok(Some(*i as u32)),
-            Some(_) => Err(self.err(k, "expected a non-negative integer")),
-        }
+        self.u32_in(k, 0..=u32::MAX)
+    }
+
+    /// An integer in `range`; anything else (a float, a string, a number outside it) is an
+    /// error stating the range ("expected an integer 0..=1000", or "expected an integer >= 1"
+    /// when the range is only bounded by `u32`).
+    pub(super) fn u32_in(
+        &mut self,
+        k: &'static str,
+        range: std::ops::RangeInclusive<u32>,
+    ) -> Result<Option<u32>, SceneError> {
+        let Some(v) = self.get(k) else {
+            return Ok(None);
+        };
+        v.as_integer()
+            .and_then(|i| u32::try_from(i).ok())
+            .filter(|i| range.contains(i))
+            .map(Some)
+            .ok_or_else(|| self.err(k, expected_integer(&range)))
     }
 
     pub(super) fn bool(&mut self, k: &'static str) -> Result<Option<bool>, SceneError> {
@@ -90,25 +110,36 @@ impl<'a> Table<'a> {
         }
     }
 
-    /// A 3-vector; a single number is splatted (`color = 0.8`).
+    /// A 3-vector; a single number is splatted (`color = 0.8`). A number that is not finite
+    /// (`inf`, `nan`, beyond 1e30) is an error saying so.
     pub(super) fn vec3(&mut self, k: &'static str) -> Result<Option<Vec3>, SceneError> {
         let Some(v) = self.get(k) else {
             return Ok(None);
         };
-        let num = |v: &Value| match v {
-            Value::Float(f) if f.is_finite() && f.abs() <= 1e30 => Some(*f as f32),
-            Value::Integer(i) => Some(*i as f32),
-            _ => None,
-        };
         match v {
             Value::Array(a) if a.len() == 3 => {
-                let c: Option<Vec<f32>> = a.iter().map(num).collect();
-                c.map(|c| Some(Vec3::new(c[0], c[1], c[2])))
-                    .ok_or_else(|| self.err(k, "expected three finite numbers"))
+                let mut c = [0.0f32; 3];
+                for (slot, v) in c.iter_mut().zip(a) {
+                    *slot = match number(v) {
+                        Some(Ok(f)) => f,
+                        Some(Err(f)) => {
+                            return Err(self.err(
+                                k,
+                                format!("expected three finite numbers {FINITE}, found {f:e}"),
+                            ))
+                        }
+                        None => return Err(self.err(k, "expected three finite numbers")),
+                    };
+                }
+                Ok(Some(Vec3::from_array(c)))
             }
-            other => num(other)
-                .map(|f| Some(Vec3::splat(f)))
-                .ok_or_else(|| self.err(k, "expected [x, y, z] or a number")),
+            other => match number(other) {
+                Some(Ok(f)) => Ok(Some(Vec3::splat(f))),
+                Some(Err(f)) => {
+                    Err(self.err(k, format!("expected a finite number {FINITE}, found {f:e}")))
+                }
+                None => Err(self.err(k, "expected [x, y, z] or a number")),
+            },
         }
     }
 
@@ -163,4 +194,31 @@ impl<'a> Table<'a> {
         }
         Ok(())
     }
+}
+
+/// "expected an integer LO..=HI", or "expected an integer >= LO" for a range that only `u32`
+/// bounds above (the type's limit is no rule of the key).
+fn expected_integer(range: &std::ops::RangeInclusive<u32>) -> String {
+    match (*range.start(), *range.end()) {
+        (lo, u32::MAX) if lo > 0 => format!("expected an integer >= {lo}"),
+        (lo, hi) => format!("expected an integer {lo}..={hi}"),
+    }
+}
+
+/// The bound of a finite number in messages (`number` keeps `f32` arithmetic finite).
+const FINITE: &str = "(|x| <= 1e30)";
+
+/// A TOML number as `f32`: `Some(Ok)` when finite and within 1e30, `Some(Err(value))` for a
+/// number that is not, `None` for anything that is no number.
+fn number(v: &Value) -> Option<Result<f32, f64>> {
+    let f = match v {
+        Value::Float(f) => *f,
+        Value::Integer(i) => *i as f64,
+        _ => return None,
+    };
+    Some(if f.is_finite() && f.abs() <= 1e30 {
+        Ok(f as f32)
+    } else {
+        Err(f)
+    })
 }

@@ -208,6 +208,9 @@ fn every_shipped_scene_loads() {
         if p.extension().is_some_and(|e| e == "toml") {
             let s = load(&p).unwrap_or_else(|e| panic!("{e}"));
             assert!(!s.triangles.is_empty());
+            // Shipped scenes load cleanly (their maps' small negative components from lossy
+            // compression are clamped without a warning).
+            assert_eq!(s.warnings, Vec::<String>::new(), "{}", p.display());
             assert!(
                 s.camera.info(s.resolution.0, s.resolution.1).is_ok(),
                 "{}",
@@ -405,5 +408,219 @@ fn modelled_scenes_have_no_coplanar_overlaps() {
     for name in ["cornell-spheres", "materials"] {
         let s = load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(overlapping_coplanar_pairs(&s.triangles), 0, "{name}");
+    }
+}
+
+/// `max_depth` outside `0..=MAX_DEPTH` (by one, beyond `u32`, negative) or not an integer is
+/// an error with the range `--set engine.max_depth` states, not a silent clamp; both ends of
+/// the range load. `frames = 0` is an error too, and a `u32` key out of range states the type's
+/// range rather than "non-negative".
+#[test]
+fn depths_and_frame_counts_outside_their_range_are_errors() {
+    let max = super::super::MAX_DEPTH;
+    let want = format!("expected an integer 0..={max}");
+    for bad in [
+        (u64::from(max) + 1).to_string(),
+        "4000000000".to_string(),
+        "99999999999".to_string(),
+        "-1".to_string(),
+        "2.5".to_string(),
+        "\"5\"".to_string(),
+    ] {
+        let e = error_of(&format!("{CUBE}[render]\nmax_depth = {bad}\n"));
+        assert!(
+            e.contains("`render.max_depth`") && e.contains(&want),
+            "{bad}: {e}"
+        );
+    }
+    for ok in [0, max] {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write(
+            dir.path(),
+            "s.toml",
+            &format!("{CUBE}[render]\nmax_depth = {ok}\n"),
+        );
+        assert_eq!(load(&p).unwrap().max_depth, ok);
+    }
+    let e = error_of(&format!("{CUBE}[render]\nframes = 0\n"));
+    assert!(
+        e.contains("`render.frames`") && e.contains("expected an integer >= 1"),
+        "{e}"
+    );
+    let e = error_of("[[mesh]]\nshape = \"menger\"\nlevel = 99999999999\n");
+    assert!(
+        e.contains("`mesh[0].level`")
+            && e.contains(&format!("expected an integer 0..={}", u32::MAX)),
+        "{e}"
+    );
+}
+
+/// A vector key given `inf`, `nan` or a number beyond 1e30, alone or as a component, says the
+/// number is not finite (and names the key) rather than that the value has the wrong shape.
+#[test]
+fn non_finite_numbers_in_vector_keys_say_so() {
+    let cam = "[camera]\nposition = [0, 0, 5]\nlook_at = [0, 0, 0]\n";
+    let tables = [
+        (
+            "[[mesh]]\nshape = \"cube\"\n",
+            "mesh[0]",
+            ["scale", "rotate", "translate"],
+        ),
+        (cam, "camera", ["position", "look_at", "up"]),
+        (
+            "[[light]]\ntype = \"point\"\nposition = [0, 1, 0]\n",
+            "light[0]",
+            ["position", "intensity", "intensity"],
+        ),
+        (
+            "[[material]]\nname = \"m\"\ntype = \"lambert\"\n",
+            "material[0]",
+            ["color", "emission", "ambient"],
+        ),
+        ("[background]\n", "background", ["color", "color", "color"]),
+    ];
+    for (table, prefix, keys) in tables {
+        for key in keys {
+            for value in ["inf", "-inf", "nan", "1e40", "[1, inf, 0]", "[0, 0, nan]"] {
+                // The key replaces the table's own value of it, if it has one.
+                let body: String = table
+                    .lines()
+                    .filter(|l| !l.starts_with(&format!("{key} =")))
+                    .map(|l| format!("{l}\n"))
+                    .collect();
+                // The rest of a valid scene: a mesh and a camera, unless the table is one.
+                let extra = match prefix {
+                    "camera" => CUBE.to_string(),
+                    "mesh[0]" => cam.to_string(),
+                    _ => format!("{CUBE}{cam}"),
+                };
+                let e = error_of(&format!("{extra}{body}{key} = {value}\n"));
+                assert!(
+                    e.contains(&format!("`{prefix}.{key}`")) && e.contains("finite"),
+                    "{key} = {value}: {e}"
+                );
+                assert!(!e.contains("expected [x, y, z]"), "{key} = {value}: {e}");
+            }
+        }
+    }
+    // A value of the wrong shape still says what shape is expected.
+    let e = error_of("[[mesh]]\nshape = \"cube\"\nscale = \"big\"\n");
+    assert!(e.contains("expected [x, y, z] or a number"), "{e}");
+}
+
+/// A mesh file of a scene that adds no triangles (no faces at all, or only degenerate ones)
+/// loads with a warning naming the scene, the key and the file; shapes and meshes with
+/// triangles add none.
+#[test]
+fn mesh_files_that_add_no_triangles_are_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "empty.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n");
+    write(
+        dir.path(),
+        "empty.ply",
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+         property float z\nelement face 0\nproperty list uchar int vertex_indices\n\
+         end_header\n0 0 0\n",
+    );
+    write(dir.path(), "empty.off", "OFF\n1 0 0\n0 0 0\n");
+    write(
+        dir.path(),
+        "flat.off",
+        "OFF\n3 1 0\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n",
+    );
+    write(
+        dir.path(),
+        "tri.off",
+        "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",
+    );
+    for (file, why) in [
+        ("empty.obj", "the file has no faces"),
+        ("empty.ply", "the file has no faces"),
+        ("empty.off", "the file has no faces"),
+        ("flat.off", "all 1 are degenerate or non-finite"),
+    ] {
+        let p = write(
+            dir.path(),
+            "s.toml",
+            &format!("{CUBE}[[mesh]]\nfile = \"{file}\"\n"),
+        );
+        let s = load(&p).unwrap();
+        assert_eq!(s.warnings.len(), 1, "{file}: {:?}", s.warnings);
+        let w = &s.warnings[0];
+        assert!(
+            w.contains("s.toml") && w.contains("`mesh[1].file`") && w.contains(file),
+            "{w}"
+        );
+        assert!(w.contains(&format!("adds no triangles ({why})")), "{w}");
+    }
+    let p = write(
+        dir.path(),
+        "s.toml",
+        &format!("{CUBE}[[mesh]]\nfile = \"tri.off\"\n"),
+    );
+    assert_eq!(load(&p).unwrap().warnings, Vec::<String>::new());
+}
+
+/// An environment map with NaN and infinite texels loads as a finite map with those texels
+/// black, and the scene carries one warning naming the map and how many texels were set to 0.
+#[test]
+fn non_finite_environment_texels_are_zeroed_and_reported() {
+    use exr::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (8usize, 4usize);
+    let mut r = vec![0.5f32; w * h];
+    let bad = [3usize, 9, 17];
+    r[bad[0]] = f32::NAN;
+    r[bad[1]] = f32::INFINITY;
+    r[bad[2]] = f32::NEG_INFINITY;
+    let channels = SmallVec::from_vec(vec![
+        AnyChannel::new("R", FlatSamples::F32(r)),
+        AnyChannel::new("G", FlatSamples::F32(vec![0.5; w * h])),
+        AnyChannel::new("B", FlatSamples::F32(vec![0.5; w * h])),
+    ]);
+    let layer = Layer::new(
+        (w, h),
+        LayerAttributes::default(),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(channels),
+    );
+    let env = dir.path().join("env.exr");
+    Image::from_layer(layer).write().to_file(&env).unwrap();
+    let p = write(
+        dir.path(),
+        "s.toml",
+        &format!("{CUBE}[environment]\nfile = \"env.exr\"\n"),
+    );
+    let s = load(&p).unwrap();
+    assert_eq!(
+        s.warnings,
+        vec![format!(
+            "{}: {} non-finite texels set to 0",
+            env.display(),
+            bad.len()
+        )]
+    );
+    let map = s.environment.expect("the scene has its map");
+    assert!(map.average().is_finite(), "{}", map.average());
+    for j in 0..h {
+        for i in 0..w {
+            // The direction of texel (i, j)'s centre (module docs of `envmap`).
+            let (u, v) = ((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+            let (phi, theta) = (std::f32::consts::TAU * (u - 0.5), std::f32::consts::PI * v);
+            let d = Vec3::new(
+                theta.sin() * phi.sin(),
+                theta.cos(),
+                -theta.sin() * phi.cos(),
+            );
+            let l = map.radiance_nearest(d);
+            assert!(
+                l.is_finite() && l.min_element() >= 0.0,
+                "texel {i},{j}: {l}"
+            );
+            if bad.contains(&(j * w + i)) {
+                assert_eq!(l, Vec3::ZERO, "texel {i},{j}");
+            }
+            assert!(map.pdf(d).is_finite());
+        }
     }
 }

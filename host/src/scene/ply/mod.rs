@@ -322,6 +322,60 @@ end_header\r
         assert!(err.to_string().contains("does-not-exist.ply"), "{err}");
     }
 
+    /// Headers declaring far more vertices or faces than a small file can hold are refused with
+    /// one line, ascii or binary, from a file as from memory, without reserving for the
+    /// declared counts (a 10^12-vertex reservation would abort the process).
+    #[test]
+    fn absurd_declared_counts_in_a_small_file_are_refused() {
+        let head = |fmt: &str, nv: u64, nf: u64| {
+            format!(
+                "ply\nformat {fmt} 1.0\nelement vertex {nv}\nproperty float x\n\
+                 property float y\nproperty float z\nelement face {nf}\n\
+                 property list uchar int vertex_indices\nend_header\n"
+            )
+        };
+        // Zeros either way: ascii "0 0 0" lines, binary zero bytes (empty face lists).
+        let ascii = "0 0 0\n".repeat(150).into_bytes();
+        let binary = vec![0u8; ascii.len()];
+        for (nv, nf, fmt, want) in [
+            (1_000_000_000_000, 1, "ascii", "exceeds the supported"),
+            (
+                4_000_000_000,
+                1,
+                "ascii",
+                "unexpected end of file in vertex",
+            ),
+            (
+                4_000_000_000,
+                1,
+                "binary_little_endian",
+                "header declares 4000000000 vertex",
+            ),
+            (
+                3,
+                1_000_000_000_000,
+                "ascii",
+                "unexpected end of file in face",
+            ),
+            (
+                3,
+                1_000_000_000_000,
+                "binary_big_endian",
+                "unexpected end of file in face",
+            ),
+        ] {
+            let mut bytes = head(fmt, nv, nf).into_bytes();
+            bytes.extend(if fmt == "ascii" { &ascii } else { &binary });
+            assert!(bytes.len() < 2048, "a small file");
+            let msg = err_msg(&bytes, "big.ply");
+            assert!(msg.contains(want), "{nv} {nf} {fmt}: {msg}");
+            let path = tmp_path("big.ply");
+            std::fs::write(&path, &bytes).unwrap();
+            let e = load_ply(&path).unwrap_err().to_string();
+            assert!(e.contains(want) && !e.contains('\n'), "{e}");
+        }
+    }
+
     #[test]
     fn corrupt_gzip_is_an_error() {
         let mut gz = gzip(ASCII.as_bytes());
