@@ -112,7 +112,7 @@ pub const HOST_KEYS: &[HostKey] = &[
     key(
         "integrator",
         KeyType::Choice(Integrator::NAMES),
-        "the scene's (`path` unless it says)",
+        "the scene's `[render] integrator` (`path`)",
         "`whitted`: ray traced as RenderGin did (direct light, shadows, mirror and refraction \
          chains); `path`: path traced",
         Target::Integrator,
@@ -120,14 +120,14 @@ pub const HOST_KEYS: &[HostKey] = &[
     key(
         "engine.max_depth",
         DEPTH,
-        "the scene's `max_depth`",
+        "the scene's `[render] max_depth` (5)",
         "bounces after the primary hit (0: direct light only)",
         Target::MaxDepth,
     ),
     key(
         "engine.rr_depth",
         DEPTH,
-        "the scene's `rr_depth`",
+        "`4` (Mitsuba's `rr_depth` 5, which counts the camera vertex)",
         "path vertex after whose bounce Russian roulette may end paths",
         Target::RrDepth,
     ),
@@ -152,7 +152,7 @@ pub const HOST_KEYS: &[HostKey] = &[
             min: tessera_sdk::spherical::MIN_SOLID_ANGLE,
             what: "steradians",
         },
-        "the smallest stable solid angle",
+        "`0.0003`, the smallest solid angle sampled stably",
         "triangle lights subtending fewer steradians are sampled by area (`inf`: always by area)",
         Target::SolidAngleMin,
     ),
@@ -162,7 +162,7 @@ pub const HOST_KEYS: &[HostKey] = &[
             min: 1.0,
             what: "a factor",
         },
-        "4",
+        "`4`",
         "triangle lights whose area pdf varies by at most this factor are sampled by area (1: \
          never by this rule, `inf`: always)",
         Target::AreaSpreadMax,
@@ -229,6 +229,7 @@ impl HostKey {
             Target::SolidAngleMin => settings.solid_angle_min = float().ok_or_else(expected)?,
             Target::AreaSpreadMax => settings.area_spread_max = float().ok_or_else(expected)?,
             Target::Effect => {
+                tessera_sdk::value::parse_bool(value).ok_or_else(expected)?;
                 effects::parse_override(self.name, value, overrides)?;
             }
         }
