@@ -171,6 +171,9 @@ pub struct RenderStart<'a> {
     /// Render only these tiles (indices of the image's [`TileGrid`]; `render --region`); every
     /// tile when `None`. The others keep no samples and their stage state stays as it began.
     pub tiles: Option<Vec<u32>>,
+    /// Stop after the current frame when this is set (a [`super::Renderer`]'s cancel flag),
+    /// as [`RenderLimits::stop`] does.
+    pub cancel: Option<&'a AtomicBool>,
 }
 
 /// The camera orbited by `degrees` about its look-at point around its up vector.
@@ -357,6 +360,8 @@ fn run_frame_tiles(
 
 /// [`render`] from a checkpoint's state and with a stage watchdog; `on_frame` sees the whole
 /// state at every frame boundary.
+/// It builds a tile pool and forgets the tiles' costs when it returns; a caller that renders
+/// in steps keeps both in a [`super::Renderer`].
 pub fn render_resumable(
     engine: &Engine,
     chain: &mut Chain,
@@ -364,11 +369,48 @@ pub fn render_resumable(
     threads: usize,
     limits: RenderLimits,
     start_at: RenderStart<'_>,
+    on_frame: impl FnMut(&FrameBoundary<'_>),
+) -> Result<RenderOutcome, ChainError> {
+    let pool = tile_pool(threads)?;
+    let costs = TileCosts::new(&TileGrid::new(fb.width(), fb.height()));
+    let pool = Pool {
+        pool: &pool,
+        costs: &costs,
+    };
+    run_frames(engine, chain, fb, pool, limits, start_at, on_frame)
+}
+
+/// The tile thread pool of `threads` workers.
+pub fn tile_pool(threads: usize) -> Result<rayon::ThreadPool, ChainError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))
+}
+
+/// The workers a render runs on and what its tiles cost last time.
+#[derive(Clone, Copy)]
+pub struct Pool<'a> {
+    /// The tile thread pool.
+    pub pool: &'a rayon::ThreadPool,
+    /// The tiles' costs of the last frame, for the costliest-first order.
+    pub costs: &'a TileCosts,
+}
+
+/// The frame loop of [`render_resumable`] on a given pool and tile costs.
+pub fn run_frames(
+    engine: &Engine,
+    chain: &mut Chain,
+    fb: &mut Framebuffer,
+    workers: Pool<'_>,
+    limits: RenderLimits,
+    start_at: RenderStart<'_>,
     mut on_frame: impl FnMut(&FrameBoundary<'_>),
 ) -> Result<RenderOutcome, ChainError> {
     let (width, height) = (fb.width(), fb.height());
     let grid = TileGrid::new(width, height);
-    let costs = TileCosts::new(&grid);
+    let (pool, costs) = (workers.pool, workers.costs);
+    let threads = pool.current_num_threads();
     let own_buffers = SharedBuffers::default();
     let buffers = start_at.buffers.unwrap_or(&own_buffers);
     let mut progress = start_at.resume.cloned().unwrap_or_default();
@@ -378,10 +420,6 @@ pub fn render_resumable(
         .camera
         .unwrap_or_else(|| (0..progress.epoch).fold(engine.scene.camera, |c, _| orbit(&c, 10.0)));
     let mut camera = aim(engine, &camera_desc, width, height)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| ChainError::Invalid(format!("--threads {threads}: {e}")))?;
     let services = HostServices::new(engine, buffers);
     let watchdog = start_watchdog(start_at.stage_timeout, threads, chain)?;
     let watch: Option<&Watch> = watchdog.as_ref().map(|w| &*w.watch);
@@ -407,7 +445,10 @@ pub fn render_resumable(
         if done_already {
             break;
         }
-        if let Some(interrupted) = limit_reached(&limits, &progress, elapsed(paused)) {
+        let cancelled = start_at.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
+        if let Some(interrupted) =
+            limit_reached(&limits, &progress, elapsed(paused)).or(cancelled.then_some(true))
+        {
             outcome.interrupted = interrupted;
             break;
         }
@@ -439,14 +480,7 @@ pub fn render_resumable(
         }
 
         let run = TileRun::new(&ctx, chain, &shared, watch, frame);
-        let tiles = run_frame_tiles(
-            &pool,
-            grid,
-            &costs,
-            start_at.tiles.as_deref(),
-            &services,
-            run,
-        );
+        let tiles = run_frame_tiles(pool, grid, costs, start_at.tiles.as_deref(), &services, run);
         progress.rays_primary += tiles.primary;
         progress.nan_samples += tiles.nan;
         if tiles.failure.is_some() {

@@ -12,6 +12,7 @@ pub mod executor;
 pub mod hash;
 pub mod loader;
 pub mod params;
+pub mod renderer;
 pub mod services;
 pub mod tiles;
 pub mod watchdog;
@@ -25,6 +26,7 @@ pub use executor::{
 };
 pub use loader::{LoadError, Plugin, Registry};
 pub use params::{check_repeats, route_sets, Assignment};
+pub use renderer::Renderer;
 pub use services::BufferView;
 pub use tiles::{current_tile, with_scratch_tile, TileGrid};
 

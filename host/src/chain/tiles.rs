@@ -191,6 +191,14 @@ impl TileCosts {
         tiles.sort_by_key(|&i| (std::cmp::Reverse(cost(i)), i));
     }
 
+    /// How many tiles have a known cost (ran at least once).
+    pub fn recorded(&self) -> usize {
+        self.nanos
+            .iter()
+            .filter(|c| c.load(Ordering::Relaxed) > 0)
+            .count()
+    }
+
     /// Records that tile `index` took `took`.
     fn record(&self, index: u32, took: Duration) {
         if let Some(c) = self.nanos.get(index as usize) {

@@ -287,8 +287,8 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
     let registry = Registry::new(&args.dirs.plugin_dir);
     let stock = load_preset(&registry, "stock")?;
     let adaptive = load_preset(&registry, "adaptive")?;
-    let adaptive_sets =
-        route_sets(&[&adaptive], &stage_sets, &crate::engine::keys::names()).map_err(CliError::input)?;
+    let adaptive_sets = route_sets(&[&adaptive], &stage_sets, &crate::engine::keys::names())
+        .map_err(CliError::input)?;
     let engine = Engine::new(scene, settings);
     println!(
         "scene {} {}x{}, integrator {}; --set {:?}; times in seconds to reach each \

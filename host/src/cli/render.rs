@@ -321,14 +321,13 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
 
     let registry = Registry::new(&args.dirs.plugin_dir);
     let spec = chain_spec(&args)?;
-    let mut chain =
-        chain::build_chain_layered(
-            &registry,
-            &spec,
-            &[&scene_sets, &plugin_sets],
-            &crate::engine::keys::names(),
-        )
-            .map_err(CliError::input)?;
+    let mut chain = chain::build_chain_layered(
+        &registry,
+        &spec,
+        &[&scene_sets, &plugin_sets],
+        &crate::engine::keys::names(),
+    )
+    .map_err(CliError::input)?;
     let aov_requests = plan_aovs(&args, &chain, &plan)?;
     let emits_null = chain
         .raygen
@@ -526,6 +525,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         aovs: aov_requests,
         camera: None,
         tiles: split.as_ref().and_then(split::Split::tiles),
+        cancel: None,
     };
     let outcome = chain::render_resumable(
         &engine,

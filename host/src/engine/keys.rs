@@ -167,9 +167,15 @@ pub const HOST_KEYS: &[HostKey] = &[
          never by this rule, `inf`: always)",
         Target::AreaSpreadMax,
     ),
-    effect("effects.shadows", "shadow rays (off: every light is unoccluded)"),
+    effect(
+        "effects.shadows",
+        "shadow rays (off: every light is unoccluded)",
+    ),
     effect("effects.glossy", "glossy lobes (off: their diffuse part)"),
-    effect("effects.mirror", "mirror reflection (off: Lambert of its reflectance)"),
+    effect(
+        "effects.mirror",
+        "mirror reflection (off: Lambert of its reflectance)",
+    ),
     effect("effects.refraction", "refraction (off: opaque)"),
     effect(
         "effects.environment",
@@ -212,7 +218,10 @@ impl HostKey {
             let KeyType::Int { min, max } = self.ty else {
                 return None;
             };
-            value.parse::<u32>().ok().filter(|n| (min..=max).contains(n))
+            value
+                .parse::<u32>()
+                .ok()
+                .filter(|n| (min..=max).contains(n))
         };
         let float = || {
             let KeyType::Float { min, .. } = self.ty else {
@@ -221,9 +230,13 @@ impl HostKey {
             value.parse::<f32>().ok().filter(|&x| x >= min)
         };
         match self.target {
-            Target::Integrator => settings.integrator = Integrator::parse(value).ok_or_else(expected)?,
+            Target::Integrator => {
+                settings.integrator = Integrator::parse(value).ok_or_else(expected)?
+            }
             Target::Sampler => settings.sampler = SamplerKind::parse(value).ok_or_else(expected)?,
-            Target::Lights => settings.lights = LightSelection::parse(value).ok_or_else(expected)?,
+            Target::Lights => {
+                settings.lights = LightSelection::parse(value).ok_or_else(expected)?
+            }
             Target::MaxDepth => settings.max_depth = int().ok_or_else(expected)?,
             Target::RrDepth => settings.rr_depth = int().ok_or_else(expected)?,
             Target::SolidAngleMin => settings.solid_angle_min = float().ok_or_else(expected)?,

@@ -16,8 +16,8 @@ macro_rules! count {
 
 pub mod bvh;
 pub mod effects;
-pub mod keys;
 pub mod kernel;
+pub mod keys;
 mod light;
 mod simd;
 pub mod whitted;

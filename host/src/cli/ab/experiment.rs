@@ -108,8 +108,8 @@ impl Chains {
         let refs: Vec<&LoadedChain> = loaded.iter().map(|(_, c)| c).collect();
         let mut assignments = Vec::new();
         for layer in layers {
-            let routed = route_sets(&refs, layer, &crate::engine::keys::names())
-                .map_err(CliError::input)?;
+            let routed =
+                route_sets(&refs, layer, &crate::engine::keys::names()).map_err(CliError::input)?;
             assignments.extend(routed);
         }
         Ok(Chains {

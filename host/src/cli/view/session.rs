@@ -3,9 +3,10 @@
 //! buffers, reset (a new epoch: framebuffer, shared buffers, frame count) by camera moves,
 //! parameter changes and chain switches, and publishing what is to be shown after every frame.
 //!
-//! A frame is one call of `chain::render_resumable` resumed from the side's own progress, so the
-//! viewer runs exactly `render`'s frame loop: a saved image after frame f equals `render
-//! --frames f` for the same camera.
+//! Each side is a [`Renderer`] stepped one frame at a time, so the viewer runs exactly
+//! `render`'s frame loop (a saved image after frame f equals `render --frames f` for the same
+//! camera), on one tile pool shared by both sides, each with its own tiles' costs: a frame
+//! starts with the tiles that cost most in the side's last frame.
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
@@ -15,12 +16,10 @@ use std::time::Duration;
 use serde_json::json;
 use tessera_sdk::abi::AovMeaning;
 
-use crate::chain::services::SharedBuffers;
-use crate::chain::{self, Chain, ChainSpec, Progress, Registry, RenderLimits, RenderStart};
+use crate::chain::{self, Chain, ChainSpec, Registry, Renderer};
 use crate::engine::Engine;
-use crate::film::aov::{self, AovImage};
+use crate::film::aov;
 use crate::film::output::{self, srgb8};
-use crate::film::Framebuffer;
 use crate::scene::CameraDesc;
 
 /// What the image of a side shows.
@@ -105,25 +104,20 @@ pub struct Published {
 struct Side {
     spec: ChainSpec,
     sets: Vec<(String, String)>,
-    chain: Chain,
-    fb: Framebuffer,
-    buffers: SharedBuffers,
-    progress: Progress,
-    camera: CameraDesc,
-    aovs: Vec<AovImage>,
+    renderer: Renderer,
     mrays: f64,
 }
 
 /// Everything the render thread needs.
 pub struct Session {
     /// The engine (scene and settings), shared by both sides.
-    pub engine: Engine,
+    pub engine: Arc<Engine>,
     /// Where plugins are found.
     pub registry: Registry,
     /// The scene's `[render.set]` stage keys, under the command line's.
     pub scene_sets: Vec<(String, String)>,
-    /// Worker threads of the tile pool.
-    pub threads: usize,
+    /// The tile pool both sides render on.
+    pool: Arc<rayon::ThreadPool>,
     /// Image size.
     pub size: (u32, u32),
     sides: Vec<Side>,
@@ -143,26 +137,23 @@ impl Session {
         a: (ChainSpec, Vec<(String, String)>),
         b: Option<(ChainSpec, Vec<(String, String)>)>,
     ) -> Result<Session, String> {
+        let pool = Arc::new(chain::executor::tile_pool(threads).map_err(|e| e.to_string())?);
         let mut s = Session {
-            engine,
+            engine: Arc::new(engine),
             registry,
             scene_sets,
-            threads,
+            pool,
             size,
             sides: Vec::new(),
         };
-        let camera = s.engine.scene.camera;
         for (spec, sets) in std::iter::once(a).chain(b) {
             let chain = s.build(&spec, &sets)?;
+            let renderer =
+                Renderer::on_pool(Arc::clone(&s.engine), chain, size, Arc::clone(&s.pool));
             s.sides.push(Side {
                 spec,
                 sets,
-                chain,
-                fb: Framebuffer::new(size.0, size.1),
-                buffers: SharedBuffers::default(),
-                progress: Progress::default(),
-                camera,
-                aovs: Vec::new(),
+                renderer,
                 mrays: 0.0,
             });
         }
@@ -176,7 +167,7 @@ impl Session {
             &[&self.scene_sets, sets],
             &crate::engine::keys::names(),
         )
-            .map_err(|e| e.to_string())
+        .map_err(|e| e.to_string())
     }
 
     /// Runs until `Quit` (or the window's end of `commands`), publishing into `out`.
@@ -191,9 +182,7 @@ impl Session {
             while let Ok(c) = commands.try_recv() {
                 cmds.push(c);
             }
-            let busy = self.sides.iter().any(|s| {
-                !s.progress.converged && until.is_none_or(|u| s.progress.epoch_frames < u)
-            });
+            let busy = self.sides.iter().any(|s| wants(s, until));
             if cmds.is_empty() && !busy {
                 match commands.recv_timeout(Duration::from_millis(20)) {
                     Ok(c) => cmds.push(c),
@@ -205,7 +194,11 @@ impl Session {
             for c in cmds {
                 match c {
                     Command::Quit => return,
-                    Command::Camera(cam) => self.sides.iter_mut().for_each(|s| reset(s, cam)),
+                    Command::Camera(cam) => {
+                        for s in &mut self.sides {
+                            s.renderer.set_camera(cam);
+                        }
+                    }
                     Command::Until(u, n) => {
                         until = u;
                         acked = n;
@@ -224,11 +217,8 @@ impl Session {
                     Command::Save(dir) => error = self.save(&dir).err(),
                 }
             }
-            let wants = |s: &Side| {
-                !s.progress.converged && until.is_none_or(|u| s.progress.epoch_frames < u)
-            };
             for i in 0..self.sides.len() {
-                if wants(&self.sides[i]) {
+                if wants(&self.sides[i], until) {
                     if let Err(e) = self.step(i, display, 1) {
                         error = Some(e);
                     }
@@ -240,42 +230,25 @@ impl Session {
 
     /// `frames` more frames of side `i` (0: none, only the AOVs `display` needs).
     fn step(&mut self, i: usize, display: Display, frames: u32) -> Result<(), String> {
-        let (engine, threads) = (&self.engine, self.threads);
         let side = &mut self.sides[i];
         let meaning = match display {
             Display::Mask => Some(AovMeaning::ACTIVE_MASK),
             Display::Diff => Some(AovMeaning::DIFFERENCE),
             _ => None,
         };
-        let start = RenderStart {
-            resume: Some(&side.progress),
-            buffers: Some(&side.buffers),
-            stage_timeout: None,
-            aovs: meaning
-                .and_then(|m| side.chain.aov_with_meaning(m))
-                .into_iter()
-                .collect(),
-            camera: Some(side.camera),
-            tiles: None,
-        };
-        let limits = RenderLimits::frames(side.progress.frames + frames);
-        let outcome = chain::render_resumable(
-            engine,
-            &mut side.chain,
-            &mut side.fb,
-            threads,
-            limits,
-            start,
-            |_| {},
-        )
-        .map_err(|e| e.to_string())?;
+        let aovs: Vec<_> = meaning
+            .and_then(|m| side.renderer.chain().aov_with_meaning(m))
+            .into_iter()
+            .collect();
+        let before = side.renderer.progress().clone();
+        let outcome = side
+            .renderer
+            .step(frames, false, &aovs, |_| {})
+            .map_err(|e| e.to_string())?;
         if frames > 0 {
-            let rays =
-                outcome.rays_total - side.progress.rays_primary - side.progress.rays_secondary;
+            let rays = outcome.rays_total - before.rays_primary - before.rays_secondary;
             side.mrays = rays as f64 / outcome.seconds.max(1e-9) / 1e6;
         }
-        side.progress = outcome.progress.clone();
-        side.aovs = outcome.aovs;
         match outcome.error {
             Some(e) => Err(e),
             None => Ok(()),
@@ -283,16 +256,13 @@ impl Session {
     }
 
     fn set(&mut self, key: String, value: String) -> Result<(), String> {
-        let side = &mut self.sides[0];
-        let mut sets = side.sets.clone();
+        let mut sets = self.sides[0].sets.clone();
         sets.retain(|(k, _)| *k != key);
         sets.push((key, value));
         let chain = self.build(&self.sides[0].spec, &sets)?;
         let side = &mut self.sides[0];
         side.sets = sets;
-        side.chain = chain;
-        let cam = side.camera;
-        reset(side, cam);
+        side.renderer.set_chain(chain);
         Ok(())
     }
 
@@ -307,9 +277,7 @@ impl Session {
         let side = &mut self.sides[0];
         side.spec = spec;
         side.sets.clear();
-        side.chain = chain;
-        let cam = side.camera;
-        reset(side, cam);
+        side.renderer.set_chain(chain);
         Ok(())
     }
 
@@ -317,22 +285,23 @@ impl Session {
     fn save(&self, dir: &std::path::Path) -> Result<(), String> {
         for (side, tag) in self.sides.iter().zip(["a", "b"]) {
             let base = dir.join(format!("view-{tag}"));
-            output::write_exr(&base.with_extension("exr"), &side.fb).map_err(|e| e.to_string())?;
-            output::write_png(&base.with_extension("png"), &side.fb).map_err(|e| e.to_string())?;
+            let (fb, camera) = (side.renderer.framebuffer(), side.renderer.camera());
+            output::write_exr(&base.with_extension("exr"), fb).map_err(|e| e.to_string())?;
+            output::write_png(&base.with_extension("png"), fb).map_err(|e| e.to_string())?;
             let s = status(side, self.size);
             let stats = json!({
                 "frames": s.frames,
                 "epoch": s.epoch,
                 "spp": s.spp,
-                "active_pixels": side.progress.active_pixels,
+                "active_pixels": side.renderer.progress().active_pixels,
                 "converged": s.converged,
                 "chain": s.chain,
                 "params": s.params,
                 "seed": self.engine.settings.seed,
                 "resolution": [self.size.0, self.size.1],
                 "camera": {
-                    "position": side.camera.position.to_array(),
-                    "look_at": side.camera.look_at.to_array(),
+                    "position": camera.position.to_array(),
+                    "look_at": camera.look_at.to_array(),
                 },
             });
             let text = serde_json::to_string_pretty(&stats).map_err(|e| e.to_string())?;
@@ -362,24 +331,21 @@ impl Session {
     }
 }
 
-/// Restarts a side at `camera`: a new epoch with a clear framebuffer and shared buffers (all
-/// pixels active, K = 0, state 0).
-fn reset(side: &mut Side, camera: CameraDesc) {
-    side.fb.clear();
-    side.buffers.clear();
-    side.aovs.clear();
-    side.progress = Progress {
-        epoch: side.progress.epoch + 1,
-        ..Progress::default()
-    };
-    side.camera = camera;
+/// Whether a side renders another frame: not converged, and below the `until` limit.
+fn wants(side: &Side, until: Option<u32>) -> bool {
+    let p = side.renderer.progress();
+    !p.converged && until.is_none_or(|u| p.epoch_frames < u)
 }
 
 fn status(side: &Side, (w, h): (u32, u32)) -> Status {
     let pixels = f64::from(w) * f64::from(h);
-    let samples: u64 = side.fb.sample_counts().iter().map(|&s| u64::from(s)).sum();
-    let params = side
-        .chain
+    let (fb, progress, chain) = (
+        side.renderer.framebuffer(),
+        side.renderer.progress(),
+        side.renderer.chain(),
+    );
+    let samples: u64 = fb.sample_counts().iter().map(|&s| u64::from(s)).sum();
+    let params = chain
         .slots()
         .iter()
         .flat_map(|(s, _)| s.params.iter().map(|p| format!("{}={}", p.name, p.value)))
@@ -388,21 +354,20 @@ fn status(side: &Side, (w, h): (u32, u32)) -> Status {
     Status {
         chain: format!(
             "{}/{}/{}",
-            side.chain.raygen.name(),
-            side.chain.trace.name(),
-            side.chain.shade.name()
+            chain.raygen.name(),
+            chain.trace.name(),
+            chain.shade.name()
         ),
         params,
-        frames: side.progress.epoch_frames,
-        epoch: side.progress.epoch,
+        frames: progress.epoch_frames,
+        epoch: progress.epoch,
         spp: samples as f64 / pixels,
-        active: side
-            .progress
+        active: progress
             .active_pixels
             .last()
             .map_or(1.0, |&a| a as f64 / pixels),
         mrays: side.mrays,
-        converged: side.progress.converged,
+        converged: progress.converged,
     }
 }
 
@@ -413,7 +378,7 @@ fn to_0rgb(rgb: [f32; 3]) -> u32 {
 /// The side's image in display mode `display`, as 0RGB (a mode whose AOV the chain does not
 /// declare shows the image).
 fn pixels(side: &Side, display: Display) -> Vec<u32> {
-    let fb = &side.fb;
+    let fb = side.renderer.framebuffer();
     let image = || {
         fb.colors()
             .iter()
@@ -429,11 +394,11 @@ fn pixels(side: &Side, display: Display) -> Vec<u32> {
                 .map(|&s| to_0rgb(aov::heat(s as f32 / max)))
                 .collect()
         }
-        Display::Mask => match aov::active_mask(&side.aovs) {
+        Display::Mask => match aov::active_mask(side.renderer.aovs()) {
             Some(m) => m.iter().map(|&a| if a { 0xffffff } else { 0 }).collect(),
             None => image(),
         },
-        Display::Diff => match aov::find(&side.aovs, AovMeaning::DIFFERENCE) {
+        Display::Diff => match aov::find(side.renderer.aovs(), AovMeaning::DIFFERENCE) {
             Some(d) => (0..fb.colors().len())
                 .map(|i| {
                     to_0rgb([0, 1, 2].map(|k| d.value(i, k.min(d.channels.len() - 1)) * 100.0))
