@@ -10,6 +10,7 @@ pub mod build;
 pub mod checkpoint;
 pub mod executor;
 pub mod hash;
+pub mod job;
 pub mod loader;
 pub mod params;
 pub mod renderer;
@@ -24,6 +25,7 @@ pub use executor::{
     frame_info, orbit, render, render_resumable, FrameBoundary, Progress, RenderLimits,
     RenderOutcome, RenderStart,
 };
+pub use job::{JobError, JobOptions, RenderJob};
 pub use loader::{LoadError, Plugin, Registry};
 pub use params::{check_repeats, route_sets, Assignment};
 pub use renderer::Renderer;

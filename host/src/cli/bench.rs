@@ -12,12 +12,11 @@ use tessera_sdk::prelude::lane_pixel;
 use super::{parse_resolution, CliError, PluginDirs};
 use crate::chain::services::{HostServices, SharedBuffers};
 use crate::chain::{
-    self, check_repeats, route_sets, Chain, ChainSpec, LoadedChain, Registry, RenderOutcome,
-    TileGrid,
+    self, check_repeats, route_sets, Chain, ChainSpec, JobOptions, LoadedChain, Registry,
+    RenderJob, RenderOutcome, TileGrid,
 };
-use crate::engine::{Engine, EngineSettings};
+use crate::engine::Engine;
 use crate::film::Framebuffer;
-use crate::scene;
 
 /// Arguments of `tessera bench`.
 #[derive(clap::Args, Debug)]
@@ -82,14 +81,31 @@ pub enum BenchMode {
     Rays(Box<super::bench_rays::RaysArgs>),
 }
 
+/// The bench's scene, settings and plugins ([`RenderJob::prepare`], no chain): the scene's
+/// depth, integrator and `[render.set]` as `render` takes them, at `--resolution`.
+fn prepare(args: &BenchArgs) -> Result<RenderJob, CliError> {
+    let options = JobOptions {
+        resolution: Some(args.resolution),
+        plugin_dirs: args.dirs.plugin_dir.clone(),
+        ..JobOptions::default()
+    };
+    let job =
+        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
+    for w in &job.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(job)
+}
+
 /// Runs `f` on every tile of every frame on a pool of `threads` threads, over the executor's
-/// tile grid and scratch tiles; returns seconds.
+/// tile grid and scratch tiles; returns seconds. The first error of a tile (a stage that
+/// failed) stops the measurement and is the error: a failed tile's time means nothing.
 fn time_tiles(
     threads: usize,
     width: u32,
     height: u32,
     frames: u32,
-    f: impl Fn(&mut Tile, u32) + Sync,
+    f: impl Fn(&mut Tile, u32) -> Result<(), String> + Sync,
 ) -> Result<f64, CliError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -98,13 +114,29 @@ fn time_tiles(
     let grid = TileGrid::new(width, height);
     let start = Instant::now();
     for frame in 0..frames {
-        let done: Result<(), std::convert::Infallible> = grid.run(&pool, |tile| {
-            f(tile, frame);
-            Ok(())
-        });
-        let Ok(()) = done;
+        grid.run(&pool, |tile| f(tile, frame))
+            .map_err(|e| CliError::runtime(format!("frame {frame}: {e}")))?;
     }
     Ok(start.elapsed().as_secs_f64())
+}
+
+/// A stage's `process_tile`, its failure named with the stage and the tile.
+fn stage_call(
+    slot: &chain::StageSlot,
+    ctx: &tessera_sdk::abi::FrameContext,
+    tile: &mut Tile,
+) -> Result<(), String> {
+    slot.stage
+        .process_tile(ctx, tile)
+        .into_result()
+        .map_err(|e| {
+            format!(
+                "{} ({}) failed on tile {}: {e}",
+                slot.name(),
+                slot.plugin.manifest.stage.cli_name(),
+                tile.index
+            )
+        })
 }
 
 /// What stages and the direct code see outside a render: frame contexts over the engine's
@@ -181,17 +213,22 @@ fn direct_paths(frames: &Frames<'_>, threads: usize, count: u32) -> Result<f64, 
                 let (rays, hits) = (tile.rays[p], tile.hits[p]);
                 engine.shade_pack(&q, &rays, &hits, &mut tile.samples[p], mask);
             }
+            Ok(())
         },
     )
 }
 
 /// `--kernels`: the specialised kernel against the all-effects kernel.
 fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let (width, height) = args.resolution;
-    let camera = scene.camera.info(width, height).map_err(CliError::input)?;
-    let settings = EngineSettings::for_scene(&scene, 0);
-    let special = Engine::new(scene.clone(), settings);
+    let job = prepare(args)?;
+    let (width, height) = job.size;
+    let camera = job
+        .scene
+        .camera
+        .info(width, height)
+        .map_err(CliError::input)?;
+    let scene = job.scene;
+    let special = Engine::new(scene.clone(), job.settings);
     let mut reduced = scene;
     crate::engine::effects::reduce_scene(&mut reduced, &special.effects);
     let all = Engine::with_effects(
@@ -263,10 +300,15 @@ fn render_frames(
 ) -> Result<RenderOutcome, CliError> {
     let mut fb = Framebuffer::new(width, height);
     let limits = chain::RenderLimits::frames(frames);
-    chain::render(engine, chain, &mut fb, threads, limits, |done, secs, _| {
+    let outcome = chain::render(engine, chain, &mut fb, threads, limits, |done, secs, _| {
         on_frame(done, secs)
     })
-    .map_err(CliError::runtime)
+    .map_err(CliError::runtime)?;
+    // A stage that failed ends the render early: its time is no measurement.
+    match outcome.error {
+        Some(e) => Err(CliError::runtime(e)),
+        None => Ok(outcome),
+    }
 }
 
 /// `--adaptive LIST`: stock vs adaptive chain, wall time to each frame count, and the cost of
@@ -276,20 +318,25 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
     if last == 0 {
         return Err(CliError::input("--adaptive: give frame counts > 0"));
     }
-    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let size = args.resolution;
-    let mut settings = EngineSettings::for_scene(&scene, 0);
-    // Host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of both chains;
-    // the rest are the adaptive chain's parameters, routed before any work.
-    let mut overrides = scene.effect_overrides;
-    let stage_sets = super::render::apply_host_keys(&args.set, &mut settings, &mut overrides)?;
-    scene.effect_overrides = overrides;
-    let registry = Registry::new(&args.dirs.plugin_dir);
-    let stock = load_preset(&registry, "stock")?;
-    let adaptive = load_preset(&registry, "adaptive")?;
-    let adaptive_sets = route_sets(&[&adaptive], &stage_sets, &crate::engine::keys::names())
-        .map_err(CliError::input)?;
-    let engine = Engine::new(scene, settings);
+    // Host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of both chains, the
+    // scene's [render.set] first; its stage keys go to each chain that declares them, the
+    // command line's to the adaptive chain: all routed before any work.
+    let job = prepare(args)?;
+    let size = job.size;
+    let stock = load_preset(&job.registry, "stock")?;
+    let adaptive = load_preset(&job.registry, "adaptive")?;
+    let names = crate::engine::keys::names();
+    let both = [&stock, &adaptive];
+    let mut scene_sets = route_sets(&both, &job.scene_sets, &names).map_err(CliError::input)?;
+    let mut adaptive_sets = scene_sets.clone();
+    adaptive_sets.retain(|a| a.chain == 1);
+    scene_sets.retain(|a| a.chain == 0);
+    let stock_sets = scene_sets;
+    for mut a in route_sets(&[&adaptive], &job.sets, &names).map_err(CliError::input)? {
+        a.chain = 1;
+        adaptive_sets.push(a);
+    }
+    let engine = Engine::new(job.scene, job.settings);
     println!(
         "scene {} {}x{}, integrator {}; --set {:?}; times in seconds to reach each \
          frame count",
@@ -301,8 +348,8 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
     );
     for &threads in &args.threads {
         let mut times = Vec::new();
-        for (loaded, sets) in [(&stock, &[][..]), (&adaptive, &adaptive_sets[..])] {
-            let mut chain = loaded.create(0, sets).map_err(CliError::input)?;
+        for (index, loaded, sets) in [(0, &stock, &stock_sets), (1, &adaptive, &adaptive_sets)] {
+            let mut chain = loaded.create(index, sets).map_err(CliError::input)?;
             let mut at = vec![f64::NAN; checkpoints.len()];
             let outcome = render_frames(&engine, &mut chain, size, threads, last, |done, secs| {
                 for (i, &c) in checkpoints.iter().enumerate() {
@@ -331,9 +378,9 @@ fn bench_adaptive(args: &BenchArgs, checkpoints: &[u32]) -> Result<(), CliError>
             times[1].2
         );
     }
-    let mut stock = stock.create(0, &[]).map_err(CliError::input)?;
+    let mut stock = stock.create(0, &stock_sets).map_err(CliError::input)?;
     let mut adaptive = adaptive
-        .create(0, &adaptive_sets)
+        .create(1, &adaptive_sets)
         .map_err(CliError::input)?;
     evaluation_cost(&engine, size, &mut stock, &mut adaptive)
 }
@@ -367,10 +414,8 @@ fn evaluation_cost(
                 .begin_frame(&ctx)
                 .into_result()
                 .map_err(CliError::runtime)?;
-            let stage = &slot.stage;
-            total += time_tiles(1, width, height, 1, |tile, _| {
-                let _ = stage.process_tile(&ctx, tile);
-            })?;
+            let slot = &*slot;
+            total += time_tiles(1, width, height, 1, |tile, _| stage_call(slot, &ctx, tile))?;
         }
         Ok(total / f64::from(reps))
     };
@@ -429,21 +474,27 @@ fn overhead(chain: &[f64], direct: &[f64]) -> (f64, f64, f64) {
 /// measurement `--repeats` times, interleaved; the fastest runs and the paired ratios printed.
 fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
     let t0 = Instant::now();
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let (width, height) = args.resolution;
-    let triangles = scene.triangles.len();
-    let camera = scene.camera.info(width, height).map_err(CliError::input)?;
-    let engine = Engine::new(scene, EngineSettings::default());
+    let job = prepare(args)?;
+    let (width, height) = job.size;
+    let triangles = job.scene.triangles.len();
+    let camera = job
+        .scene
+        .camera
+        .info(width, height)
+        .map_err(CliError::input)?;
+    // The scene's own settings (depth, integrator, [render.set]), as `render` uses them.
+    let engine = Engine::new(job.scene, job.settings);
     println!(
-        "scene {} ({triangles} triangles), {width}x{height}, {} frames per run, {} interleaved \
-         repeats, setup {:.2} s",
+        "scene {} ({triangles} triangles), {width}x{height}, integrator {}, max depth {}, {} \
+         frames per run, {} interleaved repeats, setup {:.2} s",
         args.scene,
+        engine.settings.integrator.name(),
+        engine.settings.max_depth,
         args.frames,
         args.repeats,
         t0.elapsed().as_secs_f64()
     );
-    let registry = Registry::new(&args.dirs.plugin_dir);
-    let mut chain = load_preset(&registry, "stock")?
+    let mut chain = load_preset(&job.registry, "stock")?
         .create(0, &[])
         .map_err(CliError::input)?;
     let buffers = SharedBuffers::default();
@@ -479,12 +530,12 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
         // [chain primary, direct primary, chain paths, direct paths] per repeat.
         let mut t: [Vec<f64>; 4] = Default::default();
         for repeat in 0..args.repeats {
-            let (raygen, trace) = (&chain.raygen.stage, &chain.trace.stage);
+            let (raygen, trace) = (&chain.raygen, &chain.trace);
             let chain_primary = || {
                 time_tiles(threads, width, height, args.frames, |tile, frame| {
                     let ctx = env.ctx(frame);
-                    let _ = raygen.process_tile(&ctx, tile);
-                    let _ = trace.process_tile(&ctx, tile);
+                    stage_call(raygen, &ctx, tile)?;
+                    stage_call(trace, &ctx, tile)
                 })
             };
             let direct_primary = || {
@@ -494,6 +545,7 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
                         let mask = tile.inside_mask(p);
                         engine.trace_pack(&tile.rays[p], &mut tile.hits[p], mask);
                     }
+                    Ok(())
                 })
             };
             // Alternate which of a pair runs first, so a warm-up or a trend in the machine's
@@ -572,6 +624,26 @@ fn bench_throughput(args: &BenchArgs) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stage failure inside a timed loop is the measurement's error, not a faster time.
+    #[test]
+    fn a_failing_tile_fails_the_timing() {
+        let e = time_tiles(2, 64, 64, 3, |tile, frame| {
+            if frame == 1 && tile.index == 2 {
+                Err("shade failed on purpose".into())
+            } else {
+                Ok(())
+            }
+        })
+        .unwrap_err();
+        assert_eq!(e.code, 1);
+        assert!(
+            e.message.contains("frame 1: shade failed on purpose"),
+            "{}",
+            e.message
+        );
+        assert!(time_tiles(2, 64, 64, 3, |_, _| Ok(())).is_ok());
+    }
 
     #[test]
     fn overhead_is_the_median_of_paired_ratios() {

@@ -16,9 +16,7 @@ use clap::{FromArgMatches, Subcommand};
 
 use super::render::{self, RenderArgs};
 use super::{outputs, split, CliError};
-use crate::chain::{self, Registry, TileGrid};
-use crate::engine::EngineSettings;
-use crate::scene;
+use crate::chain::TileGrid;
 
 /// The farm commands.
 #[derive(Subcommand, Debug)]
@@ -197,26 +195,12 @@ fn parse_render(scene: &str, options: &[String]) -> Result<(RenderArgs, Vec<Stri
 /// deactivates pixels. Loads the scene and the chain as `render` does, so a bad option fails
 /// here, before any file is written.
 fn probe(args: &RenderArgs) -> Result<((u32, u32), u32, String, bool), CliError> {
-    chain::check_repeats(&args.set).map_err(CliError::input)?;
-    let scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let size = args.resolution.unwrap_or(scene.resolution);
-    scene
-        .camera
-        .info(size.0, size.1)
-        .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
-    let mut settings = EngineSettings::for_scene(&scene, args.seed);
-    let mut overrides = scene.effect_overrides;
-    let scene_sets = render::apply_host_keys(&scene.render_set, &mut settings, &mut overrides)?;
-    let plugin_sets = render::apply_host_keys(&args.set, &mut settings, &mut overrides)?;
-    let registry = Registry::new(&args.dirs.plugin_dir);
     let spec = render::chain_spec(args)?;
-    let chain = chain::build_chain_layered(
-        &registry,
-        &spec,
-        &[&scene_sets, &plugin_sets],
-        &crate::engine::keys::names(),
-    )
-    .map_err(CliError::input)?;
+    let job = render::prepare(args, &spec)?;
+    let (size, scene_frames) = (job.size, job.scene.frames);
+    let chain = job
+        .chain
+        .ok_or_else(|| CliError::runtime("the job has no chain"))?;
     let stateful = chain
         .raygen
         .plugin
@@ -226,7 +210,7 @@ fn probe(args: &RenderArgs) -> Result<((u32, u32), u32, String, bool), CliError>
     let frames = if args.until_converged {
         args.frames_cap
     } else {
-        args.frames.unwrap_or(scene.frames)
+        args.frames.unwrap_or(scene_frames)
     };
     Ok((size, frames, chain.raygen.name().to_string(), stateful))
 }

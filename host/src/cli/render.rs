@@ -14,10 +14,10 @@ use super::{parse_resolution, parse_set, split, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
-use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, Registry, RenderLimits};
+use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, RenderLimits};
+use crate::chain::{JobOptions, RenderJob};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
-use crate::scene;
 
 /// Set by the SIGINT/SIGTERM handler.
 static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -159,6 +159,29 @@ pub fn apply_host_keys(
     crate::engine::keys::apply_host_keys(sets, settings, overrides).map_err(CliError::input)
 }
 
+/// The job options of a render's flags.
+pub fn job_options(args: &RenderArgs) -> JobOptions {
+    JobOptions {
+        resolution: args.resolution,
+        seed: args.seed,
+        threads: args.threads.map(|t| t as usize),
+        plugin_dirs: args.dirs.plugin_dir.clone(),
+    }
+}
+
+/// Prepares the render of `args` with the chain `spec` ([`RenderJob::prepare`]), printing
+/// the loader's warnings unless `--quiet`.
+pub fn prepare(args: &RenderArgs, spec: &ChainSpec) -> Result<RenderJob, CliError> {
+    let job = RenderJob::prepare(&args.scene, &args.set, Some(spec), &job_options(args))
+        .map_err(CliError::input)?;
+    if !args.quiet {
+        for w in &job.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
+    Ok(job)
+}
+
 /// The chain spec from `--chain` and the per-stage overrides.
 pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
     preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])
@@ -296,38 +319,14 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         }
     };
 
-    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
-    if scene.dropped_triangles > 0 && !args.quiet {
-        eprintln!(
-            "warning: {}: dropped {} degenerate or non-finite triangles",
-            args.scene, scene.dropped_triangles
-        );
-    }
-    let (width, height) = args.resolution.unwrap_or(scene.resolution);
-    scene
-        .camera
-        .info(width, height)
-        .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
-    let mut settings = EngineSettings::for_scene(&scene, args.seed);
-    // The scene's [render.set] defaults first, then the command line's.
-    let mut overrides = scene.effect_overrides;
-    let scene_sets = apply_host_keys(&scene.render_set, &mut settings, &mut overrides)?;
-    let plugin_sets = apply_host_keys(&args.set, &mut settings, &mut overrides)?;
-    scene.effect_overrides = overrides;
-    let threads = args.threads.map_or_else(
-        || std::thread::available_parallelism().map_or(1, |n| n.get()),
-        |t| t as usize,
-    );
-
-    let registry = Registry::new(&args.dirs.plugin_dir);
     let spec = chain_spec(&args)?;
-    let mut chain = chain::build_chain_layered(
-        &registry,
-        &spec,
-        &[&scene_sets, &plugin_sets],
-        &crate::engine::keys::names(),
-    )
-    .map_err(CliError::input)?;
+    let job = prepare(&args, &spec)?;
+    let (width, height) = job.size;
+    let threads = job.threads;
+    let mut chain = job
+        .chain
+        .ok_or_else(|| CliError::runtime("the job has no chain"))?;
+    let (scene, settings) = (job.scene, job.settings);
     let aov_requests = plan_aovs(&args, &chain, &plan)?;
     let emits_null = chain
         .raygen

@@ -18,10 +18,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{check_repeats, Registry, RenderLimits};
+use crate::chain::{check_repeats, JobOptions, RenderJob, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::metrics::RELMSE_EPSILON;
-use crate::scene;
 use experiment::{error_frames, Chains, Ctx, Run};
 use report::Report;
 use sections::Page;
@@ -244,18 +243,22 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     check_repeats(&args.set).map_err(CliError::input)?;
     // Before the scene is built: a typo in the report path must not cost the runs.
     super::outputs::check_report_dir("--report", &args.report)?;
-    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let (width, height) = args.resolution.unwrap_or(scene.resolution);
-    scene.camera.info(width, height).map_err(CliError::input)?;
-    let registry = Registry::new(&args.dirs.plugin_dir);
     // The scene's [render.set] first, then the command line's, as in `render`: host keys
-    // apply to the scene of both chains, stage keys go to each chain that declares them.
-    let mut settings = EngineSettings::for_scene(&scene, args.seed);
-    let mut overrides = scene.effect_overrides;
-    let apply = super::render::apply_host_keys;
-    let scene_sets = apply(&scene.render_set, &mut settings, &mut overrides)?;
-    let cli_sets = apply(&args.set, &mut settings, &mut overrides)?;
-    scene.effect_overrides = overrides;
+    // apply to the scene of every chain, stage keys go to each chain that declares them.
+    let options = JobOptions {
+        resolution: args.resolution,
+        seed: args.seed,
+        threads: None,
+        plugin_dirs: args.dirs.plugin_dir.clone(),
+    };
+    let job =
+        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
+    for w in &job.warnings {
+        eprintln!("warning: {w}");
+    }
+    let (width, height) = job.size;
+    let (scene, settings, registry) = (job.scene, job.settings, job.registry);
+    let (scene_sets, cli_sets) = (job.scene_sets, job.sets);
     let mut names: Vec<&str> = args.chains.iter().map(String::as_str).collect();
     if sections.sweep {
         names.push("adaptive");

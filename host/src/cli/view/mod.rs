@@ -33,11 +33,11 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
-use super::render::{apply_host_keys, preset_with};
+use super::render::preset_with;
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{check_repeats, Registry};
-use crate::engine::{Engine, EngineSettings};
-use crate::scene::{self, CameraDesc};
+use crate::chain::{check_repeats, JobOptions, RenderJob};
+use crate::engine::Engine;
+use crate::scene::CameraDesc;
 use session::{Command, Display, Published, Session, Status};
 
 /// Arguments of `tessera view`.
@@ -101,25 +101,22 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
     }
     check_repeats(&args.set).map_err(CliError::input)?;
     check_repeats(&args.set_b).map_err(CliError::input)?;
-    let mut scene = scene::load(&args.scene).map_err(CliError::input)?;
-    let (width, height) = args.resolution.unwrap_or(scene.resolution);
-    scene
-        .camera
-        .info(width, height)
-        .map_err(|e| CliError::input(format!("{}: {e}", args.scene)))?;
-    let mut settings = EngineSettings::for_scene(&scene, args.seed);
-    let mut overrides = scene.effect_overrides;
-    let scene_sets = apply_host_keys(&scene.render_set, &mut settings, &mut overrides)?;
-    let plugin_sets = apply_host_keys(&args.set, &mut settings, &mut overrides)?;
-    scene.effect_overrides = overrides;
-    let threads = args.threads.map_or_else(
-        || std::thread::available_parallelism().map_or(1, |n| n.get()),
-        |t| t as usize,
-    );
-    let a = (
-        preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])?,
-        plugin_sets.clone(),
-    );
+    let spec = preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])?;
+    let options = JobOptions {
+        resolution: args.resolution,
+        seed: args.seed,
+        threads: args.threads.map(|t| t as usize),
+        plugin_dirs: args.dirs.plugin_dir.clone(),
+    };
+    // The chains are built by the session (A now, B and every switch later).
+    let job =
+        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
+    for w in &job.warnings {
+        eprintln!("warning: {w}");
+    }
+    let (width, height) = job.size;
+    let threads = job.threads;
+    let a = (spec, job.sets.clone());
     let b = match args.ab.as_str() {
         "none" => None,
         name => Some((
@@ -137,11 +134,18 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
         Ok(s) => Script::parse(&s).map_err(CliError::input)?,
         Err(_) => Script::default(),
     };
-    let camera = scene.camera;
-    let registry = Registry::new(&args.dirs.plugin_dir);
-    let engine = Engine::new(scene, settings);
-    let session = Session::new(engine, registry, scene_sets, threads, (width, height), a, b)
-        .map_err(CliError::input)?;
+    let camera = job.scene.camera;
+    let engine = Engine::new(job.scene, job.settings);
+    let session = Session::new(
+        engine,
+        job.registry,
+        job.scene_sets,
+        threads,
+        (width, height),
+        a,
+        b,
+    )
+    .map_err(CliError::input)?;
     let event_loop = EventLoop::new()
         .map_err(|e| CliError::input(format!("tessera view: cannot open the display: {e}")))?;
     let published = Arc::new(Mutex::new(Published::default()));
