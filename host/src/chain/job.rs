@@ -48,7 +48,9 @@ pub struct JobError(pub String);
 /// assert!(job.sets.is_empty(), "a host key is not a stage key");
 ///
 /// let bad = [("engine.max_depth".to_string(), "1001".to_string())];
-/// let e = RenderJob::prepare("default", &bad, None, &options).unwrap_err();
+/// let Err(e) = RenderJob::prepare("default", &bad, None, &options) else {
+///     panic!("a depth over 1000 must be refused");
+/// };
 /// assert!(e.to_string().contains("expected an integer 0..=1000"));
 /// # Ok::<(), tessera::chain::JobError>(())
 /// ```

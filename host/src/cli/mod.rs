@@ -9,6 +9,7 @@
 pub mod ab;
 pub mod bench;
 pub mod bench_rays;
+pub mod docs;
 pub mod farm;
 pub mod merge;
 pub mod outputs;
