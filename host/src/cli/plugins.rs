@@ -17,6 +17,9 @@ pub struct PluginsArgs {
     /// Print a Markdown reference instead of a table.
     #[arg(long)]
     pub markdown: bool,
+    /// Print the host keys' table (docs/host-keys.md) instead.
+    #[arg(long, conflicts_with = "markdown")]
+    pub host_keys_markdown: bool,
 }
 
 fn capability_names(c: Capabilities) -> String {
@@ -135,6 +138,10 @@ impl StageCli for tessera_sdk::abi::Manifest {
 
 /// Runs `tessera plugins`.
 pub fn run(args: PluginsArgs) -> Result<(), CliError> {
+    if args.host_keys_markdown {
+        print!("{}", crate::engine::keys::markdown());
+        return Ok(());
+    }
     let registry = Registry::new(&args.dirs.plugin_dir);
     let (mut plugins, failed) = registry.discover();
     plugins.sort_by(|a, b| a.manifest.name.cmp(&b.manifest.name));
@@ -186,6 +193,17 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
                 a.doc
             );
         }
+    }
+    println!("host keys (docs/host-keys.md):");
+    for k in crate::engine::keys::HOST_KEYS {
+        println!(
+            "    --set {}=VALUE ({} {}; default {}): {}",
+            k.name,
+            k.ty.name(),
+            k.ty.range(),
+            k.default,
+            k.doc
+        );
     }
     for f in failed
         .iter()
