@@ -15,7 +15,6 @@ pub mod merge;
 pub mod outputs;
 pub mod plugins;
 pub mod render;
-pub mod render_outputs;
 pub mod resume;
 pub mod split;
 pub mod view;

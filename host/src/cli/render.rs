@@ -7,8 +7,7 @@ use std::time::Instant;
 use serde_json::json;
 use tessera_sdk::abi::{AovMeaning, Capabilities};
 
-use super::outputs::{self, Rescued};
-use super::render_outputs::{on_hang, output_plan, write_outputs, StatsContext};
+use super::outputs::{self, on_hang, output_plan, write_outputs, Rescued, StatsContext};
 use super::resume::{self, Checkpointer};
 use super::{parse_resolution, parse_set, split, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
