@@ -259,64 +259,11 @@ pub fn plan_aovs(
 /// Runs `tessera render`.
 pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let t_load = Instant::now();
-    // A checkpoint to resume is read (and its checksum checked) first: its settings fill in
-    // what the command line left out, before anything else is decided.
-    let resumed = match &args.resume {
-        Some(p) => Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?),
-        None => None,
-    };
-    if let Some(c) = &resumed {
-        resume::apply_settings(&mut args, &c.settings)?;
-    }
-    if let Some(n) = args.noise.take() {
-        if !(n > 0.0 && n.is_finite()) {
-            return Err(CliError::input(format!(
-                "--noise {n}: expected a relative error > 0, e.g. 0.01"
-            )));
-        }
-        args.set.push(("threshold".into(), n.to_string()));
-        args.until_converged |= args.frames.is_none();
-    }
-    let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
-    if checkpoint_path.is_none() && args.explicit.iter().any(|e| e == "checkpoint_every") {
-        return Err(CliError::input(
-            "--checkpoint-every: there is no checkpoint to write; add --checkpoint FILE",
-        ));
-    }
-    if args.frames == Some(0) && checkpoint_path.is_none() {
-        return Err(CliError::input(
-            "--frames 0: expected a frame count >= 1 (nothing would be rendered; 0 is only for \
-             writing a render's starting state with --checkpoint)",
-        ));
-    }
-    chain::check_repeats(&args.set).map_err(CliError::input)?;
+    let (resumed, checkpoint_path) = resolve(&mut args)?;
 
     // Every output is checked before the scene is built: a typo must not cost a render.
     let plan = output_plan(&args);
-    outputs::check_all(&plan)?;
-    if let Some(p) = &checkpoint_path {
-        let flag = if args.checkpoint.is_some() {
-            "--checkpoint"
-        } else {
-            "--resume"
-        };
-        let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", p.display()));
-        outputs::check_path(p).map_err(bad)?;
-        if let Some(o) = plan.iter().find(|o| outputs::same_file(&o.path, p)) {
-            return Err(bad(format!("also given as {}", o.flag)));
-        }
-    }
-    let stage_timeout = match args.stage_timeout {
-        None => None,
-        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => {
-            Some(std::time::Duration::from_secs_f64(t))
-        }
-        Some(t) => {
-            return Err(CliError::input(format!(
-                "--stage-timeout {t}: expected seconds > 0"
-            )))
-        }
-    };
+    let stage_timeout = check_outputs(&args, &plan, checkpoint_path.as_deref())?;
 
     let spec = chain_spec(&args)?;
     let job = prepare(&args, &spec)?;
@@ -333,161 +280,44 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         .manifest
         .capabilities
         .contains(Capabilities::EMITS_NULL_RAYS);
-    if args.until_converged && !emits_null && args.time_limit.is_none() {
-        return Err(CliError::input(format!(
-            "--until-converged: raygen `{}` never deactivates pixels, so the render would not \
-             end; add --time-limit or use --frames",
-            chain.raygen.name()
-        )));
-    }
-    if let Some(t) = args.time_limit {
-        if !(t > 0.0 && t.is_finite()) {
-            return Err(CliError::input(format!(
-                "--time-limit {t}: expected seconds > 0"
-            )));
-        }
-    }
-    let frames = if args.until_converged {
-        args.frames_cap
-    } else {
-        args.frames.unwrap_or(scene.frames)
-    };
-    let split = split::plan(
-        &args,
-        (width, height),
-        frames,
-        chain.raygen.name(),
-        emits_null,
-    )?;
-    let frames = split.as_ref().map_or(frames, |s| s.end_frame(frames));
-    let scene_hash = if checkpoint_path.is_some() || split.is_some() {
-        resume::scene_hash(&args.scene)?
-    } else {
-        0
-    };
+    check_stopping(&args, &chain, emits_null)?;
+    let (frames, split) = frame_plan(&args, (width, height), scene.frames, &chain, emits_null)?;
     let scene_name = scene.name.clone();
     let triangles = scene.triangles.len();
     let engine = Engine::new(scene, settings);
-    let identity = resume::identity(
+    let (identity, part_identity) = identities(
         &args,
-        scene_hash,
+        checkpoint_path.is_some(),
+        split.as_ref(),
         &scene_name,
         (width, height),
         &engine,
         &chain,
-    );
-    // A part's checkpoint also names the part; its EXR names the render it is a part of.
-    let part_identity = identity.clone();
-    let mut identity = identity;
-    if let Some(s) = &split {
-        identity.extend(s.identity_keys());
-    }
+    )?;
 
     // The framebuffer and the stages' buffers: fresh, or the checkpoint's after its identity
     // was checked against this render.
     let buffers = SharedBuffers::default();
-    let (mut fb, start_progress) = match resumed {
-        None => (Framebuffer::new(width, height), None),
-        Some(c) => {
-            let path = args.resume.clone().unwrap_or_default();
-            resume::check_identity(&path, &c.identity, &identity)?;
-            let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
-            if c.progress.frames > frames {
-                return Err(bad(format!(
-                    "the checkpoint already holds {} frames, more than the {frames} asked for",
-                    c.progress.frames
-                )));
-            }
-            for v in c.buffer_views() {
-                buffers.restore(&v).map_err(bad)?;
-            }
-            let fb =
-                Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(|| {
-                    bad(format!(
-                        "the framebuffer is not {width}x{height} (corrupted)"
-                    ))
-                })?;
-            (fb, Some(c.progress))
-        }
-    };
+    let (mut fb, start_progress) =
+        restore(resumed, &args, &identity, frames, (width, height), &buffers)?;
     let setup_seconds = t_load.elapsed().as_secs_f64();
     if !args.quiet {
-        let names = engine.effects.names();
-        eprintln!(
-            "tessera: {scene_name}: {triangles} triangles, {} lights, integrator {}, effects: {} \
-             (max depth {}){}",
-            engine.light_count(),
-            engine.settings.integrator.name(),
-            if names.is_empty() {
-                "none".to_string()
-            } else {
-                names.join(", ")
-            },
-            engine.settings.max_depth,
-            start_progress
-                .as_ref()
-                .map_or_else(String::new, |p| format!(", resumed at frame {}", p.frames))
-        );
+        print_header(&engine, &scene_name, triangles, start_progress.as_ref());
     }
 
     let start_progress = start_progress.or_else(|| split.as_ref().and_then(split::Split::start));
-    let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
-        .iter()
-        .map(|s| {
-            json!({
-                "stage": s.plugin.manifest.stage.cli_name(),
-                "name": s.name(),
-                "version": s.plugin.manifest.version.as_str(),
-                "path": s.plugin.path.display().to_string(),
-            })
-        })
-        .collect();
-    let mut params = serde_json::Map::new();
-    for s in [&chain.raygen, &chain.trace, &chain.shade] {
-        for p in &s.params {
-            let key = format!("{}.{}", s.plugin.manifest.stage.cli_name(), p.name);
-            let v = match &p.value {
-                tessera_sdk::abi::Value::Float(f) => json!(f),
-                tessera_sdk::abi::Value::Int(i) => json!(i),
-                tessera_sdk::abi::Value::Bool(b) => json!(b),
-                tessera_sdk::abi::Value::Text(t) => json!(t.as_str()),
-            };
-            params.insert(key, v);
-        }
-    }
-    for (k, v) in crate::engine::keys::values(&engine.settings) {
-        params.insert(k.into(), v);
-    }
-    let stats_ctx = StatsContext {
-        scene_name: scene_name.clone(),
-        width,
-        height,
-        triangles,
-        setup_seconds,
-        chain: chain_json,
-        params,
-        integrator: engine.settings.integrator.name().to_string(),
-        effects: engine
-            .effects
-            .names()
-            .iter()
-            .map(|n| n.to_string())
-            .collect(),
+    let stats_ctx = stats_context(
+        &chain,
+        &engine,
+        (&scene_name, triangles, setup_seconds),
+        (width, height),
         threads,
-        seed: args.seed,
+        args.seed,
         emits_null,
-    };
+    );
 
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
-    let bar = indicatif::ProgressBar::hidden();
-    bar.set_length(u64::from(frames));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} frame {pos}/{len} [{bar:30}] {elapsed_precise} eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let bar = progress_bar(frames);
     let limits = RenderLimits {
         frames,
         until_converged: args.until_converged,
@@ -545,70 +375,344 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     .map_err(CliError::input)?;
     bar.finish_and_clear();
 
-    // The final checkpoint, at the last frame boundary. After a failure inside a frame the
-    // state is not a frame boundary: the last periodic checkpoint stays.
-    let mut checkpoint_note = String::new();
-    if let Some(c) = &mut checkpointer {
-        if outcome.error.is_none() {
-            c.write(&FrameBoundary {
-                progress: &outcome.progress,
-                seconds: outcome.seconds,
-                framebuffer: &fb,
-                buffers: &buffers,
-                failed: false,
-            });
-        } else {
-            c.finish();
-        }
-        checkpoint_note = match (c.failure_note(), c.written) {
-            (Some(e), _) => format!(", {e}"),
-            (None, 0) => ", no checkpoint written".to_string(),
-            (None, _) => format!(", checkpoint {}", c.path.display()),
-        };
-    }
+    let checkpoint_note = final_checkpoint(checkpointer.as_mut(), &outcome, &fb, &buffers);
     let checkpoint_failure = checkpointer.as_ref().and_then(Checkpointer::failure_note);
 
+    let done = Finished {
+        outcome: &outcome,
+        fb: &fb,
+        chain: &chain,
+        checkpointer: checkpointer.as_ref(),
+        checkpoint_note: &checkpoint_note,
+        checkpoint_failure: checkpoint_failure.as_ref(),
+    };
+    write_results(
+        &args,
+        &plan,
+        &stats_ctx,
+        split.as_ref(),
+        &part_identity,
+        &done,
+    )
+}
+
+/// A render that ran, and what became of its checkpoint.
+struct Finished<'a> {
+    outcome: &'a chain::RenderOutcome,
+    fb: &'a Framebuffer,
+    chain: &'a chain::Chain,
+    checkpointer: Option<&'a Checkpointer>,
+    checkpoint_note: &'a str,
+    checkpoint_failure: Option<&'a String>,
+}
+
+/// Writes the outputs of a render that ran (the image so far, even after an error; the stats
+/// last, recording every output or checkpoint that failed), prints the summary and returns
+/// the exit.
+fn write_results(
+    args: &RenderArgs,
+    plan: &[outputs::Output],
+    stats_ctx: &StatsContext,
+    split: Option<&split::Split>,
+    part_identity: &[(String, String)],
+    done: &Finished<'_>,
+) -> Result<(), CliError> {
+    let Finished {
+        outcome,
+        fb,
+        chain,
+        checkpointer,
+        checkpoint_note,
+        checkpoint_failure,
+    } = *done;
     // Outputs: the image so far is written even when the render stopped on an error. The
     // stats go last and record every output or checkpoint that failed.
-    let part = split.as_ref().map(|s| s.meta(&part_identity, &outcome));
+    let part = split.map(|s| s.meta(part_identity, outcome));
     let stats = |rescued: &[Rescued]| {
         let failures: Vec<String> = checkpoint_failure
-            .iter()
+            .into_iter()
             .cloned()
             .chain(rescued.iter().map(Rescued::describe))
             .collect();
-        let mut stats = stats_ctx.json(&outcome, &failures);
-        if let (Some(s), Some(meta)) = (&split, &part) {
+        let mut stats = stats_ctx.json(outcome, &failures);
+        if let (Some(s), Some(meta)) = (split, &part) {
             s.stats(meta, &mut stats);
         }
         stats
     };
-    let (written, rescued) = write_outputs(&plan, &fb, &outcome, &stats, &args.aov, part.as_ref())?;
+    let (written, rescued) = write_outputs(plan, fb, outcome, &stats, &args.aov, part.as_ref())?;
     if !args.quiet {
-        print_summary(
-            &outcome,
-            &stats_ctx,
-            &chain,
-            &written,
-            checkpointer.as_ref(),
-        );
+        print_summary(outcome, stats_ctx, chain, &written, checkpointer);
     }
+    final_result(
+        outcome,
+        &rescued,
+        checkpointer,
+        checkpoint_note,
+        checkpoint_failure,
+    )
+}
+
+/// The frames to render (the whole render's, or a part's end) and the part of a split
+/// render, if this is one.
+fn frame_plan(
+    args: &RenderArgs,
+    size: (u32, u32),
+    scene_frames: u32,
+    chain: &chain::Chain,
+    emits_null: bool,
+) -> Result<(u32, Option<split::Split>), CliError> {
+    let frames = if args.until_converged {
+        args.frames_cap
+    } else {
+        args.frames.unwrap_or(scene_frames)
+    };
+    let split = split::plan(args, size, frames, chain.raygen.name(), emits_null)?;
+    let frames = split.as_ref().map_or(frames, |s| s.end_frame(frames));
+    Ok((frames, split))
+}
+
+/// The identity of the render (what a checkpoint must match) and of the render a part is a
+/// part of (what its EXR names); the scene's files are hashed only when either is written.
+fn identities(
+    args: &RenderArgs,
+    checkpointed: bool,
+    split: Option<&split::Split>,
+    scene_name: &str,
+    size: (u32, u32),
+    engine: &Engine,
+    chain: &chain::Chain,
+) -> Result<(Vec<(String, String)>, Vec<(String, String)>), CliError> {
+    let scene_hash = if checkpointed || split.is_some() {
+        resume::scene_hash(&args.scene)?
+    } else {
+        0
+    };
+    let part_identity = resume::identity(args, scene_hash, scene_name, size, engine, chain);
+    // A part's checkpoint also names the part.
+    let mut identity = part_identity.clone();
+    if let Some(s) = split {
+        identity.extend(s.identity_keys());
+    }
+    Ok((identity, part_identity))
+}
+
+/// Fills the settings a checkpoint to resume holds and `--noise` implies into `args`, and
+/// refuses flags that make no sense together; returns the checkpoint and the checkpoint path.
+fn resolve(
+    args: &mut RenderArgs,
+) -> Result<(Option<checkpoint::Checkpoint>, Option<PathBuf>), CliError> {
+    // A checkpoint to resume is read (and its checksum checked) first: its settings fill in
+    // what the command line left out, before anything else is decided.
+    let resumed = match &args.resume {
+        Some(p) => Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?),
+        None => None,
+    };
+    if let Some(c) = &resumed {
+        resume::apply_settings(args, &c.settings)?;
+    }
+    if let Some(n) = args.noise.take() {
+        if !(n > 0.0 && n.is_finite()) {
+            return Err(CliError::input(format!(
+                "--noise {n}: expected a relative error > 0, e.g. 0.01"
+            )));
+        }
+        args.set.push(("threshold".into(), n.to_string()));
+        args.until_converged |= args.frames.is_none();
+    }
+    let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
+    if checkpoint_path.is_none() && args.explicit.iter().any(|e| e == "checkpoint_every") {
+        return Err(CliError::input(
+            "--checkpoint-every: there is no checkpoint to write; add --checkpoint FILE",
+        ));
+    }
+    if args.frames == Some(0) && checkpoint_path.is_none() {
+        return Err(CliError::input(
+            "--frames 0: expected a frame count >= 1 (nothing would be rendered; 0 is only for \
+             writing a render's starting state with --checkpoint)",
+        ));
+    }
+    chain::check_repeats(&args.set).map_err(CliError::input)?;
+    Ok((resumed, checkpoint_path))
+}
+
+/// Checks every output (the plan's and the checkpoint) and `--stage-timeout`; returns the
+/// timeout.
+fn check_outputs(
+    args: &RenderArgs,
+    plan: &[outputs::Output],
+    checkpoint_path: Option<&std::path::Path>,
+) -> Result<Option<std::time::Duration>, CliError> {
+    outputs::check_all(plan)?;
+    if let Some(p) = checkpoint_path {
+        let flag = if args.checkpoint.is_some() {
+            "--checkpoint"
+        } else {
+            "--resume"
+        };
+        let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", p.display()));
+        outputs::check_path(p).map_err(bad)?;
+        if let Some(o) = plan.iter().find(|o| outputs::same_file(&o.path, p)) {
+            return Err(bad(format!("also given as {}", o.flag)));
+        }
+    }
+    Ok(match args.stage_timeout {
+        None => None,
+        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => {
+            Some(std::time::Duration::from_secs_f64(t))
+        }
+        Some(t) => {
+            return Err(CliError::input(format!(
+                "--stage-timeout {t}: expected seconds > 0"
+            )))
+        }
+    })
+}
+
+/// Refuses a render that would not end (`--until-converged` with a raygen that never
+/// deactivates pixels and no time limit) and a bad `--time-limit`.
+fn check_stopping(
+    args: &RenderArgs,
+    chain: &chain::Chain,
+    emits_null: bool,
+) -> Result<(), CliError> {
+    if args.until_converged && !emits_null && args.time_limit.is_none() {
+        return Err(CliError::input(format!(
+            "--until-converged: raygen `{}` never deactivates pixels, so the render would not \
+             end; add --time-limit or use --frames",
+            chain.raygen.name()
+        )));
+    }
+    if let Some(t) = args.time_limit {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(CliError::input(format!(
+                "--time-limit {t}: expected seconds > 0"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The framebuffer and progress a render starts from: fresh, or a checkpoint's (its shared
+/// buffers restored into `buffers`) after its identity was checked against this render's.
+fn restore(
+    resumed: Option<checkpoint::Checkpoint>,
+    args: &RenderArgs,
+    identity: &[(String, String)],
+    frames: u32,
+    (width, height): (u32, u32),
+    buffers: &SharedBuffers,
+) -> Result<(Framebuffer, Option<chain::Progress>), CliError> {
+    Ok(match resumed {
+        None => (Framebuffer::new(width, height), None),
+        Some(c) => {
+            let path = args.resume.clone().unwrap_or_default();
+            resume::check_identity(&path, &c.identity, identity)?;
+            let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
+            if c.progress.frames > frames {
+                return Err(bad(format!(
+                    "the checkpoint already holds {} frames, more than the {frames} asked for",
+                    c.progress.frames
+                )));
+            }
+            for v in c.buffer_views() {
+                buffers.restore(&v).map_err(bad)?;
+            }
+            let fb =
+                Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(|| {
+                    bad(format!(
+                        "the framebuffer is not {width}x{height} (corrupted)"
+                    ))
+                })?;
+            (fb, Some(c.progress))
+        }
+    })
+}
+
+/// What the stats JSON says of the render besides its outcome: the scene, the stages with
+/// their versions and paths, every parameter and engine setting.
+fn stats_context(
+    chain: &chain::Chain,
+    engine: &Engine,
+    (scene_name, triangles, setup_seconds): (&str, usize, f64),
+    (width, height): (u32, u32),
+    threads: usize,
+    seed: u64,
+    emits_null: bool,
+) -> StatsContext {
+    let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
+        .iter()
+        .map(|s| {
+            json!({
+                "stage": s.plugin.manifest.stage.cli_name(),
+                "name": s.name(),
+                "version": s.plugin.manifest.version.as_str(),
+                "path": s.plugin.path.display().to_string(),
+            })
+        })
+        .collect();
+    let mut params = serde_json::Map::new();
+    for s in [&chain.raygen, &chain.trace, &chain.shade] {
+        for p in &s.params {
+            let key = format!("{}.{}", s.plugin.manifest.stage.cli_name(), p.name);
+            let v = match &p.value {
+                tessera_sdk::abi::Value::Float(f) => json!(f),
+                tessera_sdk::abi::Value::Int(i) => json!(i),
+                tessera_sdk::abi::Value::Bool(b) => json!(b),
+                tessera_sdk::abi::Value::Text(t) => json!(t.as_str()),
+            };
+            params.insert(key, v);
+        }
+    }
+    for (k, v) in crate::engine::keys::values(&engine.settings) {
+        params.insert(k.into(), v);
+    }
+    StatsContext {
+        scene_name: scene_name.to_string(),
+        width,
+        height,
+        triangles,
+        setup_seconds,
+        chain: chain_json,
+        params,
+        integrator: engine.settings.integrator.name().to_string(),
+        effects: engine
+            .effects
+            .names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect(),
+        threads,
+        seed,
+        emits_null,
+    }
+}
+
+/// The exit of a render whose outputs were written: interrupted (130), a stage failure (1),
+/// an output or checkpoint that had to be rescued or failed (1), or success; one line saying
+/// what the image holds and where everything went.
+fn final_result(
+    outcome: &chain::RenderOutcome,
+    rescued: &[Rescued],
+    checkpointer: Option<&Checkpointer>,
+    checkpoint_note: &str,
+    checkpoint_failure: Option<&String>,
+) -> Result<(), CliError> {
     let image = outcome.image_contents();
     let failures: Vec<String> = rescued
         .iter()
         .map(Rescued::describe)
-        .chain(checkpoint_failure.clone())
+        .chain(checkpoint_failure.cloned())
         .collect();
     if outcome.interrupted {
         let resume_hint = checkpointer
-            .as_ref()
             .filter(|c| c.failure.is_none() && c.written > 0)
             .map_or_else(String::new, |c| {
                 format!(" (continue with --resume {})", c.path.display())
             });
         let also = failures
             .iter()
-            .filter(|f| Some(*f) != checkpoint_failure.as_ref())
+            .filter(|f| Some(*f) != checkpoint_failure)
             .map(|f| format!("; {f}"))
             .collect::<String>();
         return Err(CliError {
@@ -619,7 +723,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             ),
         });
     }
-    if let Some(e) = outcome.error {
+    if let Some(e) = &outcome.error {
         let also = rescued
             .iter()
             .map(|r| format!("; {}", r.describe()))
@@ -635,6 +739,73 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         )));
     }
     Ok(())
+}
+
+/// The line that says what is rendered (not with `--quiet`).
+fn print_header(
+    engine: &Engine,
+    scene_name: &str,
+    triangles: usize,
+    resumed: Option<&chain::Progress>,
+) {
+    let names = engine.effects.names();
+    eprintln!(
+        "tessera: {scene_name}: {triangles} triangles, {} lights, integrator {}, effects: {} \
+         (max depth {}){}",
+        engine.light_count(),
+        engine.settings.integrator.name(),
+        if names.is_empty() {
+            "none".to_string()
+        } else {
+            names.join(", ")
+        },
+        engine.settings.max_depth,
+        resumed.map_or_else(String::new, |p| format!(", resumed at frame {}", p.frames))
+    );
+}
+
+/// The progress bar, hidden until a render has run for a second.
+fn progress_bar(frames: u32) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::hidden();
+    bar.set_length(u64::from(frames));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} frame {pos}/{len} [{bar:30}] {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Writes the final checkpoint at the last frame boundary; returns what the error line says
+/// of the checkpoint. After a failure inside a frame the state is not a frame boundary: the
+/// last periodic checkpoint stays.
+fn final_checkpoint(
+    checkpointer: Option<&mut Checkpointer>,
+    outcome: &chain::RenderOutcome,
+    fb: &Framebuffer,
+    buffers: &SharedBuffers,
+) -> String {
+    let Some(c) = checkpointer else {
+        return String::new();
+    };
+    if outcome.error.is_none() {
+        c.write(&FrameBoundary {
+            progress: &outcome.progress,
+            seconds: outcome.seconds,
+            framebuffer: fb,
+            buffers,
+            failed: false,
+        });
+    } else {
+        c.finish();
+    }
+    match (c.failure_note(), c.written) {
+        (Some(e), _) => format!(", {e}"),
+        (None, 0) => ", no checkpoint written".to_string(),
+        (None, _) => format!(", checkpoint {}", c.path.display()),
+    }
 }
 
 /// The summary line of a render that ran (not with `--quiet`).
