@@ -200,9 +200,9 @@ fn bench_kernels(args: &BenchArgs) -> Result<(), CliError> {
         special.settings,
         special.effects,
         // Every effect on, for the same integrator.
-        Some(crate::engine::kernel::KernelFlags {
+        Some(crate::engine::path::KernelFlags {
             whitted: special.flags.whitted,
-            ..crate::engine::kernel::KernelFlags::ALL
+            ..crate::engine::path::KernelFlags::ALL
         }),
     );
     println!(

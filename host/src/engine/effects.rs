@@ -1,6 +1,6 @@
 //! Provides the effect set: which light-transport effects a scene calls for, the user's
 //! switches, and the reduction of a scene to the effects that stay on. The kernel is then
-//! specialised for the set (see `kernel::select`), so an effect that is off costs nothing.
+//! specialised for the set (see `path::select`), so an effect that is off costs nothing.
 
 use glam::Vec3;
 

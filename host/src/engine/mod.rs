@@ -3,7 +3,7 @@
 //! kernel behind `shade`. Nothing here knows about plugins; `chain::services` adapts it to the
 //! ABI vtable.
 
-/// Counts an effect code path (tests only; see `kernel::Counters`).
+/// Counts an effect code path (tests only; see `path::Counters`).
 macro_rules! count {
     ($engine:expr, $field:ident) => {
         #[cfg(test)]
@@ -16,8 +16,8 @@ macro_rules! count {
 
 pub mod bvh;
 pub mod effects;
-pub mod kernel;
 mod light;
+pub mod path;
 mod simd;
 pub mod whitted;
 
@@ -30,7 +30,7 @@ pub use crate::scene::Integrator;
 use crate::scene::{Light, Scene, MAX_DEPTH};
 pub use bvh::{Accel, Hit};
 pub use effects::Effects;
-use kernel::{KernelFlags, KernelFn};
+use path::{KernelFlags, KernelFn};
 pub use tessera_sdk::geometry::offset_ray_origin;
 pub use tessera_sdk::sampler::SamplerKind;
 
@@ -165,7 +165,7 @@ pub struct Engine {
     pub(crate) albedo: Vec<Vec3>,
     /// Effect code-path counters (tests only).
     #[cfg(test)]
-    pub counters: kernel::Counters,
+    pub counters: path::Counters,
 }
 
 impl Engine {
@@ -240,13 +240,13 @@ impl Engine {
             secondary_rays: ShardedCounter::default(),
             effects,
             flags,
-            kernel: kernel::select(flags),
+            kernel: path::select(flags),
             tri_light,
             env_light,
             emitters,
             albedo,
             #[cfg(test)]
-            counters: kernel::Counters::default(),
+            counters: path::Counters::default(),
         }
     }
 
@@ -351,7 +351,7 @@ impl Engine {
         out
     }
 
-    /// Full path contribution of each lane in `mask` (see `kernel`).
+    /// Full path contribution of each lane in `mask` (see `path`).
     pub fn shade_pack(
         &self,
         query: &ShadeQuery,

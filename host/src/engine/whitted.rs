@@ -18,8 +18,8 @@
 use glam::Vec3;
 use tessera_sdk::sampler::DIM_PATH_BASE;
 
-use super::kernel::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
+use super::path::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
 use super::{offset_ray_origin, Engine, Hit};
 use crate::scene::Bsdf;
 
@@ -262,7 +262,7 @@ mod tests {
 
     /// The ray tracer traces no diffuse bounce: inside a closed emissive sphere of albedo 0.5
     /// with no light, every sample is exactly the emission, 1 (the path tracer gives the
-    /// geometric series there, see `kernel`'s furnace test).
+    /// geometric series there, see `path`'s furnace test).
     #[test]
     fn whitted_traces_no_diffuse_bounce() {
         let mut scene = Scene::empty("furnace");

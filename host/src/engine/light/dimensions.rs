@@ -24,7 +24,7 @@ const HIGH_LIGHTS: u32 = ((1 << 31) - HIGH_LIGHT_BASE) / LIGHT_SPAN;
 // the stage slots' ranges.
 const _: () = assert!(
     tessera_sdk::sampler::DIM_PATH_BASE
-        + (crate::scene::MAX_DEPTH + 1) * super::super::kernel::DIMS_PER_BOUNCE
+        + (crate::scene::MAX_DEPTH + 1) * super::super::path::DIMS_PER_BOUNCE
         <= LIGHT_SPAN
 );
 const _: () =
@@ -78,7 +78,7 @@ mod tests {
     fn lights_draw_from_disjoint_dimensions() {
         use tessera_sdk::sampler::{DIM_PATH_BASE, DIM_STAGE_SPAN};
         let last =
-            DIM_PATH_BASE + crate::scene::MAX_DEPTH * crate::engine::kernel::DIMS_PER_BOUNCE + 7;
+            DIM_PATH_BASE + crate::scene::MAX_DEPTH * crate::engine::path::DIMS_PER_BOUNCE + 7;
         let plugins = DIM_PLUGIN_BASE..DIM_PLUGIN_BASE + 3 * DIM_STAGE_SPAN;
         let mut blocks: Vec<(u32, u32)> = (0..LOW_LIGHTS + HIGH_LIGHTS)
             .map(|l| (light_dimension(DIM_PATH_BASE, l), light_dimension(last, l)))

@@ -10,12 +10,12 @@
 //! variants once per scene, so a switched-off effect costs nothing (no branch, no lookup).
 
 use glam::Vec3;
-use tessera_sdk::sampler::DIM_PATH_BASE;
+use tessera_sdk::sampler::{PixelSample, DIM_PATH_BASE};
 use tessera_sdk::warp;
 
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
-use super::{offset_ray_origin, Engine, Hit};
-use crate::scene::Bsdf;
+use super::{offset_ray_origin, Engine, Hit, Surface};
+use crate::scene::{Bsdf, Material};
 
 /// Random-number dimensions used per path vertex.
 pub(super) const DIMS_PER_BOUNCE: u32 = 8;
@@ -150,24 +150,7 @@ pub fn radiance<
     let mut light_u: Option<[f32; 2]> = None;
     loop {
         let Some(h) = hit else {
-            // Escaped: environment (MIS with its NEE) or constant background.
-            if ENV {
-                count!(engine, env);
-                if let Some(env) = &scene.environment {
-                    if depth == 0 {
-                        radiance += beta * env.radiance(dir);
-                    } else {
-                        let w = if prev_pdf > 0.0 && engine.env_light.is_some() {
-                            power_heuristic(prev_pdf, env.pdf(dir) * select)
-                        } else {
-                            1.0
-                        };
-                        radiance += beta * env.radiance_nearest(dir) * w;
-                    }
-                }
-            } else {
-                radiance += beta * scene.background;
-            }
+            add_escaped::<ENV>(engine, dir, depth, prev_pdf, select, beta, &mut radiance);
             break;
         };
         let s = engine.surface_at_unit(dir, &h);
@@ -229,35 +212,16 @@ pub fn radiance<
         let q4 = numbers.sample_4d(dim + 3);
         let u = [q4[0], q4[1]];
         light_u = Some([q4[2], q4[3]]);
-        let (wi, weight, pdf, delta) = if GENERAL {
-            count!(engine, general);
-            let uc = numbers.sample_1d(dim + 5);
-            let Some(bs) = material.bsdf.sample(wo, u, uc) else {
-                break;
-            };
-            radiance_scale *= bs.radiance_scale;
-            (frame_l.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
-        } else {
-            // The same warp and frame as the Lambert lobe of the general kernel, so both
-            // kernels follow the same directions for the same random numbers (up to the
-            // rounding of the general kernel's normalisation).
-            let local = warp::square_to_cosine_hemisphere(u);
-            (
-                frame_l.to_world(local),
-                engine.albedo[s.material as usize],
-                warp::cosine_hemisphere_pdf(local.z),
-                false,
-            )
+        let bounce = Vertex {
+            surface: &s,
+            material,
+            frame: &frame_l,
+            wo,
         };
-        // A Lambert bounce is unit up to rounding (a unit vector in an orthonormal frame);
-        // a BSDF sample is normalised.
-        let wi = if GENERAL {
-            let Some(wi) = wi.try_normalize() else {
-                break;
-            };
-            wi
-        } else {
-            wi
+        let Some((wi, weight, pdf, delta)) =
+            sample_bounce::<GENERAL>(engine, &bounce, &numbers, dim, u, &mut radiance_scale)
+        else {
+            break;
         };
         if !weight.is_finite() {
             break;
@@ -275,15 +239,8 @@ pub fn radiance<
         if beta == Vec3::ZERO {
             break;
         }
-        // Leave on the side the new direction points to (refraction goes through).
-        let origin = if wi.dot(s.geometric_normal) >= 0.0 {
-            s.origin
-        } else {
-            if !(GENERAL && material.bsdf.transmits()) {
-                // A shading normal bent the sample below the surface: the path ends.
-                break;
-            }
-            offset_ray_origin(s.position, -s.geometric_normal)
+        let Some(origin) = leave::<GENERAL>(&s, material, wi) else {
+            break;
         };
         count!(engine, bounces);
         rays += 1;
@@ -297,6 +254,99 @@ pub fn radiance<
         return (Vec3::ZERO, rays);
     }
     (radiance.max(Vec3::ZERO), rays)
+}
+
+/// Adds to `radiance` what a path escaping along `dir` after `depth` bounces gathers (with
+/// throughput `beta`): the environment, weighted by MIS against its light sample (chosen with
+/// probability `select`) after a BSDF sample of pdf `prev_pdf`, or the constant background.
+#[inline(always)]
+fn add_escaped<const ENV: bool>(
+    engine: &Engine,
+    dir: Vec3,
+    depth: u32,
+    prev_pdf: f32,
+    select: f32,
+    beta: Vec3,
+    radiance: &mut Vec3,
+) {
+    let scene = &engine.scene;
+    if ENV {
+        count!(engine, env);
+        if let Some(env) = &scene.environment {
+            if depth == 0 {
+                *radiance += beta * env.radiance(dir);
+            } else {
+                let w = if prev_pdf > 0.0 && engine.env_light.is_some() {
+                    power_heuristic(prev_pdf, env.pdf(dir) * select)
+                } else {
+                    1.0
+                };
+                *radiance += beta * env.radiance_nearest(dir) * w;
+            }
+        }
+    } else {
+        *radiance += beta * scene.background;
+    }
+}
+
+/// A path vertex as the bounce sees it.
+struct Vertex<'a> {
+    surface: &'a Surface,
+    material: &'a Material,
+    /// The shading frame (its normal faces the incoming ray, or the outside of a dielectric).
+    frame: &'a ShadingFrame,
+    /// Outgoing direction in the local frame.
+    wo: Vec3,
+}
+
+/// The bounce from `v` for the numbers `u` (and `dim + 5` for a BSDF's lobe choice):
+/// world direction (unit), weight, pdf and whether it was a delta lobe; `None` where the
+/// path ends. Multiplies `radiance_scale` by a refraction's radiance scaling.
+#[inline(always)]
+fn sample_bounce<const GENERAL: bool>(
+    engine: &Engine,
+    v: &Vertex<'_>,
+    numbers: &PixelSample,
+    dim: u32,
+    u: [f32; 2],
+    radiance_scale: &mut f32,
+) -> Option<(Vec3, Vec3, f32, bool)> {
+    let (wi, weight, pdf, delta) = if GENERAL {
+        count!(engine, general);
+        let uc = numbers.sample_1d(dim + 5);
+        let bs = v.material.bsdf.sample(v.wo, u, uc)?;
+        *radiance_scale *= bs.radiance_scale;
+        (v.frame.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
+    } else {
+        // The same warp and frame as the Lambert lobe of the general kernel, so both
+        // kernels follow the same directions for the same random numbers (up to the
+        // rounding of the general kernel's normalisation).
+        let local = warp::square_to_cosine_hemisphere(u);
+        (
+            v.frame.to_world(local),
+            engine.albedo[v.surface.material as usize],
+            warp::cosine_hemisphere_pdf(local.z),
+            false,
+        )
+    };
+    // A Lambert bounce is unit up to rounding (a unit vector in an orthonormal frame);
+    // a BSDF sample is normalised.
+    let wi = if GENERAL { wi.try_normalize()? } else { wi };
+    Some((wi, weight, pdf, delta))
+}
+
+/// Where a bounce along `wi` leaves surface `s`: on the side the new direction points to
+/// (refraction goes through); `None` where a shading normal bent the sample below a surface
+/// that does not transmit, which ends the path.
+#[inline(always)]
+fn leave<const GENERAL: bool>(s: &Surface, material: &Material, wi: Vec3) -> Option<Vec3> {
+    if wi.dot(s.geometric_normal) >= 0.0 {
+        Some(s.origin)
+    } else if !(GENERAL && material.bsdf.transmits()) {
+        None
+    } else {
+        Some(offset_ray_origin(s.position, -s.geometric_normal))
+    }
 }
 
 #[cfg(test)]
