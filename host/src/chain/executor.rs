@@ -173,18 +173,6 @@ pub struct RenderStart<'a> {
     pub tiles: Option<Vec<u32>>,
 }
 
-/// The camera orbited by `degrees` about its look-at point around its up vector.
-pub fn orbit(camera: &CameraDesc, degrees: f32) -> CameraDesc {
-    let rot = glam::Mat3::from_axis_angle(
-        camera.up.try_normalize().unwrap_or(glam::Vec3::Y),
-        degrees.to_radians(),
-    );
-    CameraDesc {
-        position: camera.look_at + rot * (camera.position - camera.look_at),
-        ..*camera
-    }
-}
-
 /// The [`FrameInfo`] of frame `frame` (frames completed in epoch `epoch`) of an image of
 /// `width` x `height` seen by `camera`.
 pub fn frame_info(
@@ -376,7 +364,7 @@ pub fn render_resumable(
     // as the uninterrupted render moved it.
     let mut camera_desc = start_at
         .camera
-        .unwrap_or_else(|| (0..progress.epoch).fold(engine.scene.camera, |c, _| orbit(&c, 10.0)));
+        .unwrap_or_else(|| (0..progress.epoch).fold(engine.scene.camera, |c, _| c.orbit(10.0)));
     let mut camera = aim(engine, &camera_desc, width, height)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -413,7 +401,7 @@ pub fn render_resumable(
         }
         if limits.camera_change_at == Some(total) && total > 0 {
             // A new epoch: every piece of render state starts over (thesis 5).
-            camera_desc = orbit(&camera_desc, 10.0);
+            camera_desc = camera_desc.orbit(10.0);
             camera = aim(engine, &camera_desc, width, height)?;
             fb.clear();
             buffers.clear();

@@ -20,8 +20,8 @@ use tessera_sdk::abi::{ParamValue, StageBox, StageKind};
 
 pub use build::{build_chain, build_chain_layered, LoadedChain};
 pub use executor::{
-    frame_info, orbit, render, render_resumable, FrameBoundary, Progress, RenderLimits,
-    RenderOutcome, RenderStart,
+    frame_info, render, render_resumable, FrameBoundary, Progress, RenderLimits, RenderOutcome,
+    RenderStart,
 };
 pub use loader::{LoadError, Plugin, Registry};
 pub use params::{check_repeats, route_sets, Assignment};

@@ -68,11 +68,46 @@ impl CameraDesc {
             step_y: step_y.into(),
         })
     }
+
+    /// The camera orbited by `degrees` about its look-at point around its up vector (a zero
+    /// up vector orbits around +y). `render --camera-change-at` moves the camera this way.
+    #[must_use]
+    pub fn orbit(&self, degrees: f32) -> CameraDesc {
+        let rot = glam::Mat3::from_axis_angle(
+            self.up.try_normalize().unwrap_or(Vec3::Y),
+            degrees.to_radians(),
+        );
+        CameraDesc {
+            position: self.look_at + rot * (self.position - self.look_at),
+            ..*self
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn orbit_turns_about_the_look_at_point_and_keeps_the_rest() {
+        let cam = CameraDesc {
+            position: Vec3::new(0.0, 1.0, 4.0),
+            look_at: Vec3::new(0.0, 1.0, 0.0),
+            up: Vec3::Y,
+            fov_deg: 30.0,
+        };
+        let c = cam.orbit(90.0);
+        assert!(
+            (c.position - Vec3::new(4.0, 1.0, 0.0)).length() < 1e-5,
+            "{c:?}"
+        );
+        assert_eq!(
+            (c.look_at, c.up, c.fov_deg),
+            (cam.look_at, cam.up, cam.fov_deg)
+        );
+        let back = (0..4).fold(cam, |c, _| c.orbit(90.0));
+        assert!((back.position - cam.position).length() < 1e-5);
+    }
 
     #[test]
     fn centre_ray_points_along_view_and_corners_span_the_fov() {
