@@ -25,7 +25,7 @@ pub use mesh::{MeshData, MeshError};
 
 /// The most bounces a path takes (`max_depth` of a scene file, `--set engine.max_depth`, and
 /// the engine's clamp): a vertex's random dimensions, 8 per bounce from `DIM_PATH_BASE`, must
-/// stay inside each light's block of 2^13 (`engine::light::light_dimension`).
+/// stay inside each light's block of 2^13 (`engine::light::dimensions::light_dimension`).
 pub const MAX_DEPTH: u32 = 1000;
 
 /// Why a scene could not be built. Every message is one line naming the file or key.
