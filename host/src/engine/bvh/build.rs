@@ -20,8 +20,8 @@ use super::{Accel, Node8, SimdLevel, Tri4};
 /// (2.4 blocks per ray; with leaves of one triangle, rays there run 1.2x-1.3x faster). On
 /// the dragon (871k triangles) the finer tree is deeper and larger, and primary closest hits
 /// ran ~12% slower, so larger scenes keep obvhs's leaves ([`BVH2_PARAMS`]). With the
-/// least-cost collapse ([`collapse_costs`]) they still ran ~7% slower (0.99x against 1.06x
-/// Embree, five alternating runs), incoherent rays no faster.
+/// least-cost collapse (`collapse::collapse_costs`) they still ran ~7% slower (0.99x against
+/// 1.06x Embree, five alternating runs), incoherent rays no faster.
 pub(super) const BVH2_PARAMS_SMALL: BvhBuildParams = BvhBuildParams {
     max_prims_per_leaf: 1,
     ..BvhBuildParams::medium_build()

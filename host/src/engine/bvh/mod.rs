@@ -9,10 +9,10 @@
 //! elsewhere.
 //!
 //! This file holds the layout (nodes, triangle blocks, leaf references) and the queries the
-//! engine calls; the work is in the files beside it, in the order a ray meets it:
-//! `build.rs` (obvhs's BVH2, padded), `collapse.rs` (the least-cost BVH8), `memory.rs` (2 MB
-//! pages, prefetches), `ray.rs` (per-ray set-up, the box and triangle tests), `traverse.rs`
-//! (single rays: closest hit, occlusion) and `traverse_pack.rs` (2x2 packs of primary rays).
+//! engine calls; the work is in the files beside it, build first, then tracing: `build.rs`
+//! (obvhs's BVH2, padded), `collapse.rs` (the least-cost BVH8), `memory.rs` (2 MB pages,
+//! prefetches), `ray.rs` (per-ray set-up, the box and triangle tests), `traverse.rs` (single
+//! rays: closest hit, occlusion) and `traverse_pack.rs` (2x2 packs of primary rays).
 
 mod build;
 mod collapse;
@@ -46,7 +46,7 @@ const LEAF: u32 = 1 << 31;
 /// Where a leaf reference's block count starts (three bits: one to eight blocks).
 const COUNT_SHIFT: u32 = 28;
 /// Most blocks a leaf reference can name (the collapse makes leaves of at most
-/// [`COLLAPSE_LEAF_TRIS`] triangles, or of an obvhs leaf: two blocks).
+/// `collapse::COLLAPSE_LEAF_TRIS` triangles, or of an obvhs leaf: two blocks).
 const MAX_LEAF_BLOCKS: usize = 8;
 /// Triangles per block ([`Tri4`]).
 const LEAF_TRIS: u32 = 4;
@@ -58,7 +58,7 @@ const STACK: usize = 192;
 /// 2013), 1 + 2 gamma(4): far distances carry four roundings (the difference, the inverse,
 /// its scaling by this factor, the product), so scaling the inverse of the far planes by it
 /// means rounding never culls a box the ray touches. The boxes are padded as well (see
-/// `build`).
+/// `build.rs`).
 const ROBUST: f32 = 1.0 + 2.0 * (4.0 * f32::EPSILON * 0.5) / (1.0 - 4.0 * f32::EPSILON * 0.5);
 
 /// Children per node.
@@ -136,7 +136,7 @@ pub struct Accel {
     stack_need: usize,
     level: SimdLevel,
     /// Whether incoherent queries prefetch the children they will visit: only where the
-    /// structure does not fit in the L2 cache (see [`PREFETCH_ABOVE`]).
+    /// structure does not fit in the L2 cache (see `memory::PREFETCH_ABOVE`).
     prefetch: bool,
 }
 

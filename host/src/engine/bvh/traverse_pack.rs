@@ -177,7 +177,7 @@ fn pack_setup(origins: &[Vec3; 4], directions: &[Vec3; 4], mask: u32) -> Option<
     })
 }
 
-/// The [`TriRay`]s of the rays of `b`, computed across the lanes as [`RaySetup::new`] computes
+/// The [`TriRay`]s of the rays of `b`, computed across the lanes as `RaySetup::new` computes
 /// one: the axis of largest |d| becomes z; x and y follow it cyclically and swap where the ray
 /// runs along -z. Only for packs that reach a leaf (a third of the dragon's primary packs).
 #[inline(always)]
