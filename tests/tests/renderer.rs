@@ -82,7 +82,7 @@ fn cancel_stops_after_the_current_frame_and_the_renderer_goes_on() {
 fn a_camera_change_starts_a_new_epoch() {
     let mut r = Renderer::new(engine(), chain("stock"), SIZE, 2).unwrap();
     r.step(3, false, &[], |_| {}).unwrap();
-    let moved = tessera::chain::executor::orbit(&r.camera(), 10.0);
+    let moved = r.camera().orbit(10.0);
     r.set_camera(moved);
     assert_eq!(r.progress().epoch, 1);
     assert_eq!(r.progress().frames, 0);
