@@ -61,6 +61,7 @@ pub mod abi_v0;
 pub mod geometry;
 pub mod prelude;
 pub mod sampler;
+pub mod shared;
 pub mod sobol;
 pub mod spherical;
 // Also under `cfg(test)`, so `cargo test --workspace` runs the module's own tests without

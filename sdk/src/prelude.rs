@@ -13,10 +13,15 @@ pub use crate::abi::{
 };
 pub use crate::geometry::offset_ray_origin;
 pub use crate::sampler::{sample_1d, sample_2d, stage_dimension, SamplerKind};
+pub use crate::shared::{
+    mask_copy_written, AnyBits, Buffer, MaskCopy, MaskLayout, PixelBuffer, TileMask, TilePixels,
+    TileWords, MASK_WORDS_PER_TILE,
+};
 pub use crate::value::parse_bool;
 pub use glam::{Vec3, Vec3A};
 
 use crate::abi::{Stage, StageBox, Stage_TO};
+use crate::shared::{in_scope, Scope, TileRegion};
 use abi_stable::{
     sabi_trait::TD_Opaque,
     std_types::{RErr, ROk, RResult, RSlice, RSliceMut, RStr, RString, RVec},
@@ -118,15 +123,21 @@ pub fn guard<T>(f: impl FnOnce() -> Result<T, PluginError>) -> RResult<T, Plugin
 /// Wraps a [`TileStage`] so that every ABI entry point catches panics.
 struct Guarded<S>(S);
 
+// Each entry point also records which call runs on this thread (and for `process_tile`
+// which tile, before the stage can change `tile`), for the shared-buffer views
+// (`crate::shared`).
 impl<S: TileStage> Stage for Guarded<S> {
     fn begin_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError> {
-        guard(|| self.0.begin_frame(ctx))
+        in_scope(Scope::Frame, || guard(|| self.0.begin_frame(ctx)))
     }
     fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> RResult<(), PluginError> {
-        guard(|| self.0.process_tile(ctx, tile))
+        let region = TileRegion::of(tile);
+        in_scope(Scope::Tile(region), || {
+            guard(|| self.0.process_tile(ctx, tile))
+        })
     }
     fn end_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError> {
-        guard(|| self.0.end_frame(ctx))
+        in_scope(Scope::Frame, || guard(|| self.0.end_frame(ctx)))
     }
     fn fill_aov(
         &self,
@@ -135,7 +146,9 @@ impl<S: TileStage> Stage for Guarded<S> {
         tile: &Tile,
         mut out: RSliceMut<'_, f32>,
     ) -> RResult<(), PluginError> {
-        guard(|| self.0.fill_aov(ctx, aov, tile, out.as_mut_slice()))
+        in_scope(Scope::Aov, || {
+            guard(|| self.0.fill_aov(ctx, aov, tile, out.as_mut_slice()))
+        })
     }
 }
 

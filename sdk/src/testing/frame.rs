@@ -7,6 +7,7 @@ use std::sync::atomic::Ordering;
 
 use super::{lanes, FakeEngine};
 use crate::prelude::*;
+use crate::shared::{in_scope, Scope, TileRegion};
 
 /// A framebuffer for tests: per-pixel running mean colour and sample count S(P), all zero at
 /// first; [`TestFramebuffer::merge`] adds a frame's samples as the host does.
@@ -256,6 +257,59 @@ impl TestContext<'_> {
         tile
     }
 
+    /// Calls `stage.begin_frame` as the host does (one thread, no tile running), so that its
+    /// shared-buffer views ([`crate::shared`]) work.
+    pub fn begin_frame<S: TileStage>(&self, stage: &mut S) -> Result<(), PluginError> {
+        in_scope(Scope::Frame, || stage.begin_frame(&self.ctx))
+    }
+
+    /// Calls `stage.process_tile` on `tile` as the host does: the tile is recorded as the
+    /// calling tile of its shared-buffer views, and shared buffers requested meanwhile are
+    /// refused.
+    pub fn process_tile<S: TileStage>(
+        &self,
+        stage: &S,
+        tile: &mut Tile,
+    ) -> Result<(), PluginError> {
+        self.fake.scene.in_tiles.store(true, Ordering::SeqCst);
+        let region = TileRegion::of(tile);
+        let processed = in_scope(Scope::Tile(region), || stage.process_tile(&self.ctx, tile));
+        self.fake.scene.in_tiles.store(false, Ordering::SeqCst);
+        processed
+    }
+
+    /// Calls `stage.end_frame` as the host does.
+    pub fn end_frame<S: TileStage>(&self, stage: &mut S) -> Result<(), PluginError> {
+        in_scope(Scope::Frame, || stage.end_frame(&self.ctx))
+    }
+
+    /// Fills AOV `aov` of `stage` for every pixel of the frame (tile by tile, as the host
+    /// does after the last frame); returns `width * height * channels` values, row-major.
+    pub fn fill_aov<S: TileStage>(
+        &self,
+        stage: &S,
+        aov: u32,
+        channels: usize,
+    ) -> Result<Vec<f32>, PluginError> {
+        let info = self.ctx.info;
+        let mut image = vec![0.0; info.width as usize * info.height as usize * channels];
+        for index in 0..info.tiles_x * info.tiles_y {
+            let tile = self.tile(index);
+            let mut out = vec![0.0; (tile.width * tile.height) as usize * channels];
+            in_scope(Scope::Aov, || {
+                stage.fill_aov(&self.ctx, aov, &tile, &mut out)
+            })?;
+            for y in 0..tile.height {
+                for x in 0..tile.width {
+                    let from = (y * tile.width + x) as usize * channels;
+                    let to = ((tile.y0 + y) * info.width + tile.x0 + x) as usize * channels;
+                    image[to..to + channels].copy_from_slice(&out[from..from + channels]);
+                }
+            }
+        }
+        Ok(image)
+    }
+
     /// Fills `tile` as the stock RayGeneration does: the jittered primary ray of every in-image
     /// lane ([`FrameInfo::jittered_primary_ray`]), NULL rays elsewhere.
     pub fn primary_rays(&self, tile: &mut Tile) {
@@ -364,7 +418,8 @@ impl FrameSamples {
 /// before a Shade, [`TestContext::trace`]; after a RayGeneration or Trace,
 /// [`TestContext::trace`] (RayGeneration only) and [`TestContext::shade`]. Every tile starts
 /// reset (NULL rays, no hits, no samples). Shared buffers requested during `process_tile` are
-/// refused, as by the host. The first error of the stage is returned.
+/// refused, as by the host, and each call is recorded for the shared-buffer views
+/// ([`TestContext::process_tile`]). The first error of the stage is returned.
 pub fn run_frame<S: TileStage>(
     stage: &mut S,
     kind: StageKind,
@@ -376,7 +431,7 @@ pub fn run_frame<S: TileStage>(
         height: info.height,
         pixels: vec![PixelResult::default(); info.width as usize * info.height as usize],
     };
-    stage.begin_frame(ctx)?;
+    ctx.begin_frame(stage)?;
     for index in 0..info.tiles_x * info.tiles_y {
         let mut tile = ctx.tile(index);
         if kind != StageKind::RayGeneration {
@@ -385,10 +440,7 @@ pub fn run_frame<S: TileStage>(
         if kind == StageKind::Shade {
             ctx.trace(&mut tile);
         }
-        ctx.fake.scene.in_tiles.store(true, Ordering::SeqCst);
-        let processed = stage.process_tile(ctx, &mut tile);
-        ctx.fake.scene.in_tiles.store(false, Ordering::SeqCst);
-        processed?;
+        ctx.process_tile(stage, &mut tile)?;
         if kind == StageKind::RayGeneration {
             ctx.trace(&mut tile);
         }
@@ -408,6 +460,6 @@ pub fn run_frame<S: TileStage>(
             }
         }
     }
-    stage.end_frame(ctx)?;
+    ctx.end_frame(stage)?;
     Ok(result)
 }

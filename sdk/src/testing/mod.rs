@@ -215,6 +215,40 @@ impl FakeEngine {
         }
     }
 
+    /// The shared buffer called `name` as elements of `T`, created zeroed with `count`
+    /// elements of `size_of::<T>()` bytes if no stage has made it yet, to set up a state
+    /// between frames (or read one after a frame). It borrows the engine mutably, so no frame
+    /// context, and hence no stage's view of the buffer, is alive meanwhile.
+    ///
+    /// # Panics
+    /// If the buffer exists with another element size or count, or `T` is aligned to more
+    /// than 16 bytes.
+    pub fn shared_mut<T: crate::shared::AnyBits>(&mut self, name: &str, count: usize) -> &mut [T] {
+        let size = std::mem::size_of::<T>();
+        assert!(
+            std::mem::align_of::<T>() <= 16,
+            "element alignment above 16"
+        );
+        let buffers = self
+            .scene
+            .buffers
+            .get_mut()
+            .unwrap_or_else(|e| e.into_inner());
+        let len = (size * count) as u64;
+        let buffer = buffers.entry(name.to_string()).or_insert_with(|| Buffer {
+            memory: vec![Chunk([0; 16]); len.div_ceil(16) as usize],
+            elem_size: size as u32,
+            count: count as u64,
+        });
+        assert_eq!(
+            (buffer.elem_size as usize, buffer.count as usize),
+            (size, count),
+            "shared buffer `{name}` has another shape"
+        );
+        let chunks: &mut [Chunk] = &mut buffer.memory;
+        chunks_as_mut::<T>(chunks, count)
+    }
+
     /// The shared buffer called `name`, if a stage created it, as its bytes (zeroed at creation).
     #[must_use]
     pub fn shared_bytes(&self, name: &str) -> Option<Vec<u8>> {
@@ -224,6 +258,18 @@ impl FakeEngine {
             b.memory.iter().flat_map(|c| c.0).take(len).collect()
         })
     }
+}
+
+/// `count` elements of `T` at the start of `chunks`.
+fn chunks_as_mut<T: crate::shared::AnyBits>(chunks: &mut [Chunk], count: usize) -> &mut [T] {
+    assert!(count * std::mem::size_of::<T>() <= std::mem::size_of_val(chunks));
+    if count == 0 {
+        return &mut [];
+    }
+    // SAFETY: the chunks are 16-byte aligned (>= align_of::<T>(), asserted by the caller),
+    // hold at least `count` elements' bytes (asserted above), are borrowed exclusively for the
+    // result's lifetime, and `T: AnyBits` is valid for every bit pattern.
+    unsafe { std::slice::from_raw_parts_mut(chunks.as_mut_ptr() as *mut T, count) }
 }
 
 fn scene<'a>(this: *const c_void) -> &'a Scene {
