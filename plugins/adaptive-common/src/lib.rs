@@ -14,11 +14,9 @@
 //!
 //! 14.25 bytes per pixel in all (the thesis needed 24 1/8; the target was 16.25) for images
 //! whose sides are multiples of 32 (edge tiles pad the mask); the sample count S(P) is the host
-//! framebuffer's, shared with the stock chain. Mask bits are stored tile-major — tile `t` owns
-//! words `t * 32 .. t * 32 + 32`, one per tile row, bit = column — so a tile writes only its own
-//! words. Bit 1 means *deactivated*, so a freshly zeroed buffer means "all pixels active".
-
-use tessera_sdk::abi::TILE_SIZE;
+//! framebuffer's, shared with the stock chain. The mask is a [`tessera_sdk::shared::TileMask`]
+//! (tile-major, so a tile writes only its own words; see [`tessera_sdk::shared::MaskLayout`]).
+//! Bit 1 means *deactivated*, so a freshly zeroed buffer means "all pixels active".
 
 /// Name of the old-image buffer.
 pub const OLD_IMAGE: &str = "adaptive.old_image";
@@ -26,28 +24,6 @@ pub const OLD_IMAGE: &str = "adaptive.old_image";
 pub const CRITERION: &str = "adaptive.criterion";
 /// Name of the double-buffered active-mask buffer.
 pub const MASK: &str = "adaptive.mask";
-
-/// `u32` words of one mask copy of one tile (one per row).
-pub const MASK_WORDS_PER_TILE: usize = TILE_SIZE as usize;
-
-/// Words of one copy of the mask for `tiles` tiles.
-pub fn mask_words(tiles: usize) -> usize {
-    tiles * MASK_WORDS_PER_TILE
-}
-
-/// Which of the two mask copies frame `frame` writes (it reads the other, written last frame).
-pub fn mask_copy_written(frame: u32) -> usize {
-    (frame % 2) as usize
-}
-
-/// Word index and bit of pixel (x, y) in one mask copy.
-pub fn mask_position(x: u32, y: u32, tiles_x: u32) -> (usize, u32) {
-    let tile = (y / TILE_SIZE) * tiles_x + x / TILE_SIZE;
-    (
-        tile as usize * MASK_WORDS_PER_TILE + (y % TILE_SIZE) as usize,
-        x % TILE_SIZE,
-    )
-}
 
 /// Largest `n_eps`: K saturates at `i16::MAX`, and a candidate needs K > n_eps.
 pub const MAX_N_EPS: i16 = i16::MAX - 1;
@@ -232,14 +208,5 @@ mod tests {
             ..Params::default()
         };
         assert_eq!(constant_image_convergence_frame(&p, 0, 10_000), None);
-    }
-
-    #[test]
-    fn mask_positions_are_tile_major() {
-        assert_eq!(mask_position(0, 0, 3), (0, 0));
-        assert_eq!(mask_position(31, 1, 3), (1, 31));
-        assert_eq!(mask_position(32, 0, 3), (32, 0));
-        assert_eq!(mask_position(5, 33, 3), (3 * 32 + 1, 5));
-        assert_eq!(mask_words(6), 192);
     }
 }

@@ -22,18 +22,28 @@
 //! for either `jitter_sampler`).
 
 use adaptive_common::{
-    deactivate, mask_copy_written, mask_position, mask_words, phase, rgb_distance,
-    update_criterion, Params as AdaptiveParams, Phase, CRITERION, MASK, MASK_WORDS_PER_TILE,
-    MAX_N_EPS, OLD_IMAGE,
+    deactivate, phase, rgb_distance, update_criterion, Params as AdaptiveParams, Phase, CRITERION,
+    MASK, MAX_N_EPS, OLD_IMAGE,
 };
 use tessera_sdk::prelude::*;
 
 /// Buffers of the current render epoch.
 #[derive(Clone, Copy)]
 struct Buffers {
-    old: SharedBuffer,
-    k: SharedBuffer,
-    mask: SharedBuffer,
+    old: PixelBuffer<[f32; 3]>,
+    k: PixelBuffer<i16>,
+    mask: TileMask,
+}
+
+impl Buffers {
+    /// Gets (or creates) the buffers of the context's epoch.
+    fn request(ctx: &FrameContext) -> Result<Self, PluginError> {
+        Ok(Buffers {
+            old: PixelBuffer::request(ctx, OLD_IMAGE)?,
+            k: PixelBuffer::request(ctx, CRITERION)?,
+            mask: TileMask::request(ctx, MASK)?,
+        })
+    }
 }
 
 /// The adaptive RayGeneration.
@@ -55,26 +65,9 @@ impl AdaptiveRayGen {
     }
 }
 
-/// Bit `bit` of word `word` of mask copy `copy`.
-///
-/// # Safety
-/// The word must not be written concurrently (another copy, or this tile's own words).
-#[inline(always)]
-unsafe fn mask_word(mask: &SharedBuffer, copy: usize, words: usize, word: usize) -> u32 {
-    unsafe { *(mask.ptr as *const u32).add(copy * words + word) }
-}
-
 impl TileStage for AdaptiveRayGen {
     fn begin_frame(&mut self, ctx: &FrameContext) -> Result<(), PluginError> {
-        let info = &ctx.info;
-        let pixels = u64::from(info.width) * u64::from(info.height);
-        let tiles = (info.tiles_x * info.tiles_y) as usize;
-        let e = &ctx.engine;
-        self.buffers = Some(Buffers {
-            old: e.shared_buffer(OLD_IMAGE, 12, pixels)?,
-            k: e.shared_buffer(CRITERION, 2, pixels)?,
-            mask: e.shared_buffer(MASK, 4, 2 * mask_words(tiles) as u64)?,
-        });
+        self.buffers = Some(Buffers::request(ctx)?);
         Ok(())
     }
 
@@ -83,22 +76,17 @@ impl TileStage for AdaptiveRayGen {
         let b = self
             .buffers
             .ok_or_else(|| PluginError::failed("process_tile before begin_frame"))?;
-        let words = mask_words((info.tiles_x * info.tiles_y) as usize);
-        let cur = mask_copy_written(info.frame);
-        let prev = 1 - cur;
-        let base = tile.index as usize * MASK_WORDS_PER_TILE;
         let (w, h) = (tile.width, tile.height);
         let fb = &ctx.framebuffer;
-        let old = b.old.ptr as *mut [f32; 3];
-        let kbuf = b.k.ptr as *mut i16;
-        let cur_words = (b.mask.ptr as *mut u32).wrapping_add(cur * words + base);
+        let mut old = b.old.tile_mut(ctx)?;
+        let mut kbuf = b.k.tile_mut(ctx)?;
+        // Last frame's copy: other tiles' words are read by the neighbour guard.
+        let prev = b.mask.previous(ctx)?;
 
         // Last frame's state of this tile (bit set = inactive).
         let mut inactive = [0u32; MASK_WORDS_PER_TILE];
-        for (row, word) in inactive.iter_mut().enumerate().take(h as usize) {
-            // SAFETY: the previous copy is written by nobody this frame.
-            *word = unsafe { mask_word(&b.mask, prev, words, base + row) };
-        }
+        let own = prev.tile(tile.index);
+        inactive[..h as usize].copy_from_slice(&own[..h as usize]);
         let phase = phase(info.frame, info.light_count);
         if phase != Phase::Shoot {
             let mut candidate = [0u32; MASK_WORDS_PER_TILE];
@@ -110,18 +98,14 @@ impl TileStage for AdaptiveRayGen {
                             continue;
                         }
                         let (px, py) = (tile.x0 + x, tile.y0 + y);
-                        let i = (py * info.width + px) as usize;
                         let c = fb.color(px, py);
-                        // SAFETY: pixel i belongs to this tile.
-                        let (k, cand) = unsafe {
-                            update_criterion(
-                                *kbuf.add(i),
-                                rgb_distance([c[0], c[1], c[2]], *old.add(i)),
-                                fb.samples(px, py),
-                                &self.params,
-                            )
-                        };
-                        unsafe { *kbuf.add(i) = k };
+                        let (k, cand) = update_criterion(
+                            kbuf[(x, y)],
+                            rgb_distance([c[0], c[1], c[2]], old[(x, y)]),
+                            fb.samples(px, py),
+                            &self.params,
+                        );
+                        kbuf[(x, y)] = k;
                         if cand {
                             candidate[y as usize] |= 1 << x;
                         }
@@ -141,9 +125,7 @@ impl TileStage for AdaptiveRayGen {
                         let bits = inactive[y as usize] | candidate[y as usize];
                         return bits >> x & 1 == 0;
                     }
-                    let (word, bit) = mask_position(gx as u32, gy as u32, info.tiles_x);
-                    // SAFETY: another tile's word in the previous copy: written by nobody now.
-                    unsafe { mask_word(&b.mask, prev, words, word) >> bit & 1 == 0 }
+                    !prev.is_set(gx as u32, gy as u32)
                 };
                 let mut off = [0u32; MASK_WORDS_PER_TILE];
                 for y in 0..h as i64 {
@@ -168,18 +150,13 @@ impl TileStage for AdaptiveRayGen {
             for y in 0..h {
                 for x in 0..w {
                     if inactive[y as usize] >> x & 1 == 0 {
-                        let (px, py) = (tile.x0 + x, tile.y0 + y);
-                        let c = fb.color(px, py);
-                        // SAFETY: pixel of this tile.
-                        unsafe { *old.add((py * info.width + px) as usize) = [c[0], c[1], c[2]] };
+                        let c = fb.color(tile.x0 + x, tile.y0 + y);
+                        old[(x, y)] = [c[0], c[1], c[2]];
                     }
                 }
             }
         }
-        for (row, word) in inactive.iter().enumerate() {
-            // SAFETY: this tile's own words of the copy written this frame.
-            unsafe { *cur_words.add(row) = *word };
-        }
+        b.mask.tile_mut(ctx)?.copy_from_slice(&inactive);
 
         // Rays: jittered primary rays for active pixels (as the stock RayGeneration), NULL rays
         // for inactive pixels and for lanes outside the image.
@@ -289,10 +266,7 @@ impl AdaptiveRayGen {
         out: &mut [f32],
     ) -> Result<(), PluginError> {
         let info = &ctx.info;
-        let pixels = u64::from(info.width) * u64::from(info.height);
-        let tiles = (info.tiles_x * info.tiles_y) as usize;
-        let words = mask_words(tiles);
-        let e = &ctx.engine;
+        let b = Buffers::request(ctx)?;
         let (w, h) = (tile.width, tile.height);
         let each = |out: &mut [f32], channels: usize, f: &mut dyn FnMut(u32, u32, &mut [f32])| {
             for y in 0..h {
@@ -304,27 +278,19 @@ impl AdaptiveRayGen {
         };
         match aov {
             0 => {
-                let mask = e.shared_buffer(MASK, 4, 2 * words as u64)?;
-                let copy = mask_copy_written(info.frame);
+                let mask = b.mask.written(ctx)?;
                 each(out, 1, &mut |x, y, px| {
-                    let (word, bit) = mask_position(x, y, info.tiles_x);
-                    // SAFETY: after the last frame nobody writes the mask.
-                    let inactive = unsafe { mask_word(&mask, copy, words, word) } >> bit & 1;
-                    px[0] = if inactive == 0 { 1.0 } else { 0.0 };
+                    px[0] = if mask.is_set(x, y) { 0.0 } else { 1.0 };
                 });
             }
             1 => {
-                let k = e.shared_buffer(CRITERION, 2, pixels)?;
-                // SAFETY: i16 is valid for any bits; nobody writes after the last frame.
-                let k = unsafe { k.as_slice::<i16>() };
+                let k = b.k.buffer().read(ctx)?;
                 each(out, 1, &mut |x, y, px| {
                     px[0] = f32::from(k[(y * info.width + x) as usize]);
                 });
             }
             2 => {
-                let old = e.shared_buffer(OLD_IMAGE, 12, pixels)?;
-                // SAFETY: as above.
-                let old = unsafe { old.as_slice::<[f32; 3]>() };
+                let old = b.old.buffer().read(ctx)?;
                 let fb = &ctx.framebuffer;
                 each(out, 3, &mut |x, y, px| {
                     let c = fb.color(x, y);
@@ -352,3 +318,227 @@ pub fn create(params: &Params<'_>) -> Result<AdaptiveRayGen, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    //! The evaluation on hand-made states (moved from tests/tests/adaptive_guard.rs, which ran
+    //! it through the host's engine services and shared buffers): a framebuffer, old image,
+    //! criterion and last frame's mask set up by hand in the sdk's fake engine, and the neighbour
+    //! guard checked pixel by pixel (isolated candidates, horizontal and vertical active pairs,
+    //! image borders, tile borders).
+
+    use super::*;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
+
+    const W: u32 = 64;
+    const H: u32 = 32;
+    const TILES_X: u32 = 2;
+
+    fn values(list: &[(&str, Value)]) -> Vec<ParamValue> {
+        list.iter()
+            .map(|(n, v)| ParamValue {
+                name: (*n).into(),
+                value: v.clone(),
+            })
+            .collect()
+    }
+
+    /// Runs one evaluating frame (f = 2, headlight) with n = 0, n_eps = 0: `candidates` have
+    /// K = 0 (-> 1 > n_eps), every other active pixel K = -100; `inactive` are deactivated in
+    /// last frame's mask. The colour equals the old image everywhere. Returns the pixels
+    /// inactive after the frame, and checks that exactly they got NULL rays.
+    fn evaluate(candidates: &[(u32, u32)], inactive: &[(u32, u32)]) -> Vec<(u32, u32)> {
+        let mut engine = FakeEngine::new();
+        let mut fb = TestFramebuffer::new(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                fb.set(x, y, Vec3::splat(0.5), 10);
+            }
+        }
+        let p = values(&[
+            ("epsilon", Value::Float(0.01)),
+            ("n", Value::Int(0)),
+            ("n_eps", Value::Int(0)),
+            ("jitter_sampler", Value::Text("independent".into())),
+        ]);
+        let mut stage = create(&Params(&p)).unwrap();
+        let frame = 2;
+        let pixels = (W * H) as usize;
+        let layout = MaskLayout::new(TILES_X, 1);
+        let words = layout.words();
+        engine
+            .shared_mut::<[f32; 3]>(OLD_IMAGE, pixels)
+            .fill([0.5; 3]);
+        let k = engine.shared_mut::<i16>(CRITERION, pixels);
+        k.fill(-100);
+        for &(x, y) in candidates {
+            k[(y * W + x) as usize] = 0;
+        }
+        let prev = 1 - mask_copy_written(frame);
+        let mask = engine.shared_mut::<u32>(MASK, 2 * words);
+        for &(x, y) in inactive {
+            let (word, bit) = layout.position(x, y);
+            mask[prev * words + word] |= 1 << bit;
+        }
+        let ctx = FrameBuilder::new(W, H).frame(frame).context(&engine, &fb);
+        let out = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
+        let mask = engine.shared_mut::<u32>(MASK, 2 * words);
+        let cur = mask_copy_written(frame);
+        let mut off = Vec::new();
+        for y in 0..H {
+            for x in 0..W {
+                let (word, bit) = layout.position(x, y);
+                let is_off = mask[cur * words + word] >> bit & 1 == 1;
+                // Inactive pixels get NULL rays, active ones real rays.
+                let px = out.pixel(x, y);
+                let null = px.origin == Vec3::ZERO && px.direction == Vec3::ZERO;
+                assert_eq!(null, is_off, "ray of ({x}, {y})");
+                if is_off {
+                    off.push((x, y));
+                }
+            }
+        }
+        off
+    }
+
+    fn newly_off(candidates: &[(u32, u32)], inactive: &[(u32, u32)]) -> Vec<(u32, u32)> {
+        evaluate(candidates, inactive)
+            .into_iter()
+            .filter(|p| !inactive.contains(p))
+            .collect()
+    }
+
+    #[test]
+    fn isolated_candidate_stays_active() {
+        assert_eq!(newly_off(&[(10, 10)], &[]), []);
+    }
+
+    #[test]
+    fn horizontal_or_vertical_active_pair_blocks() {
+        // A vertical line of candidates: each one's up and down are candidates (inactive after
+        // step 1), but its left and right are active, so the horizontal pair keeps all of them.
+        assert_eq!(newly_off(&[(10, 10), (10, 9), (10, 11)], &[]), []);
+        // A horizontal line: the vertical pair keeps all of them.
+        assert_eq!(newly_off(&[(10, 10), (9, 10), (11, 10)], &[]), []);
+        // Break the horizontal pair of the vertical line's middle pixel: only it goes.
+        assert_eq!(
+            newly_off(&[(10, 10), (10, 9), (10, 11)], &[(11, 10)]),
+            [(10, 10)]
+        );
+    }
+
+    #[test]
+    fn candidate_with_one_neighbour_missing_in_each_pair_is_deactivated() {
+        // Left inactive since last frame, down a candidate: neither pair is complete.
+        let off = newly_off(&[(10, 10), (10, 11)], &[(9, 10)]);
+        assert!(off.contains(&(10, 10)), "{off:?}");
+        // A whole candidate block deactivates together (no pixel inside has an active pair).
+        let block: Vec<(u32, u32)> = (4..8).flat_map(|x| (4..8).map(move |y| (x, y))).collect();
+        assert_eq!(newly_off(&block, &[]).len(), 16);
+    }
+
+    #[test]
+    fn outside_the_image_counts_as_inactive() {
+        // Left edge, not a corner: up and down active -> stays.
+        assert_eq!(newly_off(&[(0, 5)], &[]), []);
+        // Corner (0, 0): left and up are outside; with right a candidate, no pair is complete.
+        assert_eq!(newly_off(&[(0, 0), (1, 0)], &[]), [(0, 0), (1, 0)]);
+        // Bottom-right corner of the image.
+        assert_eq!(newly_off(&[(63, 31), (62, 31)], &[]), [(62, 31), (63, 31)]);
+    }
+
+    #[test]
+    fn tile_borders_read_the_neighbour_tile_from_last_frames_mask() {
+        // (31, 10) is in tile 0; its right neighbour (32, 10) in tile 1 is a candidate this
+        // frame, but tile 0 reads last frame's mask, where it is active: left (30,10) active
+        // too -> the horizontal pair blocks. Up/down are candidates so the vertical pair cannot.
+        let c = [(31, 10), (32, 10), (31, 9), (31, 11)];
+        let off = newly_off(&c, &[]);
+        assert!(!off.contains(&(31, 10)), "{off:?}");
+        // The same from the other side: (32, 10) sees (31, 10) active in last frame's mask and
+        // (33, 10) active: it stays too.
+        assert!(!off.contains(&(32, 10)), "{off:?}");
+        // With (32, 10) inactive since last frame, (31, 10) loses its horizontal pair.
+        let off = newly_off(&[(31, 10), (31, 9), (31, 11)], &[(32, 10)]);
+        assert!(off.contains(&(31, 10)), "{off:?}");
+    }
+
+    /// A constant image converges at the frame the rule of adaptive-common predicts, every
+    /// pixel at once, and the AOVs then say so: mask 0, K = n_eps + 1, no difference.
+    #[test]
+    fn a_constant_image_stops_at_the_predicted_frame_and_the_aovs_show_it() {
+        let (w, h) = (40, 36); // edge tiles in both directions
+        let rule = AdaptiveParams {
+            epsilon: 1e-3,
+            n: 2,
+            n_eps: 3,
+        };
+        let expected = adaptive_common::constant_image_convergence_frame(&rule, 0, 100).unwrap();
+        let p = values(&[
+            ("epsilon", Value::Float(1e-3)),
+            ("n", Value::Int(2)),
+            ("n_eps", Value::Int(3)),
+            ("jitter_sampler", Value::Text("independent".into())),
+        ]);
+        let mut stage = create(&Params(&p)).unwrap();
+        let engine = FakeEngine::new().shade(|_| Vec3::new(0.25, 0.5, 0.75));
+        let mut fb = TestFramebuffer::new(w, h);
+        let mut stopped_at = None;
+        for f in 0..expected + 2 {
+            let ctx = FrameBuilder::new(w, h).frame(f).context(&engine, &fb);
+            let out = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
+            match out.count() {
+                0 => {
+                    stopped_at.get_or_insert(f);
+                }
+                n => assert_eq!(n, (w * h) as usize, "frame {f}: all pixels or none"),
+            }
+            fb.merge(&out);
+        }
+        assert_eq!(stopped_at, Some(expected));
+        let last = FrameBuilder::new(w, h)
+            .frame(expected + 1)
+            .context(&engine, &fb);
+        let mask = last.fill_aov(&stage, 0, 1).unwrap();
+        assert!(mask.iter().all(|&m| m == 0.0), "every pixel converged");
+        let k = last.fill_aov(&stage, 1, 1).unwrap();
+        assert!(k.iter().all(|&k| k == 4.0), "K = n_eps + 1: {:?}", &k[..4]);
+        let diff = last.fill_aov(&stage, 2, 3).unwrap();
+        // The old image is the colour itself, up to the running mean's rounding.
+        assert!(
+            diff.iter().all(|&d| d < 1e-6),
+            "max {:?}",
+            diff.iter().cloned().fold(0.0, f32::max)
+        );
+    }
+
+    #[test]
+    fn active_pixels_get_the_stock_rays_and_outside_lanes_none() {
+        let p = values(&[
+            ("epsilon", Value::Float(1e-4)),
+            ("n", Value::Int(5)),
+            ("n_eps", Value::Int(50)),
+            ("jitter_sampler", Value::Text("independent".into())),
+        ]);
+        let mut stage = create(&Params(&p)).unwrap();
+        let engine = FakeEngine::new();
+        let fb = TestFramebuffer::new(33, 33);
+        let ctx = FrameBuilder::new(33, 33)
+            .frame(3)
+            .seed(7)
+            .context(&engine, &fb);
+        let out = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
+        for y in 0..33 {
+            for x in 0..33 {
+                let (o, d) = ctx.info.jittered_primary_ray(x, y);
+                let px = out.pixel(x, y);
+                assert_eq!((px.origin, px.direction), (o, d), "({x}, {y}) bit for bit");
+            }
+        }
+        // Tile 3 (pixel (32, 32) alone): its other lanes lie outside and stay NULL.
+        let mut tile = ctx.tile(3);
+        ctx.process_tile(&stage, &mut tile).unwrap();
+        assert_eq!(tile.rays[0].live_mask(), 0b0001);
+        assert!((1..PACKS_PER_TILE).all(|p| tile.rays[p].live_mask() == 0));
+    }
+}

@@ -14,9 +14,9 @@
 //! | [`SHADED`] | `u32` | (4 B in all) | Shade | frames shaded, so the RayGeneration can refuse a chain without this Shade |
 //!
 //! 12.5 bytes per pixel for images whose sides are multiples of 32. The mean and the sample
-//! count are the host framebuffer's. Mask words are stored tile-major (tile `t` owns words
-//! `t * 32 .. t * 32 + 32`, one per tile row, bit = column), so a tile writes only its own
-//! words; a zeroed buffer means "every pixel active, none below".
+//! count are the host framebuffer's. Both masks are [`tessera_sdk::shared::TileMask`]s
+//! (tile-major, so a tile writes only its own words; see [`tessera_sdk::shared::MaskLayout`]);
+//! a zeroed buffer means "every pixel active, none below".
 //!
 //! Why second moments and not Cycles' half buffer: the half buffer (the mean of every other
 //! sample, also 12 B per pixel) gives one draw of the error, |I - A|, whose spread is as large
@@ -25,8 +25,6 @@
 //! it sees the benefit of correlated (stratified) sampling, does not apply to tessera's
 //! independent per-frame samples, and with L rotating lights every other sample would put
 //! all of one light's samples into one half for even L.
-
-use tessera_sdk::abi::TILE_SIZE;
 
 /// Name of the second-moment buffer.
 pub const M2: &str = "variance.m2";
@@ -40,28 +38,6 @@ pub const SHADED: &str = "variance.shaded";
 /// Offset of the relative error's denominator, as in pbrt-v4's MRSE (`(v - r)^2 / (r +
 /// 0.01)^2`), so that the estimate is in the units of the metric the chain is judged by.
 pub const RELATIVE_OFFSET: f32 = 0.01;
-
-/// `u32` words of one mask copy of one tile (one per row).
-pub const MASK_WORDS_PER_TILE: usize = TILE_SIZE as usize;
-
-/// Words of one copy of a mask for `tiles` tiles.
-pub fn mask_words(tiles: usize) -> usize {
-    tiles * MASK_WORDS_PER_TILE
-}
-
-/// Which of the two copies frame `frame` writes (it reads the other, written last frame).
-pub fn copy_written(frame: u32) -> usize {
-    (frame % 2) as usize
-}
-
-/// Word index and bit of pixel (x, y) in one mask copy.
-pub fn mask_position(x: u32, y: u32, tiles_x: u32) -> (usize, u32) {
-    let tile = (y / TILE_SIZE) * tiles_x + x / TILE_SIZE;
-    (
-        tile as usize * MASK_WORDS_PER_TILE + (y % TILE_SIZE) as usize,
-        x % TILE_SIZE,
-    )
-}
 
 /// Largest neighbourhood radius: a tile reads at most one tile beyond its border.
 pub const MAX_RADIUS: u32 = 4;
@@ -231,14 +207,5 @@ mod tests {
         };
         assert!(!is_below(0.0, 1, &p0));
         assert!(is_below(0.0, 2, &p0));
-    }
-
-    #[test]
-    fn mask_positions_are_tile_major() {
-        assert_eq!(mask_position(0, 0, 3), (0, 0));
-        assert_eq!(mask_position(31, 1, 3), (1, 31));
-        assert_eq!(mask_position(32, 0, 3), (32, 0));
-        assert_eq!(mask_position(5, 33, 3), (3 * 32 + 1, 5));
-        assert_eq!(mask_words(6), 192);
     }
 }

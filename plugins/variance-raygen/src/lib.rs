@@ -28,16 +28,16 @@
 
 use tessera_sdk::prelude::*;
 use variance_common::{
-    copy_written, is_below, is_evaluation, mask_position, mask_words, relative_error,
-    Params as VarianceParams, BELOW, M2, MASK, MASK_WORDS_PER_TILE, MAX_RADIUS, SHADED,
+    is_below, is_evaluation, relative_error, Params as VarianceParams, BELOW, M2, MASK, MAX_RADIUS,
+    SHADED,
 };
 
 /// Buffers of the current render epoch.
 #[derive(Clone, Copy)]
 struct Buffers {
-    m2: SharedBuffer,
-    mask: SharedBuffer,
-    below: SharedBuffer,
+    m2: PixelBuffer<[f32; 3]>,
+    mask: TileMask,
+    below: TileMask,
 }
 
 /// The variance RayGeneration.
@@ -56,27 +56,13 @@ impl VarianceRayGen {
     }
 }
 
-/// Word `word` of copy `copy` of a double-buffered mask of `words` words per copy.
-///
-/// # Safety
-/// The word must not be written concurrently (the other copy, or this tile's own words).
-#[inline(always)]
-unsafe fn word(mask: &SharedBuffer, copy: usize, words: usize, word: usize) -> u32 {
-    unsafe { *(mask.ptr as *const u32).add(copy * words + word) }
-}
-
 impl TileStage for VarianceRayGen {
     fn begin_frame(&mut self, ctx: &FrameContext) -> Result<(), PluginError> {
         let info = &ctx.info;
-        let pixels = u64::from(info.width) * u64::from(info.height);
-        let words = 2 * mask_words((info.tiles_x * info.tiles_y) as usize) as u64;
-        let e = &ctx.engine;
         if info.frame > 0 {
             // The estimate needs the variance Shade's moments: refuse a chain without it
             // rather than stop every pixel on a zero variance.
-            let shaded = e.shared_buffer(SHADED, 4, 1)?;
-            // SAFETY: begin_frame runs on one thread; the Shade writes it in its own.
-            let frames = unsafe { shaded.as_slice::<u32>() }[0];
+            let frames = Buffer::<u32>::request(ctx, SHADED, 1)?.read(ctx)?[0];
             if frames != info.frame {
                 return Err(PluginError::failed(
                     "variance-raygen needs variance-shade as the Shade stage (it accumulates the \
@@ -85,9 +71,9 @@ impl TileStage for VarianceRayGen {
             }
         }
         self.buffers = Some(Buffers {
-            m2: e.shared_buffer(M2, 12, pixels)?,
-            mask: e.shared_buffer(MASK, 4, words)?,
-            below: e.shared_buffer(BELOW, 4, words)?,
+            m2: PixelBuffer::request(ctx, M2)?,
+            mask: TileMask::request(ctx, MASK)?,
+            below: TileMask::request(ctx, BELOW)?,
         });
         Ok(())
     }
@@ -98,30 +84,24 @@ impl TileStage for VarianceRayGen {
         let b = self
             .buffers
             .ok_or_else(|| PluginError::failed("process_tile before begin_frame"))?;
-        let words = mask_words((info.tiles_x * info.tiles_y) as usize);
-        let cur = copy_written(info.frame);
-        let prev = 1 - cur;
-        let base = tile.index as usize * MASK_WORDS_PER_TILE;
         let (w, h) = (tile.width, tile.height);
 
         // Last frame's stopped pixels of this tile (bit set = stopped).
         let mut stopped = [0u32; MASK_WORDS_PER_TILE];
-        for (row, bits) in stopped.iter_mut().enumerate().take(h as usize) {
-            // SAFETY: the previous copy is written by nobody this frame.
-            *bits = unsafe { word(&b.mask, prev, words, base + row) };
-        }
+        let own = b.mask.previous(ctx)?.tile(tile.index);
+        stopped[..h as usize].copy_from_slice(&own[..h as usize]);
 
         // The neighbourhood rule, one frame after an evaluation: stop an active pixel when
         // every pixel within `radius` (inside the image) was below.
         if info.frame > 0 && is_evaluation(info.frame - 1, p.interval, info.light_count) {
             let r = i64::from(p.radius);
+            // Last frame's copy of the below mask: other tiles' words are read too.
+            let prev_below = b.below.previous(ctx)?;
             let below = |gx: i64, gy: i64| -> bool {
                 if gx < 0 || gy < 0 || gx >= i64::from(info.width) || gy >= i64::from(info.height) {
                     return true;
                 }
-                let (wd, bit) = mask_position(gx as u32, gy as u32, info.tiles_x);
-                // SAFETY: the previous copy of the below mask is written by nobody now.
-                unsafe { word(&b.below, prev, words, wd) >> bit & 1 == 1 }
+                prev_below.is_set(gx as u32, gy as u32)
             };
             for y in 0..h {
                 for x in 0..w {
@@ -136,17 +116,14 @@ impl TileStage for VarianceRayGen {
                 }
             }
         }
-        for (row, bits) in stopped.iter().enumerate() {
-            // SAFETY: this tile's own words of the copy written this frame.
-            unsafe { b.mask.write::<u32>(cur * words + base + row, *bits) };
-        }
+        b.mask.tile_mut(ctx)?.copy_from_slice(&stopped);
 
         // The evaluation: which pixels are below now (read by the rule next frame).
         if is_evaluation(info.frame, p.interval, info.light_count) {
             let fb = &ctx.framebuffer;
-            // SAFETY: [f32; 3] is valid for any bits; only this tile's pixels are read, and
-            // their Shade runs after this call.
-            let m2 = unsafe { b.m2.as_slice::<[f32; 3]>() };
+            // This tile's moments: its Shade runs after this call.
+            let m2 = b.m2.tile_mut(ctx)?;
+            let mut below = b.below.tile_mut(ctx)?;
             for y in 0..h {
                 let mut bits = stopped[y as usize];
                 for x in 0..w {
@@ -156,14 +133,12 @@ impl TileStage for VarianceRayGen {
                     let (px, py) = (tile.x0 + x, tile.y0 + y);
                     let c = fb.color(px, py);
                     let n = fb.samples(px, py);
-                    let e =
-                        relative_error([c[0], c[1], c[2]], m2[(py * info.width + px) as usize], n);
+                    let e = relative_error([c[0], c[1], c[2]], m2[(x, y)], n);
                     if is_below(e, n, p) {
                         bits |= 1 << x;
                     }
                 }
-                // SAFETY: this tile's own word of the copy written this frame.
-                unsafe { b.below.write::<u32>(cur * words + base + y as usize, bits) };
+                below[y as usize] = bits;
             }
         }
 
@@ -194,29 +169,23 @@ impl TileStage for VarianceRayGen {
         out: &mut [f32],
     ) -> Result<(), PluginError> {
         let info = &ctx.info;
-        let pixels = u64::from(info.width) * u64::from(info.height);
-        let words = mask_words((info.tiles_x * info.tiles_y) as usize);
-        let e = &ctx.engine;
         let (w, h) = (tile.width, tile.height);
         match aov {
             AOV_MASK_INDEX => {
                 // Looked up again: a resumed render that ran no frame in this process has the
                 // buffers from its checkpoint only.
-                let mask = e.shared_buffer(MASK, 4, 2 * words as u64)?;
-                let copy = copy_written(info.frame);
+                let mask = TileMask::request(ctx, MASK)?;
+                let mask = mask.written(ctx)?;
                 for y in 0..h {
                     for x in 0..w {
-                        let (wd, bit) = mask_position(tile.x0 + x, tile.y0 + y, info.tiles_x);
-                        // SAFETY: after the last frame nobody writes the mask.
-                        let stopped = unsafe { word(&mask, copy, words, wd) } >> bit & 1;
-                        out[(y * w + x) as usize] = if stopped == 0 { 1.0 } else { 0.0 };
+                        let stopped = mask.is_set(tile.x0 + x, tile.y0 + y);
+                        out[(y * w + x) as usize] = if stopped { 0.0 } else { 1.0 };
                     }
                 }
             }
             AOV_ERROR_INDEX => {
-                let m2 = e.shared_buffer(M2, 12, pixels)?;
-                // SAFETY: as above.
-                let m2 = unsafe { m2.as_slice::<[f32; 3]>() };
+                let m2 = PixelBuffer::<[f32; 3]>::request(ctx, M2)?;
+                let m2 = m2.buffer().read(ctx)?;
                 let fb = &ctx.framebuffer;
                 for y in 0..h {
                     for x in 0..w {
@@ -339,7 +308,7 @@ mod tests {
     /// `noisy` pixels have an estimate far above the threshold (every other pixel has none);
     /// returns the pixels that frame 64 stops (NULL rays).
     fn stopped_after(noisy: &[(u32, u32)], radius: i64) -> Vec<(u32, u32)> {
-        let engine = FakeEngine::new();
+        let mut engine = FakeEngine::new();
         let mut fb = TestFramebuffer::new(W, H);
         for y in 0..H {
             for x in 0..W {
@@ -349,17 +318,13 @@ mod tests {
         let p = params(radius);
         let mut stage = create(&Params(&p)).unwrap();
         for frame in [63, 64] {
-            let ctx = FrameBuilder::new(W, H).frame(frame).context(&engine, &fb);
-            let m2 = ctx.engine.shared_buffer(M2, 12, u64::from(W * H)).unwrap();
-            let shaded = ctx.engine.shared_buffer(SHADED, 4, 1).unwrap();
-            // SAFETY: single-threaded test set-up between frames.
-            unsafe {
-                shaded.write::<u32>(0, frame);
-                for &(x, y) in noisy {
-                    // Variance 1 per channel: e = sqrt(1 / 63) / 0.51, far above 0.01.
-                    m2.write::<[f32; 3]>((y * W + x) as usize, [62.0; 3]);
-                }
+            engine.shared_mut::<u32>(SHADED, 1)[0] = frame;
+            let m2 = engine.shared_mut::<[f32; 3]>(M2, (W * H) as usize);
+            for &(x, y) in noisy {
+                // Variance 1 per channel: e = sqrt(1 / 63) / 0.51, far above 0.01.
+                m2[(y * W + x) as usize] = [62.0; 3];
             }
+            let ctx = FrameBuilder::new(W, H).frame(frame).context(&engine, &fb);
             let out = run_frame(&mut stage, StageKind::RayGeneration, &ctx).unwrap();
             if frame == 64 {
                 let mut stopped = Vec::new();

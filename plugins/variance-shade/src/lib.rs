@@ -17,26 +17,22 @@ use variance_common::{welford, M2, SHADED};
 /// The variance Shade.
 pub struct VarianceShade {
     /// The second-moment buffer and the frame counter of the current epoch.
-    buffers: Option<(SharedBuffer, SharedBuffer)>,
+    m2: Option<PixelBuffer<[f32; 3]>>,
 }
 
 impl TileStage for VarianceShade {
     fn begin_frame(&mut self, ctx: &FrameContext) -> Result<(), PluginError> {
-        let pixels = u64::from(ctx.info.width) * u64::from(ctx.info.height);
-        let m2 = ctx.engine.shared_buffer(M2, 12, pixels)?;
-        let shaded = ctx.engine.shared_buffer(SHADED, 4, 1)?;
-        // SAFETY: begin_frame runs on one thread; nobody else writes this word.
-        unsafe { shaded.write::<u32>(0, ctx.info.frame + 1) };
-        self.buffers = Some((m2, shaded));
+        self.m2 = Some(PixelBuffer::request(ctx, M2)?);
+        Buffer::<u32>::request(ctx, SHADED, 1)?.frame_mut(ctx)?[0] = ctx.info.frame + 1;
         Ok(())
     }
 
     fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> Result<(), PluginError> {
-        let (m2, _) = self
-            .buffers
-            .ok_or_else(|| PluginError::failed("process_tile before begin_frame"))?;
-        let m2 = m2.ptr as *mut [f32; 3];
-        let (fb, width) = (&ctx.framebuffer, ctx.info.width);
+        let mut m2 = self
+            .m2
+            .ok_or_else(|| PluginError::failed("process_tile before begin_frame"))?
+            .tile_mut(ctx)?;
+        let fb = &ctx.framebuffer;
         let (x0, y0) = (tile.x0, tile.y0);
         for pack in 0..PACKS_PER_TILE {
             let mask = tile.rays[pack].live_mask() & tile.inside_mask(pack);
@@ -59,8 +55,8 @@ impl TileStage for VarianceShade {
                 }
                 let (px, py) = lane_pixel(x0, y0, pack, lane);
                 let (mean, n) = (fb.color(px, py), fb.samples(px, py));
-                // SAFETY: pixel of this tile; the host merges it only after this call.
-                let acc = unsafe { &mut *m2.add((py * width + px) as usize) };
+                // The host merges the sample only after this call: fb is still the old mean.
+                let acc = &mut m2[(px - x0, py - y0)];
                 for (c, v) in [x.x, x.y, x.z].into_iter().enumerate() {
                     acc[c] = welford(acc[c], mean[c], n, v);
                 }
@@ -87,7 +83,7 @@ pub fn manifest() -> PluginManifest {
 
 /// Builds the stage.
 pub fn create(_params: &Params<'_>) -> Result<VarianceShade, PluginError> {
-    Ok(VarianceShade { buffers: None })
+    Ok(VarianceShade { m2: None })
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
