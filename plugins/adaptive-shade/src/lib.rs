@@ -52,3 +52,29 @@ pub fn create(_params: &Params<'_>) -> Result<AdaptiveShade, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{FakeEngine, FrameBuilder, TestFramebuffer};
+
+    #[test]
+    fn null_lanes_get_no_sample_and_live_lanes_the_engines() {
+        let engine = FakeEngine::new().background(|_| Vec3::splat(0.7));
+        let fb = TestFramebuffer::new(40, 32);
+        let ctx = FrameBuilder::new(40, 32).context(&engine, &fb);
+        let mut tile = ctx.tile(1); // 8 x 32 pixels: packs with x >= 4 lie outside
+        ctx.primary_rays(&mut tile);
+        ctx.trace(&mut tile);
+        tile.rays[0].set_null(3);
+        tile.rays[16] = RayPack::NULL;
+        // Stale samples from an earlier stage must not survive.
+        tile.samples[16].has_sample = ALL_LANES;
+        ctx.process_tile(&AdaptiveShade, &mut tile).unwrap();
+        assert_eq!(tile.samples[0].has_sample, 0b0111);
+        assert_eq!(tile.samples[0].get(0), Vec3::splat(0.7));
+        assert_eq!(tile.samples[16].has_sample, 0);
+        assert_eq!(tile.samples[1].has_sample, ALL_LANES);
+        assert_eq!(tile.samples[4].has_sample, 0, "outside the image");
+    }
+}

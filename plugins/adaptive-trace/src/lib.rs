@@ -47,3 +47,29 @@ pub fn create(_params: &Params<'_>) -> Result<AdaptiveTrace, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{FakeEngine, FrameBuilder, TestFramebuffer};
+
+    #[test]
+    fn null_lanes_and_all_null_packs_get_no_hit_and_live_lanes_the_engines() {
+        // Every ray hits a wall at distance 2 (in units of its direction).
+        let engine = FakeEngine::new().hit(|_, _| Some(2.0));
+        let fb = TestFramebuffer::new(32, 32);
+        let ctx = FrameBuilder::new(32, 32).context(&engine, &fb);
+        let mut tile = ctx.tile(0);
+        ctx.primary_rays(&mut tile);
+        // Pack 0: lanes 1 and 2 NULL; pack 1: all NULL, with stale hits that must be cleared.
+        tile.rays[0].set_null(1);
+        tile.rays[0].set_null(2);
+        tile.rays[1] = RayPack::NULL;
+        tile.hits[1].valid = ALL_LANES;
+        ctx.process_tile(&AdaptiveTrace, &mut tile).unwrap();
+        assert_eq!(tile.hits[0].valid, 0b1001);
+        assert_eq!((tile.hits[0].t[0], tile.hits[0].t[3]), (2.0, 2.0));
+        assert_eq!(tile.hits[1].valid, 0);
+        assert!((2..PACKS_PER_TILE).all(|p| tile.hits[p].valid == ALL_LANES));
+    }
+}

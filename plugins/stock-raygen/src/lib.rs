@@ -77,3 +77,58 @@ pub fn create(params: &Params<'_>) -> Result<StockRayGen, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
+
+    fn stage(jitter: bool, sampler: &str) -> StockRayGen {
+        let p = [
+            ParamValue {
+                name: "jitter".into(),
+                value: Value::Bool(jitter),
+            },
+            ParamValue {
+                name: "jitter_sampler".into(),
+                value: Value::Text(sampler.into()),
+            },
+        ];
+        create(&Params(&p)).unwrap()
+    }
+
+    #[test]
+    fn every_pixel_gets_the_jittered_primary_ray_of_its_sampler() {
+        let (engine, fb) = (FakeEngine::new(), TestFramebuffer::new(45, 33));
+        let ctx = FrameBuilder::new(45, 33)
+            .frame(5)
+            .seed(3)
+            .context(&engine, &fb);
+        for (name, kind) in [
+            ("independent", SamplerKind::Independent),
+            ("sobol", SamplerKind::Sobol),
+        ] {
+            let out = run_frame(&mut stage(true, name), StageKind::RayGeneration, &ctx).unwrap();
+            for y in 0..33 {
+                for x in 0..45 {
+                    let (o, d) = ctx.info.jittered_primary_ray_with(kind, x, y);
+                    let px = out.pixel(x, y);
+                    assert_eq!((px.origin, px.direction), (o, d), "{name} ({x}, {y})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn without_jitter_rays_go_through_pixel_centres_and_outside_lanes_stay_null() {
+        let (engine, fb) = (FakeEngine::new(), TestFramebuffer::new(33, 33));
+        let ctx = FrameBuilder::new(33, 33).context(&engine, &fb);
+        let s = stage(false, "independent");
+        let mut tile = ctx.tile(3); // pixel (32, 32) alone
+        ctx.process_tile(&s, &mut tile).unwrap();
+        let (o, d) = ctx.info.camera.primary_ray(32.5, 32.5);
+        assert_eq!((tile.rays[0].origin(0), tile.rays[0].direction(0)), (o, d));
+        assert!((1..LANES).all(|l| tile.rays[0].is_null(l)));
+        assert!((1..PACKS_PER_TILE).all(|p| tile.rays[p].live_mask() == 0));
+    }
+}

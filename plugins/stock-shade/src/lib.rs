@@ -42,3 +42,35 @@ pub fn create(_params: &Params<'_>) -> Result<StockShade, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
+
+    #[test]
+    fn every_in_image_lane_gets_the_engines_path_contribution() {
+        // The fake engine's shade: albedo for a hit, background for a miss.
+        let engine = FakeEngine::new()
+            .hit(|o, d| (o.y > 0.0 && d.y < 0.0).then(|| -o.y / d.y))
+            .albedo(Vec3::new(0.2, 0.4, 0.6))
+            .background(|_| Vec3::splat(0.9));
+        let fb = TestFramebuffer::new(35, 30);
+        let ctx = FrameBuilder::new(35, 30)
+            .look_at(Vec3::Y, Vec3::new(0.0, 1.0, -1.0), 60.0)
+            .context(&engine, &fb);
+        let out = run_frame(&mut StockShade, StageKind::Shade, &ctx).unwrap();
+        assert_eq!(out.count(), 35 * 30);
+        for y in 0..30 {
+            for x in 0..35 {
+                let px = out.pixel(x, y);
+                let want = if px.t.is_some() {
+                    Vec3::new(0.2, 0.4, 0.6)
+                } else {
+                    Vec3::splat(0.9)
+                };
+                assert_eq!(px.sample, Some(want), "({x}, {y})");
+            }
+        }
+    }
+}

@@ -87,3 +87,77 @@ pub fn create(_params: &Params<'_>) -> Result<VarianceShade, PluginError> {
 }
 
 tessera_sdk::export_stage!(manifest: manifest, create: create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tessera_sdk::testing::{run_frame, FakeEngine, FrameBuilder, TestFramebuffer};
+
+    /// The sample of pixel `pixel` in frame `frame`: a different value per pixel and frame.
+    fn value(pixel: u32, frame: u32) -> Vec3 {
+        let v = ((pixel * 7 + frame * 13) % 17) as f32 / 17.0;
+        Vec3::new(v, 0.5 * v, 1.0 - v)
+    }
+
+    #[test]
+    fn the_moments_are_the_two_pass_sums_of_squared_deviations() {
+        let (w, h) = (40, 33);
+        let engine = FakeEngine::new().shade(|l| value(l.pixel, l.frame));
+        let mut fb = TestFramebuffer::new(w, h);
+        let mut stage = create(&Params(&[])).unwrap();
+        let frames = 12;
+        for f in 0..frames {
+            let ctx = FrameBuilder::new(w, h).frame(f).context(&engine, &fb);
+            let out = run_frame(&mut stage, StageKind::Shade, &ctx).unwrap();
+            assert_eq!(out.count(), (w * h) as usize);
+            fb.merge(&out);
+        }
+        let mut engine = engine;
+        assert_eq!(engine.shared_mut::<u32>(SHADED, 1)[0], frames);
+        let m2 = engine.shared_mut::<[f32; 3]>(M2, (w * h) as usize).to_vec();
+        for pixel in 0..w * h {
+            let xs: Vec<Vec3> = (0..frames).map(|f| value(pixel, f)).collect();
+            let mean = xs.iter().sum::<Vec3>() / frames as f32;
+            let two_pass = xs.iter().map(|x| (*x - mean) * (*x - mean)).sum::<Vec3>();
+            for c in 0..3 {
+                let (got, want) = (m2[pixel as usize][c], two_pass[c]);
+                assert!(
+                    (got - want).abs() <= 1e-4 * want.max(1.0),
+                    "pixel {pixel}: {got} vs {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn null_lanes_get_no_sample_and_leave_their_moments() {
+        let engine = FakeEngine::new().shade(|l| value(l.pixel, l.frame));
+        // One earlier sample of mean 0: a new sample x makes m2 = x * (x - x / 2) = x^2 / 2.
+        let mut fb = TestFramebuffer::new(32, 32);
+        for y in 0..32 {
+            for x in 0..32 {
+                fb.set(x, y, Vec3::ZERO, 1);
+            }
+        }
+        let ctx = FrameBuilder::new(32, 32).frame(1).context(&engine, &fb);
+        let mut stage = create(&Params(&[])).unwrap();
+        ctx.begin_frame(&mut stage).unwrap();
+        let mut tile = ctx.tile(0);
+        ctx.primary_rays(&mut tile);
+        tile.rays[0].set_null(0);
+        ctx.process_tile(&stage, &mut tile).unwrap();
+        assert_eq!(tile.samples[0].has_sample, 0b1110);
+        drop(ctx);
+        let mut engine = engine;
+        let m2 = engine.shared_mut::<[f32; 3]>(M2, 32 * 32);
+        assert_eq!(m2[0], [0.0; 3], "pixel (0, 0) was a NULL lane");
+        for pixel in 1..32 * 32u32 {
+            let x = value(pixel, 1);
+            let want = x * x / 2.0;
+            for c in 0..3 {
+                let got = m2[pixel as usize][c];
+                assert!((got - want[c]).abs() <= 1e-6, "pixel {pixel}: {got} vs {}", want[c]);
+            }
+        }
+    }
+}
