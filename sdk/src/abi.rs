@@ -389,6 +389,43 @@ pub struct Manifest {
     pub params: RVec<ParamSpec>,
 }
 
+/// One documented command line of a plugin and what it shows (nushell's
+/// `PluginCommand::examples()`): `tessera plugins` prints them and `tests/tests/plugin_examples.rs`
+/// runs each one.
+///
+/// Layout: `repr(C)`, 64 bytes, align 8. Not reachable from [`StageModule`] (so its layout is
+/// not part of the root module's): the export macro hands the list to the host through the
+/// separate symbol [`EXAMPLES_SYMBOL`] ([`ExamplesExport`]), which a host that predates it never
+/// looks up and which a plugin that predates it lacks (no examples).
+#[repr(C)]
+#[derive(StableAbi, Clone, Debug, PartialEq)]
+pub struct PluginExample {
+    /// The whole command line, starting with `tessera ` (e.g. `tessera render
+    /// assets/scenes/cornell.toml --chain adaptive --set n_eps=20`); paths relative to the
+    /// repository root.
+    pub command: RString,
+    /// One sentence: what running it shows.
+    pub what: RString,
+}
+
+/// Name of the exported static [`ExamplesExport`] (without the trailing NUL). Versioned in its
+/// name: a change of [`ExamplesExport`] or [`PluginExample`] gets a new name, so a host never
+/// reads an export of another shape under this one.
+pub const EXAMPLES_SYMBOL: &str = "tessera_examples_v1";
+
+/// What the export macro exports under [`EXAMPLES_SYMBOL`]: the plugin's examples, and the
+/// abi_stable layout of their list as the plugin was compiled, which the host checks against
+/// its own before it calls `examples` (the same check abi_stable makes for the root module).
+///
+/// Layout: `repr(C)`, 16 bytes, align 8. A `static` of the plugin library; immutable.
+#[repr(C)]
+pub struct ExamplesExport {
+    /// Layout of `RVec<PluginExample>` in the plugin.
+    pub layout: &'static abi_stable::type_layout::TypeLayout,
+    /// Returns the examples; owned by the caller.
+    pub examples: extern "C" fn() -> RVec<PluginExample>,
+}
+
 /// An error crossing the plugin boundary.
 ///
 /// Layout: `repr(u8)` tagged union of [`RString`]s. Every message is one line.

@@ -116,6 +116,18 @@ macro_rules! export_stage {
                 $crate::prelude::__create(params, $create)
             }
 
+            extern "C" fn __tessera_examples(
+            ) -> __abi::std_types::RVec<$crate::abi::PluginExample> {
+                $crate::prelude::__manifest($manifest).examples.into()
+            }
+
+            #[export_name = "tessera_examples_v1"]
+            pub static __TESSERA_EXAMPLES: $crate::abi::ExamplesExport =
+                $crate::abi::ExamplesExport {
+                    layout: <__abi::std_types::RVec<$crate::abi::PluginExample> as __abi::StableAbi>::LAYOUT,
+                    examples: __tessera_examples,
+                };
+
             fn __tessera_root_module() -> $crate::abi::StageModule_Ref {
                 use __abi::prefix_type::PrefixTypeTrait;
                 $crate::abi::StageModule {
@@ -193,6 +205,21 @@ mod tests {
         assert_eq!((size_of::<ParamRange>(), align_of::<ParamRange>()), (48, 8));
         assert_eq!((size_of::<AovMeaning>(), align_of::<AovMeaning>()), (4, 4));
         assert_eq!((size_of::<AovSpec>(), align_of::<AovSpec>()), (112, 8));
+        assert_eq!(
+            (size_of::<PluginExample>(), align_of::<PluginExample>()),
+            (64, 8)
+        );
+        assert_eq!(
+            (size_of::<ExamplesExport>(), align_of::<ExamplesExport>()),
+            (16, 8)
+        );
+    }
+
+    #[test]
+    fn the_examples_symbol_is_the_one_the_macro_exports() {
+        // The macro needs a literal for `export_name`; this keeps the two in step.
+        let lib = include_str!("lib.rs");
+        assert!(lib.contains(&format!("#[export_name = \"{EXAMPLES_SYMBOL}\"]")));
     }
 
     #[test]

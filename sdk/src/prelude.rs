@@ -7,9 +7,10 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub use crate::abi::{
     AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo,
-    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError, RayPack,
-    SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION,
-    ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
+    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError,
+    PluginExample, RayPack, SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile,
+    Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE,
+    PACK_SIZE, TILE_SIZE,
 };
 pub use crate::geometry::offset_ray_origin;
 pub use crate::sampler::{sample_1d, sample_2d, stage_dimension, SamplerKind};
@@ -194,6 +195,8 @@ pub struct PluginManifest {
     pub ranges: Vec<ParamRange>,
     /// The AOVs the stage fills on request.
     pub aovs: Vec<AovSpec>,
+    /// Documented command lines ([`ManifestBuilder::example`]).
+    pub examples: Vec<PluginExample>,
 }
 
 impl From<Manifest> for PluginManifest {
@@ -202,6 +205,7 @@ impl From<Manifest> for PluginManifest {
             manifest,
             ranges: Vec::new(),
             aovs: Vec::new(),
+            examples: Vec::new(),
         }
     }
 }
@@ -292,6 +296,17 @@ impl ManifestBuilder {
         if let Some(a) = self.0.aovs.last_mut() {
             a.channel_names = names.iter().map(|&n| RString::from(n)).collect();
         }
+        self
+    }
+    /// Adds an example: a whole command line (`tessera render assets/scenes/cornell.toml
+    /// --chain adaptive --set n_eps=20`) and one sentence saying what it shows. `tessera
+    /// plugins` prints them; tessera's tests run every shipped plugin's examples (at a small
+    /// resolution and frame count), so an example that stops working fails a test.
+    pub fn example(mut self, command: &str, what: &str) -> Self {
+        self.0.examples.push(PluginExample {
+            command: command.into(),
+            what: what.into(),
+        });
         self
     }
     /// Overrides the ABI version (only for testing the host's version check).

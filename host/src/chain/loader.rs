@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 
 use abi_stable::library::{lib_header_from_path, LibraryError};
 use tessera_sdk::abi::{
-    AovSpec, Manifest, ParamRange, ParamValue, StageKind, StageModule_Ref, Value, ABI_VERSION,
+    AovSpec, ExamplesExport, Manifest, ParamRange, ParamValue, PluginExample, StageKind,
+    StageModule_Ref, Value, ABI_VERSION, EXAMPLES_SYMBOL,
 };
 
 /// Why a plugin could not be found or loaded. One line naming the library.
@@ -34,6 +35,8 @@ pub struct Plugin {
     pub ranges: Vec<ParamRange>,
     /// The AOVs its stage fills (none from a plugin older than sdk 0.1.1).
     pub aovs: Vec<AovSpec>,
+    /// Its documented command lines (none from a plugin older than sdk 0.1.2).
+    pub examples: Vec<PluginExample>,
 }
 
 impl Plugin {
@@ -196,6 +199,36 @@ fn first_line(s: &str) -> String {
         .to_string()
 }
 
+/// The examples the library at `path` exports under [`EXAMPLES_SYMBOL`], after checking their
+/// layout against this host's; none if it exports no such symbol (a plugin older than the
+/// symbol). A separate symbol rather than a field of the root module: appending to
+/// `StageModule` would make abi_stable refuse every plugin built against sdk 0.1.1 ("too many
+/// fields", docs/abi-versioning.md), and `Manifest` is not a prefix type.
+fn read_examples(path: &Path) -> Result<Vec<PluginExample>, String> {
+    use abi_stable::library::RawLibrary;
+    use abi_stable::StableAbi;
+    // Loaded already by `lib_header_from_path` (this only takes another reference); leaked
+    // like every plugin library, which is never unloaded.
+    let lib: &'static RawLibrary = Box::leak(Box::new(
+        RawLibrary::load_at(path).map_err(|e| first_line(&e.to_string()))?,
+    ));
+    let symbol = format!("{EXAMPLES_SYMBOL}\0");
+    // SAFETY: the symbol's address is that of the `ExamplesExport` static of tessera-sdk's
+    // export macro (the name is versioned with the type, see `EXAMPLES_SYMBOL`); the library is
+    // never unloaded, so the reference stays valid.
+    let export: &'static ExamplesExport =
+        match unsafe { lib.get::<*const ExamplesExport>(symbol.as_bytes()) } {
+            Ok(s) => unsafe { &**s },
+            Err(_) => return Ok(Vec::new()),
+        };
+    abi_stable::abi_stability::abi_checking::check_layout_compatibility(
+        <abi_stable::std_types::RVec<PluginExample> as StableAbi>::LAYOUT,
+        export.layout,
+    )
+    .map_err(|_| "its examples' ABI layout differs from this host's tessera-sdk".to_string())?;
+    Ok((export.examples)().into())
+}
+
 /// Loads the plugin library at `path` and checks its ABI version and manifest.
 pub fn load(path: &Path) -> Result<Plugin, LoadError> {
     let fail = |message: String| LoadError {
@@ -246,12 +279,14 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
     let ranges: Vec<ParamRange> = module.param_ranges().map_or_else(Vec::new, |f| f().into());
     let aovs: Vec<AovSpec> = module.aovs().map_or_else(Vec::new, |f| f().into());
     check_declarations(&manifest, &ranges, &aovs).map_err(fail)?;
+    let examples = read_examples(path).map_err(fail)?;
     Ok(Plugin {
         path: path.to_path_buf(),
         module,
         manifest,
         ranges,
         aovs,
+        examples,
     })
 }
 

@@ -119,6 +119,12 @@ pub fn markdown(plugins: &[Plugin]) -> String {
                 );
             }
         }
+        if !p.examples.is_empty() {
+            out.push_str("\nExamples:\n\n");
+            for e in &p.examples {
+                let _ = writeln!(out, "- {}\n  ```text\n  {}\n  ```", e.what, e.command);
+            }
+        }
     }
     out
 }
@@ -185,6 +191,9 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
                 meaning_name(a.meaning),
                 a.doc
             );
+        }
+        for e in &p.examples {
+            println!("    example: {}\n        {}", e.command, e.what);
         }
     }
     for f in failed

@@ -247,6 +247,14 @@ pub fn manifest() -> PluginManifest {
         "Absolute difference of image and old image per channel (thesis Abb. 34 shows it x100).",
     )
     .aov_channels(&["R", "G", "B"])
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain adaptive --set n_eps=20",
+        "The thesis's adaptive sampler, deactivating pixels after 20 criterion fulfilments.",
+    )
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain adaptive --set epsilon=0.001 --aov adaptive.mask",
+        "A looser epsilon, with the active mask written as an EXR layer.",
+    )
     .build()
 }
 

@@ -43,6 +43,10 @@ pub fn manifest() -> PluginManifest {
     )
     .doc("Shades live lanes only; NULL lanes get no sample and keep their pixel (thesis 7.7).")
     .capabilities(Capabilities::HANDLES_NULL_RAYS)
+    .example(
+        "tessera render assets/scenes/cornell.toml --raygen adaptive-raygen --trace adaptive-trace --shade adaptive-shade",
+        "The adaptive chain stage by stage; deactivated pixels keep their value.",
+    )
     .build()
 }
 

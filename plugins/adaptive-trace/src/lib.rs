@@ -38,6 +38,10 @@ pub fn manifest() -> PluginManifest {
     )
     .doc("Masked Trace: skips NULL-ray lanes and all-NULL packs (thesis 7.6).")
     .capabilities(Capabilities::HANDLES_NULL_RAYS)
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain adaptive",
+        "All three adaptive stages; the Trace skips NULL-ray lanes.",
+    )
     .build()
 }
 

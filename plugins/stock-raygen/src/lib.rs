@@ -65,6 +65,14 @@ pub fn manifest() -> PluginManifest {
         "Sequence of the jitter: independent (the thesis's Rand()) or sobol (stratified: \
          a pixel's first 2^k frames cover it as a (0,k,2)-net).",
     )
+    .example(
+        "tessera render assets/scenes/cornell.toml --set raygen.jitter=false",
+        "Pixel-centre rays: no jitter noise, aliased edges.",
+    )
+    .example(
+        "tessera render assets/scenes/cornell.toml --set jitter_sampler=sobol",
+        "Stratified (Sobol) jitter: edges converge faster than with independent jitter.",
+    )
     .build()
 }
 

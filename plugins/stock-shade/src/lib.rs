@@ -33,6 +33,10 @@ impl TileStage for StockShade {
 pub fn manifest() -> PluginManifest {
     ManifestBuilder::new("stock-shade", env!("CARGO_PKG_VERSION"), StageKind::Shade)
         .doc("Full path contribution of every in-image lane through the engine.")
+        .example(
+            "tessera render assets/scenes/cornell.toml --shade stock-shade",
+            "The default chain with its Shade named explicitly.",
+        )
         .build()
 }
 

@@ -28,6 +28,10 @@ impl TileStage for StockTrace {
 pub fn manifest() -> PluginManifest {
     ManifestBuilder::new("stock-trace", env!("CARGO_PKG_VERSION"), StageKind::Trace)
         .doc("Closest hit of every in-image lane through the engine's BVH.")
+        .example(
+            "tessera render assets/scenes/cornell.toml --trace stock-trace",
+            "The default chain with its Trace named explicitly.",
+        )
         .build()
 }
 

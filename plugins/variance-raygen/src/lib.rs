@@ -266,6 +266,14 @@ pub fn manifest() -> PluginManifest {
         "The estimated relative standard error e(P) of each pixel after the last frame \
          (infinite below two samples).",
     )
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain variance --noise 0.05",
+        "Stops each pixel once its estimated relative error is below 5 %.",
+    )
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain variance --set min_samples=16 --set interval=8 --aov variance.error",
+        "Earlier, more frequent evaluations, with the error estimate written as an EXR layer.",
+    )
     .build()
 }
 

@@ -78,6 +78,10 @@ pub fn manifest() -> PluginManifest {
          second moments (Welford, 12 B per pixel) for variance-raygen's error estimate.",
     )
     .capabilities(Capabilities::HANDLES_NULL_RAYS)
+    .example(
+        "tessera render assets/scenes/cornell.toml --chain variance --set radius=0",
+        "The variance chain stopping pixels one by one (no neighbourhood).",
+    )
     .build()
 }
 
@@ -147,7 +151,6 @@ mod tests {
         tile.rays[0].set_null(0);
         ctx.process_tile(&stage, &mut tile).unwrap();
         assert_eq!(tile.samples[0].has_sample, 0b1110);
-        drop(ctx);
         let mut engine = engine;
         let m2 = engine.shared_mut::<[f32; 3]>(M2, 32 * 32);
         assert_eq!(m2[0], [0.0; 3], "pixel (0, 0) was a NULL lane");
@@ -156,7 +159,11 @@ mod tests {
             let want = x * x / 2.0;
             for c in 0..3 {
                 let got = m2[pixel as usize][c];
-                assert!((got - want[c]).abs() <= 1e-6, "pixel {pixel}: {got} vs {}", want[c]);
+                assert!(
+                    (got - want[c]).abs() <= 1e-6,
+                    "pixel {pixel}: {got} vs {}",
+                    want[c]
+                );
             }
         }
     }
