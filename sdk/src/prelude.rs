@@ -7,16 +7,22 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub use crate::abi::{
     AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo,
-    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError, RayPack,
-    SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION,
-    ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE, TILE_SIZE,
+    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError,
+    PluginExample, RayPack, SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile,
+    Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE,
+    PACK_SIZE, TILE_SIZE,
 };
 pub use crate::geometry::offset_ray_origin;
 pub use crate::sampler::{sample_1d, sample_2d, stage_dimension, SamplerKind};
+pub use crate::shared::{
+    mask_copy_written, AnyBits, Buffer, MaskCopy, MaskLayout, PixelBuffer, TileMask, TilePixels,
+    TileWords, MASK_WORDS_PER_TILE,
+};
 pub use crate::value::parse_bool;
 pub use glam::{Vec3, Vec3A};
 
 use crate::abi::{Stage, StageBox, Stage_TO};
+use crate::shared::{in_scope, Scope, TileRegion};
 use abi_stable::{
     sabi_trait::TD_Opaque,
     std_types::{RErr, ROk, RResult, RSlice, RSliceMut, RStr, RString, RVec},
@@ -118,15 +124,21 @@ pub fn guard<T>(f: impl FnOnce() -> Result<T, PluginError>) -> RResult<T, Plugin
 /// Wraps a [`TileStage`] so that every ABI entry point catches panics.
 struct Guarded<S>(S);
 
+// Each entry point also records which call runs on this thread (and for `process_tile`
+// which tile, before the stage can change `tile`), for the shared-buffer views
+// (`crate::shared`).
 impl<S: TileStage> Stage for Guarded<S> {
     fn begin_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError> {
-        guard(|| self.0.begin_frame(ctx))
+        in_scope(Scope::Frame, || guard(|| self.0.begin_frame(ctx)))
     }
     fn process_tile(&self, ctx: &FrameContext, tile: &mut Tile) -> RResult<(), PluginError> {
-        guard(|| self.0.process_tile(ctx, tile))
+        let region = TileRegion::of(tile);
+        in_scope(Scope::Tile(region), || {
+            guard(|| self.0.process_tile(ctx, tile))
+        })
     }
     fn end_frame(&mut self, ctx: &FrameContext) -> RResult<(), PluginError> {
-        guard(|| self.0.end_frame(ctx))
+        in_scope(Scope::Frame, || guard(|| self.0.end_frame(ctx)))
     }
     fn fill_aov(
         &self,
@@ -135,7 +147,9 @@ impl<S: TileStage> Stage for Guarded<S> {
         tile: &Tile,
         mut out: RSliceMut<'_, f32>,
     ) -> RResult<(), PluginError> {
-        guard(|| self.0.fill_aov(ctx, aov, tile, out.as_mut_slice()))
+        in_scope(Scope::Aov, || {
+            guard(|| self.0.fill_aov(ctx, aov, tile, out.as_mut_slice()))
+        })
     }
 }
 
@@ -181,6 +195,8 @@ pub struct PluginManifest {
     pub ranges: Vec<ParamRange>,
     /// The AOVs the stage fills on request.
     pub aovs: Vec<AovSpec>,
+    /// Documented command lines ([`ManifestBuilder::example`]).
+    pub examples: Vec<PluginExample>,
 }
 
 impl From<Manifest> for PluginManifest {
@@ -189,6 +205,7 @@ impl From<Manifest> for PluginManifest {
             manifest,
             ranges: Vec::new(),
             aovs: Vec::new(),
+            examples: Vec::new(),
         }
     }
 }
@@ -279,6 +296,17 @@ impl ManifestBuilder {
         if let Some(a) = self.0.aovs.last_mut() {
             a.channel_names = names.iter().map(|&n| RString::from(n)).collect();
         }
+        self
+    }
+    /// Adds an example: a whole command line (`tessera render assets/scenes/cornell.toml
+    /// --chain adaptive --set n_eps=20`) and one sentence saying what it shows. `tessera
+    /// plugins` prints them; tessera's tests run every shipped plugin's examples (at a small
+    /// resolution and frame count), so an example that stops working fails a test.
+    pub fn example(mut self, command: &str, what: &str) -> Self {
+        self.0.examples.push(PluginExample {
+            command: command.into(),
+            what: what.into(),
+        });
         self
     }
     /// Overrides the ABI version (only for testing the host's version check).

@@ -122,6 +122,12 @@ pub fn markdown(plugins: &[Plugin]) -> String {
                 );
             }
         }
+        if !p.examples.is_empty() {
+            out.push_str("\nExamples:\n\n");
+            for e in &p.examples {
+                let _ = writeln!(out, "- {}\n  ```text\n  {}\n  ```", e.what, e.command);
+            }
+        }
     }
     out
 }
@@ -192,6 +198,9 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
                 meaning_name(a.meaning),
                 a.doc
             );
+        }
+        for e in &p.examples {
+            println!("    example: {}\n        {}", e.command, e.what);
         }
     }
     println!("host keys (docs/host-keys.md):");
