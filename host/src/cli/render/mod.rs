@@ -1,10 +1,12 @@
 //! Provides `tessera render`: load a scene and a chain, run frames, write EXR/PNG/stats.
 
+mod checks;
+mod report;
+
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use serde_json::json;
 use tessera_sdk::abi::{AovMeaning, Capabilities};
 
 use super::outputs::{self, on_hang, output_plan, write_outputs, Rescued, StatsContext};
@@ -13,10 +15,12 @@ use super::{parse_resolution, parse_set, split, CliError, PluginDirs};
 use crate::chain::aovs::AovRequest;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
-use crate::chain::{self, checkpoint, ChainSpec, FrameBoundary, RenderLimits};
+use crate::chain::{self, ChainSpec, FrameBoundary, RenderLimits};
 use crate::chain::{JobOptions, RenderJob};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
+use checks::{check_outputs, check_stopping, resolve, restore};
+use report::{final_result, print_header, print_summary, progress_bar, stats_context};
 
 /// Set by the SIGINT/SIGTERM handler.
 static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -497,287 +501,6 @@ fn identities(
     Ok((identity, part_identity))
 }
 
-/// Fills the settings a checkpoint to resume holds and `--noise` implies into `args`, and
-/// refuses flags that make no sense together; returns the checkpoint and the checkpoint path.
-fn resolve(
-    args: &mut RenderArgs,
-) -> Result<(Option<checkpoint::Checkpoint>, Option<PathBuf>), CliError> {
-    // A checkpoint to resume is read (and its checksum checked) first: its settings fill in
-    // what the command line left out, before anything else is decided.
-    let resumed = match &args.resume {
-        Some(p) => Some(checkpoint::read(p).map_err(|e| CliError::input(format!("--resume {e}")))?),
-        None => None,
-    };
-    if let Some(c) = &resumed {
-        resume::apply_settings(args, &c.settings)?;
-    }
-    if let Some(n) = args.noise.take() {
-        if !(n > 0.0 && n.is_finite()) {
-            return Err(CliError::input(format!(
-                "--noise {n}: expected a relative error > 0, e.g. 0.01"
-            )));
-        }
-        args.set.push(("threshold".into(), n.to_string()));
-        args.until_converged |= args.frames.is_none();
-    }
-    let checkpoint_path = args.checkpoint.clone().or_else(|| args.resume.clone());
-    if checkpoint_path.is_none() && args.explicit.iter().any(|e| e == "checkpoint_every") {
-        return Err(CliError::input(
-            "--checkpoint-every: there is no checkpoint to write; add --checkpoint FILE",
-        ));
-    }
-    if args.frames == Some(0) && checkpoint_path.is_none() {
-        return Err(CliError::input(
-            "--frames 0: expected a frame count >= 1 (nothing would be rendered; 0 is only for \
-             writing a render's starting state with --checkpoint)",
-        ));
-    }
-    chain::check_repeats(&args.set).map_err(CliError::input)?;
-    Ok((resumed, checkpoint_path))
-}
-
-/// Checks every output (the plan's and the checkpoint) and `--stage-timeout`; returns the
-/// timeout.
-fn check_outputs(
-    args: &RenderArgs,
-    plan: &[outputs::Output],
-    checkpoint_path: Option<&std::path::Path>,
-) -> Result<Option<std::time::Duration>, CliError> {
-    outputs::check_all(plan)?;
-    if let Some(p) = checkpoint_path {
-        let flag = if args.checkpoint.is_some() {
-            "--checkpoint"
-        } else {
-            "--resume"
-        };
-        let bad = |cause: String| CliError::input(format!("{flag} {}: {cause}", p.display()));
-        outputs::check_path(p).map_err(bad)?;
-        if let Some(o) = plan.iter().find(|o| outputs::same_file(&o.path, p)) {
-            return Err(bad(format!("also given as {}", o.flag)));
-        }
-    }
-    Ok(match args.stage_timeout {
-        None => None,
-        Some(t) if t > 0.0 && t.is_finite() && t < 1e9 => {
-            Some(std::time::Duration::from_secs_f64(t))
-        }
-        Some(t) => {
-            return Err(CliError::input(format!(
-                "--stage-timeout {t}: expected seconds > 0"
-            )))
-        }
-    })
-}
-
-/// Refuses a render that would not end (`--until-converged` with a raygen that never
-/// deactivates pixels and no time limit) and a bad `--time-limit`.
-fn check_stopping(
-    args: &RenderArgs,
-    chain: &chain::Chain,
-    emits_null: bool,
-) -> Result<(), CliError> {
-    if args.until_converged && !emits_null && args.time_limit.is_none() {
-        return Err(CliError::input(format!(
-            "--until-converged: raygen `{}` never deactivates pixels, so the render would not \
-             end; add --time-limit or use --frames",
-            chain.raygen.name()
-        )));
-    }
-    if let Some(t) = args.time_limit {
-        if !(t > 0.0 && t.is_finite()) {
-            return Err(CliError::input(format!(
-                "--time-limit {t}: expected seconds > 0"
-            )));
-        }
-    }
-    Ok(())
-}
-
-/// The framebuffer and progress a render starts from: fresh, or a checkpoint's (its shared
-/// buffers restored into `buffers`) after its identity was checked against this render's.
-fn restore(
-    resumed: Option<checkpoint::Checkpoint>,
-    args: &RenderArgs,
-    identity: &[(String, String)],
-    frames: u32,
-    (width, height): (u32, u32),
-    buffers: &SharedBuffers,
-) -> Result<(Framebuffer, Option<chain::Progress>), CliError> {
-    Ok(match resumed {
-        None => (Framebuffer::new(width, height), None),
-        Some(c) => {
-            let path = args.resume.clone().unwrap_or_default();
-            resume::check_identity(&path, &c.identity, identity)?;
-            let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
-            if c.progress.frames > frames {
-                return Err(bad(format!(
-                    "the checkpoint already holds {} frames, more than the {frames} asked for",
-                    c.progress.frames
-                )));
-            }
-            for v in c.buffer_views() {
-                buffers.restore(&v).map_err(bad)?;
-            }
-            let fb =
-                Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(|| {
-                    bad(format!(
-                        "the framebuffer is not {width}x{height} (corrupted)"
-                    ))
-                })?;
-            (fb, Some(c.progress))
-        }
-    })
-}
-
-/// What the stats JSON says of the render besides its outcome: the scene, the stages with
-/// their versions and paths, every parameter and engine setting.
-fn stats_context(
-    chain: &chain::Chain,
-    engine: &Engine,
-    (scene_name, triangles, setup_seconds): (&str, usize, f64),
-    (width, height): (u32, u32),
-    threads: usize,
-    seed: u64,
-    emits_null: bool,
-) -> StatsContext {
-    let chain_json: Vec<_> = [&chain.raygen, &chain.trace, &chain.shade]
-        .iter()
-        .map(|s| {
-            json!({
-                "stage": s.plugin.manifest.stage.cli_name(),
-                "name": s.name(),
-                "version": s.plugin.manifest.version.as_str(),
-                "path": s.plugin.path.display().to_string(),
-            })
-        })
-        .collect();
-    let mut params = serde_json::Map::new();
-    for s in [&chain.raygen, &chain.trace, &chain.shade] {
-        for p in &s.params {
-            let key = format!("{}.{}", s.plugin.manifest.stage.cli_name(), p.name);
-            let v = match &p.value {
-                tessera_sdk::abi::Value::Float(f) => json!(f),
-                tessera_sdk::abi::Value::Int(i) => json!(i),
-                tessera_sdk::abi::Value::Bool(b) => json!(b),
-                tessera_sdk::abi::Value::Text(t) => json!(t.as_str()),
-            };
-            params.insert(key, v);
-        }
-    }
-    for (k, v) in crate::engine::keys::values(&engine.settings) {
-        params.insert(k.into(), v);
-    }
-    StatsContext {
-        scene_name: scene_name.to_string(),
-        width,
-        height,
-        triangles,
-        setup_seconds,
-        chain: chain_json,
-        params,
-        integrator: engine.settings.integrator.name().to_string(),
-        effects: engine
-            .effects
-            .names()
-            .iter()
-            .map(|n| n.to_string())
-            .collect(),
-        threads,
-        seed,
-        emits_null,
-    }
-}
-
-/// The exit of a render whose outputs were written: interrupted (130), a stage failure (1),
-/// an output or checkpoint that had to be rescued or failed (1), or success; one line saying
-/// what the image holds and where everything went.
-fn final_result(
-    outcome: &chain::RenderOutcome,
-    rescued: &[Rescued],
-    checkpointer: Option<&Checkpointer>,
-    checkpoint_note: &str,
-    checkpoint_failure: Option<&String>,
-) -> Result<(), CliError> {
-    let image = outcome.image_contents();
-    let failures: Vec<String> = rescued
-        .iter()
-        .map(Rescued::describe)
-        .chain(checkpoint_failure.cloned())
-        .collect();
-    if outcome.interrupted {
-        let resume_hint = checkpointer
-            .filter(|c| c.failure.is_none() && c.written > 0)
-            .map_or_else(String::new, |c| {
-                format!(" (continue with --resume {})", c.path.display())
-            });
-        let also = failures
-            .iter()
-            .filter(|f| Some(*f) != checkpoint_failure)
-            .map(|f| format!("; {f}"))
-            .collect::<String>();
-        return Err(CliError {
-            code: 130,
-            message: format!(
-                "interrupted: {image} written{checkpoint_note}, stats marked \
-                 incomplete{resume_hint}{also}"
-            ),
-        });
-    }
-    if let Some(e) = &outcome.error {
-        let also = rescued
-            .iter()
-            .map(|r| format!("; {}", r.describe()))
-            .collect::<String>();
-        return Err(CliError::runtime(format!(
-            "{e} ({image} written{checkpoint_note}, stats marked incomplete{also})"
-        )));
-    }
-    if !failures.is_empty() {
-        return Err(CliError::runtime(format!(
-            "{} (the render completed; stats marked incomplete)",
-            failures.join("; ")
-        )));
-    }
-    Ok(())
-}
-
-/// The line that says what is rendered (not with `--quiet`).
-fn print_header(
-    engine: &Engine,
-    scene_name: &str,
-    triangles: usize,
-    resumed: Option<&chain::Progress>,
-) {
-    let names = engine.effects.names();
-    eprintln!(
-        "tessera: {scene_name}: {triangles} triangles, {} lights, integrator {}, effects: {} \
-         (max depth {}){}",
-        engine.light_count(),
-        engine.settings.integrator.name(),
-        if names.is_empty() {
-            "none".to_string()
-        } else {
-            names.join(", ")
-        },
-        engine.settings.max_depth,
-        resumed.map_or_else(String::new, |p| format!(", resumed at frame {}", p.frames))
-    );
-}
-
-/// The progress bar, hidden until a render has run for a second.
-fn progress_bar(frames: u32) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::hidden();
-    bar.set_length(u64::from(frames));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} frame {pos}/{len} [{bar:30}] {elapsed_precise} eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar
-}
-
 /// Writes the final checkpoint at the last frame boundary; returns what the error line says
 /// of the checkpoint. After a failure inside a frame the state is not a frame boundary: the
 /// last periodic checkpoint stays.
@@ -806,62 +529,4 @@ fn final_checkpoint(
         (None, 0) => ", no checkpoint written".to_string(),
         (None, _) => format!(", checkpoint {}", c.path.display()),
     }
-}
-
-/// The summary line of a render that ran (not with `--quiet`).
-fn print_summary(
-    outcome: &chain::RenderOutcome,
-    ctx: &StatsContext,
-    chain: &chain::Chain,
-    written: &[PathBuf],
-    checkpointer: Option<&Checkpointer>,
-) {
-    let secs = outcome.seconds.max(1e-9);
-    eprintln!(
-        "tessera: {} {}x{}, {} frames in {:.2} s ({:.2} Mrays/s primary, {:.2} Mrays/s \
-         total), chain {}/{}/{}, {} threads{}{}{} -> {}{}",
-        ctx.scene_name,
-        ctx.width,
-        ctx.height,
-        outcome.frames,
-        outcome.seconds,
-        outcome.rays_primary as f64 / secs / 1e6,
-        outcome.rays_total as f64 / secs / 1e6,
-        chain.raygen.name(),
-        chain.trace.name(),
-        chain.shade.name(),
-        ctx.threads,
-        if outcome.converged { ", converged" } else { "" },
-        crate::film::aov::find(&outcome.aovs, AovMeaning::ERROR_ESTIMATE).map_or(
-            String::new(),
-            |a| {
-                let e = crate::film::aov::error_summary(a);
-                format!(", estimated error mean {:.4} p99 {:.4}", e.mean, e.p99)
-            }
-        ),
-        if outcome.nan_samples > 0 {
-            format!(", {} non-finite samples dropped", outcome.nan_samples)
-        } else {
-            String::new()
-        },
-        written
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", "),
-        checkpointer.map_or_else(String::new, |c| {
-            if c.written > 0 {
-                format!(
-                    " (checkpoints: {} x {:.1} MB, {:.3} s writing, the render waited {:.3} s \
-                     for periodic ones)",
-                    c.written,
-                    c.bytes as f64 / 1e6,
-                    c.seconds,
-                    c.blocked_seconds
-                )
-            } else {
-                String::new()
-            }
-        })
-    );
 }
