@@ -476,6 +476,9 @@ fn frame_plan(
     Ok((frames, split))
 }
 
+/// (key, value) pairs naming a render.
+type Identity = Vec<(String, String)>;
+
 /// The identity of the render (what a checkpoint must match) and of the render a part is a
 /// part of (what its EXR names); the scene's files are hashed only when either is written.
 fn identities(
@@ -486,7 +489,7 @@ fn identities(
     size: (u32, u32),
     engine: &Engine,
     chain: &chain::Chain,
-) -> Result<(Vec<(String, String)>, Vec<(String, String)>), CliError> {
+) -> Result<(Identity, Identity), CliError> {
     let scene_hash = if checkpointed || split.is_some() {
         resume::scene_hash(&args.scene)?
     } else {
