@@ -39,7 +39,7 @@ use std::path::Path;
 use super::hash::{hash64, Hasher64};
 use super::services::BufferView;
 use super::Progress;
-use crate::film::Framebuffer;
+use crate::film::{Framebuffer, MAX_PIXELS};
 
 /// The framebuffer part of a checkpoint, borrowed from a live framebuffer or from a copy being
 /// written in the background.
@@ -73,8 +73,6 @@ pub const MAGIC: &[u8; 8] = b"TESSCKPT";
 pub const VERSION: u32 = 1;
 /// Header bytes before the payload.
 const HEADER: usize = 24;
-/// Largest image a checkpoint may hold (as `cli::MAX_PIXELS`).
-const MAX_PIXELS: u64 = 1 << 26;
 
 /// Why a checkpoint could not be written or read. One line naming the file.
 #[derive(Debug, thiserror::Error)]

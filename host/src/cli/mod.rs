@@ -23,8 +23,8 @@ use std::path::PathBuf;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-/// Largest image the host accepts (64 Mpx), checked before anything is allocated.
-pub const MAX_PIXELS: u64 = 1 << 26;
+use crate::film::MAX_PIXELS;
+
 /// Largest side of an image.
 pub const MAX_SIDE: u32 = 1 << 15;
 

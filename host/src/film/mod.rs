@@ -17,6 +17,10 @@ pub mod write;
 use tessera_sdk::abi::{FramebufferView, Tile, LANES, PACKS_PER_TILE};
 use tessera_sdk::prelude::lane_pixel;
 
+/// Largest image the host accepts (64 Mpx): the command line checks a size against it before
+/// anything is allocated, and a checkpoint's header before its payload is read.
+pub const MAX_PIXELS: u64 = 1 << 26;
+
 /// Running means and sample counts of every pixel.
 pub struct Framebuffer {
     width: u32,
@@ -37,7 +41,7 @@ pub struct MergeCounts {
 
 impl Framebuffer {
     /// A black framebuffer with no samples. The caller checks the size (see
-    /// `cli::MAX_PIXELS`) before allocating.
+    /// [`MAX_PIXELS`]) before allocating.
     pub fn new(width: u32, height: u32) -> Self {
         let n = width as usize * height as usize;
         Framebuffer {
