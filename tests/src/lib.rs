@@ -9,18 +9,50 @@ use std::sync::OnceLock;
 
 pub use tessera::film::exr::{read_exr, ExrImage};
 
-/// Packages of tessera's workspace whose artifacts the tests load.
-const PACKAGES: &[&str] = &[
-    "tessera",
-    "stock-raygen",
-    "stock-trace",
-    "stock-shade",
-    "adaptive-raygen",
-    "adaptive-trace",
-    "adaptive-shade",
-    "variance-raygen",
-    "variance-shade",
-];
+/// plugins/PLUGINS, the one list of the in-tree plugins: a package name and its kind (`stage`
+/// or `common`) a line, `#` comments.
+const PLUGINS: &str = include_str!("../../plugins/PLUGINS");
+
+/// One line of plugins/PLUGINS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InTreePlugin {
+    /// The package name, also its directory under `plugins/`.
+    pub package: &'static str,
+    /// A stage (cdylib loaded at run time) rather than an rlib its chain's stages share.
+    pub stage: bool,
+}
+
+/// The in-tree plugins, in the order plugins/PLUGINS lists them.
+pub fn in_tree_plugins() -> Vec<InTreePlugin> {
+    PLUGINS
+        .lines()
+        .map(|l| l.split('#').next().unwrap_or_default().trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| {
+            let mut words = l.split_whitespace();
+            let package = words.next().expect("a package name");
+            let stage = match words.next() {
+                Some("stage") => true,
+                Some("common") => false,
+                other => panic!("plugins/PLUGINS: `{l}`: kind {other:?}, not stage or common"),
+            };
+            assert!(
+                words.next().is_none(),
+                "plugins/PLUGINS: `{l}`: two words a line"
+            );
+            InTreePlugin { package, stage }
+        })
+        .collect()
+}
+
+/// The in-tree stage plugins (the libraries the host loads), in plugins/PLUGINS's order.
+pub fn stage_plugins() -> Vec<&'static str> {
+    in_tree_plugins()
+        .into_iter()
+        .filter(|p| p.stage)
+        .map(|p| p.package)
+        .collect()
+}
 
 /// `target/<profile>` of the running test binary.
 pub fn profile_dir() -> PathBuf {
@@ -99,7 +131,8 @@ fn ensure_built() -> &'static PathBuf {
                 cmd.arg("--profile").arg(other);
             }
         }
-        for p in PACKAGES {
+        // The binary and every stage plugin: the artifacts the tests load.
+        for p in std::iter::once("tessera").chain(stage_plugins()) {
             cmd.arg("-p").arg(p);
         }
         let status = cmd.status().expect("run cargo build");

@@ -170,16 +170,7 @@ fn docs_plugins_md_is_generated_from_the_manifests() {
     let dir = tempfile::tempdir().unwrap();
     let bin = dir.path().join(tessera_bin().file_name().unwrap());
     std::fs::copy(tessera_bin(), &bin).unwrap();
-    for p in [
-        "stock-raygen",
-        "stock-trace",
-        "stock-shade",
-        "adaptive-raygen",
-        "adaptive-trace",
-        "adaptive-shade",
-        "variance-raygen",
-        "variance-shade",
-    ] {
+    for p in stage_plugins() {
         let lib = plugin_lib(p);
         std::fs::copy(&lib, dir.path().join(lib.file_name().unwrap())).unwrap();
     }
