@@ -686,10 +686,14 @@ impl SharedBuffer {
     /// `T` must be valid for any bit pattern (zeroed at allocation) and of size `elem_size`; the
     /// caller must follow the buffer's access rules (no element read while another thread writes it).
     pub unsafe fn as_slice<T>(&self) -> &[T] {
-        std::slice::from_raw_parts(
-            self.ptr as *const T,
-            self.len as usize / std::mem::size_of::<T>(),
-        )
+        // SAFETY: the host allocated `len` bytes at `ptr`, zeroed, for the render's lifetime;
+        // the caller vouches for `T` and the access rules.
+        unsafe {
+            std::slice::from_raw_parts(
+                self.ptr as *const T,
+                self.len as usize / std::mem::size_of::<T>(),
+            )
+        }
     }
 
     /// Writes one element.
@@ -698,6 +702,7 @@ impl SharedBuffer {
     /// As for [`SharedBuffer::as_slice`]; `index` must be in bounds and owned by the caller's tile.
     pub unsafe fn write<T>(&self, index: usize, value: T) {
         debug_assert!((index + 1) * std::mem::size_of::<T>() <= self.len as usize);
-        (self.ptr as *mut T).add(index).write(value)
+        // SAFETY: the caller vouches that `index` is in bounds and its element is theirs.
+        unsafe { (self.ptr as *mut T).add(index).write(value) }
     }
 }

@@ -9,6 +9,7 @@ pub const DEFAULT_CREASE_DEG: f32 = 60.0;
 /// A triangle mesh as read from a file, before transforms.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct MeshData {
+    /// Vertex positions, in the file's frame.
     pub positions: Vec<[f32; 3]>,
     /// Per-vertex normals, same length as positions, when the file has them.
     pub normals: Option<Vec<[f32; 3]>>,
@@ -146,11 +147,18 @@ pub enum MeshError {
     /// The file's content is malformed; `message` names the cause and, where
     /// known, the line ("line 12: ...").
     #[error("{path}: {message}")]
-    Parse { path: String, message: String },
+    Parse {
+        /// The file.
+        path: String,
+        /// What is wrong, with the line where known.
+        message: String,
+    },
     /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// Why it could not be read.
         #[source]
         source: std::io::Error,
     },
