@@ -568,7 +568,7 @@ impl FrameInfo {
     }
 
     /// Like [`FrameInfo::jittered_primary_ray`] with the jitter drawn from `sampler`: with
-    /// [`SamplerKind::Sobol`](crate::sampler::SamplerKind::Sobol) a pixel's first 2^k frames
+    /// [`SamplerKind::Sobol`] a pixel's first 2^k frames
     /// cover it as a (0,k,2)-net. `Independent` gives exactly `jittered_primary_ray`.
     #[inline(always)]
     pub fn jittered_primary_ray_with(

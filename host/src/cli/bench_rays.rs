@@ -57,6 +57,8 @@ pub struct RaysArgs {
     #[arg(long, value_name = "N", default_value_t = 5)]
     pub repeats: u32,
     /// Also write each ray set to DIR/<set>.rays (format: see `write_rays`).
+    // The doc is also the `--help` text, where `<set>` is meant literally.
+    #[allow(rustdoc::invalid_html_tags)]
     #[arg(long, value_name = "DIR")]
     pub dump: Option<PathBuf>,
     /// Measure the rays of this file (written by `--dump`) instead of the generated sets.

@@ -1,6 +1,6 @@
 //! Provides image error metrics against a reference: pbrt-v4's MRSE, RMSE and relMSE.
 
-/// Epsilon of [`relmse`] (Rousselle et al.'s 1e-2).
+/// Epsilon of [`Errors::relmse`] (Rousselle et al.'s 1e-2).
 pub const RELMSE_EPSILON: f64 = 1e-2;
 
 /// Errors of one image against a reference.

@@ -1,6 +1,6 @@
 //! Provides the in-memory triangle mesh produced by the file readers, its
 //! normal generation, and the readers' error type; the helpers the readers
-//! share are in [`super::mesh_io`].
+//! share are in `super::mesh_io`.
 
 /// Edges whose faces meet at more than this angle stay sharp when normals are generated
 /// (boxes stay boxes; an icosahedron, 41.8 degrees between neighbours, is smoothed).

@@ -35,8 +35,8 @@
 //! # Layout
 //!
 //! This module holds the [`Bsdf`] type and its dispatch; each lobe lives in
-//! its own file ([`phong`], [`oren_nayar`], [`conductor`], [`dielectric`]),
-//! the input sanitising and scene-file validation in [`sanitize`], and the
+//! its own file (`phong`, `oren_nayar`, `conductor`, `dielectric`),
+//! the input sanitising and scene-file validation in `sanitize`, and the
 //! warps come from [`tessera_sdk::warp`].
 
 use glam::Vec3;
@@ -183,7 +183,7 @@ impl Bsdf {
     /// probability t, chosen with `uc` (probability 1 if the Phong lobe is
     /// black or `wo` is below the surface), else diffuse vs specular by the
     /// relative max channels of `kd` and `ks`, chosen with `u[0]` (then
-    /// rescaled for the lobe: [`split_unit`]); the specular lobe is sampled around the
+    /// rescaled for the lobe: `split_unit`); the specular lobe is sampled around the
     /// mirror direction with pdf `(n+1)/(2pi) cos^n alpha`. Conductor: half
     /// vector from `D(h) cos(theta_h)`. Dielectric: reflection with
     /// probability F (exact Fresnel), else refraction; TIR always reflects.

@@ -64,7 +64,7 @@
 //!
 //! The map, its construction and its lookups live here; the sampling
 //! distribution (CDFs, [`EnvMap::sample`], [`EnvMap::pdf`]) is in
-//! [`sampling`]. Files are read by [`crate::film::exr`].
+//! `sampling`. Files are read by [`crate::film::exr`].
 
 use glam::Vec3;
 use std::f64::consts::PI;

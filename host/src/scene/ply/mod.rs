@@ -8,9 +8,9 @@
 //! skipped. Malformed input yields a [`MeshError`], never a panic, and
 //! allocations are bounded by what the input could actually hold.
 //!
-//! The reader is split by stage: [`header`] parses the header into elements
-//! and properties, [`source`] reads property values from an ascii or binary
-//! body, and [`body`] decodes the `vertex` and `face` elements.
+//! The reader is split by stage: `header` parses the header into elements
+//! and properties, `source` reads property values from an ascii or binary
+//! body, and `body` decodes the `vertex` and `face` elements.
 
 use std::path::Path;
 
