@@ -91,3 +91,33 @@ fn a_camera_change_starts_a_new_epoch() {
     assert_eq!(r.progress().epoch_frames, 2);
     assert!(r.framebuffer().sample_counts().iter().all(|&s| s == 2));
 }
+
+/// A renderer checkpointed after 4 frames and resumed in a new renderer gives, 5 frames later,
+/// the uninterrupted 9-frame render bit for bit (the adaptive chain's shared buffers included).
+#[test]
+fn a_checkpoint_resumes_in_a_new_renderer_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.ckpt");
+    let engine = engine();
+    let mut whole = Renderer::new(Arc::clone(&engine), chain("adaptive"), SIZE, 2).unwrap();
+    whole.step(9, false, &[], |_| {}).unwrap();
+
+    let mut first = Renderer::new(Arc::clone(&engine), chain("adaptive"), SIZE, 1).unwrap();
+    first.step(4, false, &[], |_| {}).unwrap();
+    let id = [("render".to_string(), "test".to_string())];
+    first.write_checkpoint(&path, &id, &[]).unwrap();
+    drop(first);
+
+    let saved = tessera::chain::checkpoint::read(&path).unwrap();
+    assert_eq!(saved.identity, id);
+    let mut second = Renderer::new(engine, chain("adaptive"), SIZE, 2).unwrap();
+    second.resume(saved).unwrap();
+    assert_eq!(second.progress().frames, 4);
+    second.step(5, false, &[], |_| {}).unwrap();
+    assert_eq!(second.progress(), whole.progress());
+    assert_eq!(second.framebuffer().sums(), whole.framebuffer().sums());
+    assert_eq!(
+        second.framebuffer().sample_counts(),
+        whole.framebuffer().sample_counts()
+    );
+}

@@ -11,7 +11,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+use std::path::Path;
+
 use super::aovs::AovRequest;
+use super::checkpoint::{self, Checkpoint, CheckpointError};
 use super::executor::{run_frames, tile_pool, FrameBoundary, Pool, Progress};
 use super::services::SharedBuffers;
 use super::tiles::{TileCosts, TileGrid};
@@ -172,6 +175,53 @@ impl Renderer {
     /// The engine.
     pub fn engine(&self) -> &Engine {
         &self.engine
+    }
+
+    /// Writes a checkpoint of the render at this frame boundary to `path` (as film/write.rs
+    /// writes every file), with `identity` (what names the render, so another render's
+    /// checkpoint is refused) and `settings` (what recreates it): `cli/resume.rs` makes both.
+    /// Returns its size in bytes.
+    pub fn write_checkpoint(
+        &self,
+        path: &Path,
+        identity: &[(String, String)],
+        settings: &[(String, String)],
+    ) -> Result<u64, CheckpointError> {
+        self.buffers.with_all(|views| {
+            checkpoint::write(
+                path,
+                identity,
+                settings,
+                &self.progress,
+                checkpoint::Pixels::of(&self.fb),
+                views,
+            )
+        })
+    }
+
+    /// Continues the render `saved` holds: its framebuffer, the stages' shared buffers and the
+    /// progress, at the camera of its epoch (the scene's, orbited once per camera change, as
+    /// `--camera-change-at` moved it). The caller has checked its identity against this
+    /// render's. The next step is then bit-identical to the uninterrupted render's.
+    pub fn resume(&mut self, saved: Checkpoint) -> Result<(), String> {
+        let (width, height) = (self.fb.width(), self.fb.height());
+        if (saved.width, saved.height) != (width, height) {
+            return Err(format!(
+                "the checkpoint is {}x{}, the render {width}x{height}",
+                saved.width, saved.height
+            ));
+        }
+        self.buffers.clear();
+        for v in saved.buffer_views() {
+            self.buffers.restore(&v)?;
+        }
+        self.fb = Framebuffer::from_sums(width, height, saved.sums, saved.counts)
+            .ok_or_else(|| format!("the framebuffer is not {width}x{height} (corrupted)"))?;
+        self.camera =
+            (0..saved.progress.epoch).fold(self.engine.scene.camera, |c, _| c.orbit(10.0));
+        self.progress = saved.progress;
+        self.aovs.clear();
+        Ok(())
     }
 
     /// The tiles' costs of the last frame.
