@@ -270,6 +270,19 @@ pub fn run(command: FarmCommand) -> Result<(), CliError> {
     }
 }
 
+/// How the split is named in the scripts, the README and the summary line.
+fn split_text(kind: SplitKind) -> &'static str {
+    match kind {
+        SplitKind::Frames => "frame ranges",
+        SplitKind::Regions => "regions",
+    }
+}
+
+/// `p` quoted for a POSIX shell.
+fn quote_path(p: &Path) -> String {
+    sh_quote(&p.display().to_string())
+}
+
 /// `#SBATCH` lines shared by both jobs.
 fn common_sbatch(args: &SlurmArgs, cwd: &Path) -> String {
     let mut s = String::new();
@@ -287,9 +300,75 @@ fn common_sbatch(args: &SlurmArgs, cwd: &Path) -> String {
     s
 }
 
+/// A split render: how many parts, how they are split, and each part's own render options.
+struct Plan {
+    /// The number of parts (array tasks).
+    parts: u32,
+    kind: SplitKind,
+    /// The image size in pixels.
+    size: (u32, u32),
+    /// The render's frames, all parts together.
+    frames: u32,
+    /// Per part, the options the farm adds: `--frame-range A..B` or `--region X0,Y0,X1,Y1`.
+    per_part: Vec<Vec<String>>,
+}
+
+/// Everything the generated files are written from.
+struct Job<'a> {
+    args: &'a SlurmArgs,
+    plan: Plan,
+    /// The job directory (`--out`), absolute.
+    abs: PathBuf,
+    /// The directory the farm command ran in, where the jobs run (`--chdir`).
+    cwd: PathBuf,
+    /// The shell lines setting `TESSERA` (and `TESSERA_PLUGIN_PATH`, when set here).
+    env_lines: String,
+    /// Whether the render options set `--threads`; else a part uses its Slurm CPUs.
+    threads_given: bool,
+}
+
+/// `tessera farm slurm`: checks the arguments, plans the parts, and writes the job.
 fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
     take_farm_options(&mut args)?;
     let (render_args, given) = parse_render(&args.scene, &args.render)?;
+    check_options(&args, &given)?;
+    let (parts, dir) = required(&args)?;
+    check_job_dir(&dir)?;
+    let tessera = tessera_binary(&args)?;
+    let plan = plan_parts(&args, &render_args, parts)?;
+    let (abs, cwd) = make_job_dir(&dir)?;
+    let job = Job {
+        args: &args,
+        plan,
+        abs,
+        cwd,
+        env_lines: env_lines(&tessera),
+        threads_given: given.iter().any(|g| g == "threads"),
+    };
+    write_files(
+        &job.abs,
+        &[
+            ("part.sbatch", &part_sbatch(&job), true),
+            ("merge.sbatch", &merge_sbatch(&job), true),
+            ("submit.sh", &submit_sh(&job), true),
+            ("README.md", &readme(&job), false),
+        ],
+    )?;
+    println!(
+        "tessera farm: {} parts ({}) of {} written to {}; submit with: bash {}/submit.sh",
+        job.plan.parts,
+        split_text(job.plan.kind),
+        args.scene,
+        job.abs.display(),
+        quote_path(&job.abs)
+    );
+    Ok(())
+}
+
+/// Refuses render options the farm sets per part (`given` holds the ids of the render options
+/// on the command line), a `--time` or `--partition` that is empty or holds white space, and
+/// an `--sbatch` that is not one option.
+fn check_options(args: &SlurmArgs, given: &[String]) -> Result<(), CliError> {
     for (id, flag) in FARM_SET {
         if given.iter().any(|g| g == id) {
             return Err(CliError::input(format!(
@@ -315,14 +394,24 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
             "--sbatch {o}: expected one sbatch option such as --mem=4G"
         )));
     }
-    let (Some(n), Some(dir)) = (args.parts, args.out.clone()) else {
-        return Err(CliError::input(if args.parts.is_none() {
+    Ok(())
+}
+
+/// The required `--parts` and `--out`, or the error naming the first one missing.
+fn required(args: &SlurmArgs) -> Result<(u32, PathBuf), CliError> {
+    match (args.parts, args.out.clone()) {
+        (Some(n), Some(dir)) => Ok((n, dir)),
+        _ => Err(CliError::input(if args.parts.is_none() {
             "--parts N: required (the number of parts)"
         } else {
             "--out DIR: required (the job's directory)"
-        }));
-    };
-    let dir = &dir;
+        })),
+    }
+}
+
+/// Checks that the job directory can be written and holds no parts of an earlier job, which
+/// the merge would otherwise mix in.
+fn check_job_dir(dir: &Path) -> Result<(), CliError> {
     outputs::check_report_dir("--out", dir)?;
     let parts_dir = dir.join("parts");
     if std::fs::read_dir(&parts_dir).is_ok_and(|mut d| d.next().is_some()) {
@@ -333,54 +422,81 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
             parts_dir.display()
         )));
     }
-    let tessera = match &args.tessera {
-        Some(p) => p.clone(),
+    Ok(())
+}
+
+/// The tessera binary the jobs run: `--tessera`, or this executable.
+fn tessera_binary(args: &SlurmArgs) -> Result<PathBuf, CliError> {
+    match &args.tessera {
+        Some(p) => Ok(p.clone()),
         None => std::env::current_exe()
             .and_then(std::fs::canonicalize)
-            .map_err(|e| CliError::runtime(format!("the tessera executable: {e}")))?,
-    };
+            .map_err(|e| CliError::runtime(format!("the tessera executable: {e}"))),
+    }
+}
 
-    let (size, frames, raygen, stateful) = probe(&render_args)?;
+/// Plans the parts: probes the render, chooses the split (regions for chains whose raygen
+/// deactivates pixels, unless `--split` says), and checks every part's command against
+/// `render`'s own split checks, all before any file is written.
+fn plan_parts(args: &SlurmArgs, render_args: &RenderArgs, parts: u32) -> Result<Plan, CliError> {
+    let (size, frames, raygen, stateful) = probe(render_args)?;
     let kind = args.split.unwrap_or(if stateful {
         SplitKind::Regions
     } else {
         SplitKind::Frames
     });
-    let per_part = part_options(kind, n, size, frames)?;
-    // Every part's command must pass `render`'s own split checks.
+    let per_part = part_options(kind, parts, size, frames)?;
     for options in &per_part {
         let mut all = args.render.clone();
         all.extend(options.iter().cloned());
         let (a, _) = parse_render(&args.scene, &all)?;
         split::plan(&a, size, frames, &raygen, stateful)?;
     }
+    Ok(Plan {
+        parts,
+        kind,
+        size,
+        frames,
+        per_part,
+    })
+}
 
+/// Creates the job directory with `logs/` and `parts/`; returns it absolute, and the working
+/// directory the jobs will run in.
+fn make_job_dir(dir: &Path) -> Result<(PathBuf, PathBuf), CliError> {
     std::fs::create_dir_all(dir.join("logs"))
-        .and_then(|()| std::fs::create_dir_all(&parts_dir))
+        .and_then(|()| std::fs::create_dir_all(dir.join("parts")))
         .map_err(|e| CliError::runtime(format!("--out {}: {e}", dir.display())))?;
     let abs = std::fs::canonicalize(dir)
         .map_err(|e| CliError::runtime(format!("--out {}: {e}", dir.display())))?;
     let cwd = std::env::current_dir()
         .map_err(|e| CliError::runtime(format!("the working directory: {e}")))?;
-    let q = |p: &Path| sh_quote(&p.display().to_string());
-    let env_lines = {
-        let mut s = format!("TESSERA=${{TESSERA:-{}}}\n", q(&tessera));
-        if let Ok(p) = std::env::var("TESSERA_PLUGIN_PATH") {
-            let _ = writeln!(s, "export TESSERA_PLUGIN_PATH={}", sh_quote(&p));
-        }
-        s
-    };
+    Ok((abs, cwd))
+}
+
+/// The shell lines both jobs start with: `TESSERA` (overridable from the environment), and
+/// `TESSERA_PLUGIN_PATH` when it is set here.
+fn env_lines(tessera: &Path) -> String {
+    let mut s = format!("TESSERA=${{TESSERA:-{}}}\n", quote_path(tessera));
+    if let Ok(p) = std::env::var("TESSERA_PLUGIN_PATH") {
+        let _ = writeln!(s, "export TESSERA_PLUGIN_PATH={}", sh_quote(&p));
+    }
+    s
+}
+
+/// `part.sbatch`: the job array, one part per task, each checkpointing and resuming from its
+/// checkpoint when requeued.
+fn part_sbatch(job: &Job) -> String {
+    let (args, n, abs) = (job.args, job.plan.parts, quote_path(&job.abs));
     let render_line: Vec<String> = std::iter::once(args.scene.clone())
         .chain(args.render.iter().cloned())
         .map(|a| sh_quote(&a))
         .collect();
-    let threads = if given.iter().any(|g| g == "threads") {
-        String::new()
+    let threads = if job.threads_given {
+        ""
     } else {
-        " --threads \"${SLURM_CPUS_PER_TASK:-1}\"".to_string()
+        " --threads \"${SLURM_CPUS_PER_TASK:-1}\""
     };
-    let name = |i: u32| format!("part-{i:03}");
-
     let mut part = String::new();
     let _ = writeln!(part, "#!/bin/bash");
     let _ = writeln!(
@@ -388,15 +504,12 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
         "# Generated by `tessera farm slurm` (tessera {}): {n} parts of {}, split by {}.",
         env!("CARGO_PKG_VERSION"),
         args.scene,
-        match kind {
-            SplitKind::Frames => "frame ranges",
-            SplitKind::Regions => "regions",
-        }
+        split_text(job.plan.kind)
     );
     let _ = writeln!(part, "#SBATCH --job-name=tessera-parts");
     let _ = writeln!(part, "#SBATCH --array=0-{}", n - 1);
     let _ = writeln!(part, "#SBATCH --cpus-per-task={}", args.cpus_per_task);
-    let _ = writeln!(part, "#SBATCH --output={}/logs/part-%a.log", q(&abs));
+    let _ = writeln!(part, "#SBATCH --output={abs}/logs/part-%a.log");
     let _ = writeln!(part, "#SBATCH --open-mode=append");
     // Preempted parts go back into the queue and resume from their checkpoint; SIGTERM (at
     // preemption, and 120 s before --time runs out) makes tessera checkpoint and stop.
@@ -405,16 +518,16 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
     if let Some(t) = &args.time {
         let _ = writeln!(part, "#SBATCH --time={t}");
     }
-    part.push_str(&common_sbatch(&args, &cwd));
+    part.push_str(&common_sbatch(args, &job.cwd));
     let _ = writeln!(part, "set -euo pipefail");
-    part.push_str(&env_lines);
-    let _ = writeln!(part, "DIR={}", q(&abs));
+    part.push_str(&job.env_lines);
+    let _ = writeln!(part, "DIR={abs}");
     let _ = writeln!(
         part,
         "ID=${{SLURM_ARRAY_TASK_ID:?submit with sbatch, or set SLURM_ARRAY_TASK_ID}}"
     );
     let _ = writeln!(part, "case \"$ID\" in");
-    for (i, o) in per_part.iter().enumerate() {
+    for (i, o) in job.plan.per_part.iter().enumerate() {
         let _ = writeln!(part, "  {i}) PART=({}) ;;", o.join(" "));
     }
     let _ = writeln!(
@@ -440,7 +553,12 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
          --stats \"$DIR/parts/$NAME.json\" --checkpoint \"$CKPT\" ${{RESUME[@]+\"${{RESUME[@]}}\"}}",
         render_line.join(" ")
     );
+    part
+}
 
+/// `merge.sbatch`: the merge of all parts into `merged.exr`, `merged.png` and `merged.json`.
+fn merge_sbatch(job: &Job) -> String {
+    let (n, abs) = (job.plan.parts, quote_path(&job.abs));
     let mut merge = String::new();
     let _ = writeln!(merge, "#!/bin/bash");
     let _ = writeln!(
@@ -449,13 +567,13 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
     );
     let _ = writeln!(merge, "#SBATCH --job-name=tessera-merge");
     let _ = writeln!(merge, "#SBATCH --cpus-per-task=1");
-    let _ = writeln!(merge, "#SBATCH --output={}/logs/merge.log", q(&abs));
-    merge.push_str(&common_sbatch(&args, &cwd));
+    let _ = writeln!(merge, "#SBATCH --output={abs}/logs/merge.log");
+    merge.push_str(&common_sbatch(job.args, &job.cwd));
     let _ = writeln!(merge, "set -euo pipefail");
-    merge.push_str(&env_lines);
-    let _ = writeln!(merge, "DIR={}", q(&abs));
+    merge.push_str(&job.env_lines);
+    let _ = writeln!(merge, "DIR={abs}");
     let files: Vec<String> = (0..n)
-        .map(|i| format!("\"$DIR/parts/{}.exr\"", name(i)))
+        .map(|i| format!("\"$DIR/parts/part-{i:03}.exr\""))
         .collect();
     let _ = writeln!(
         merge,
@@ -463,8 +581,13 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
          --stats \"$DIR/merged.json\"",
         files.join(" ")
     );
+    merge
+}
 
-    let submit = format!(
+/// `submit.sh`: submits the array, then the merge with `--dependency=afterok` on it, and
+/// keeps both job ids in `job-ids`.
+fn submit_sh(job: &Job) -> String {
+    format!(
         "#!/bin/bash\n\
          # Submits the parts (a job array) and the merge, which runs once every part succeeded.\n\
          set -euo pipefail\n\
@@ -476,10 +599,15 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
          echo \"$ARRAY $MERGE\" > \"$DIR/job-ids\"\n\
          echo \"parts: job array $ARRAY (tasks 0-{last}); merge: job $MERGE (after all parts)\"\n\
          echo \"watch: squeue -j $ARRAY,$MERGE   result: $DIR/merged.exr\"\n",
-        dir = q(&abs),
-        last = n - 1
-    );
-    let readme = format!(
+        dir = quote_path(&job.abs),
+        last = job.plan.parts - 1
+    )
+}
+
+/// `README.md`: what the job renders, how to submit and watch it, and what to do when a part
+/// fails or there is no Slurm.
+fn readme(job: &Job) -> String {
+    format!(
         "# tessera farm job: {scene}\n\n\
          {n} parts split by {how}, {w}x{h}, {frames} frames; render options: `{opts}`.\n\
          Generated by `tessera farm slurm` (tessera {version}).\n\n\
@@ -495,24 +623,22 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
          `scontrol requeue ARRAY_TASK` (it resumes), then the merge runs. Without Slurm, run \
          the parts by hand: `seq 0 {last} | xargs -P 2 -I{{}} env SLURM_ARRAY_TASK_ID={{}} \
          bash {dir}/part.sbatch`, then `bash {dir}/merge.sbatch`. See docs/farm.md.\n",
-        scene = args.scene,
-        how = match kind {
-            SplitKind::Frames => "frame ranges",
-            SplitKind::Regions => "regions",
-        },
-        w = size.0,
-        h = size.1,
-        opts = args.render.join(" "),
+        scene = job.args.scene,
+        n = job.plan.parts,
+        how = split_text(job.plan.kind),
+        w = job.plan.size.0,
+        h = job.plan.size.1,
+        frames = job.plan.frames,
+        opts = job.args.render.join(" "),
         version = env!("CARGO_PKG_VERSION"),
-        dir = q(&abs),
-        last = n - 1
-    );
-    for (file, text, exec) in [
-        ("part.sbatch", &part, true),
-        ("merge.sbatch", &merge, true),
-        ("submit.sh", &submit, true),
-        ("README.md", &readme, false),
-    ] {
+        dir = quote_path(&job.abs),
+        last = job.plan.parts - 1
+    )
+}
+
+/// Writes the generated files into the job directory `abs`, the scripts executable.
+fn write_files(abs: &Path, files: &[(&str, &str, bool)]) -> Result<(), CliError> {
+    for &(file, text, exec) in files {
         let path = abs.join(file);
         crate::film::output::write_text(&path, text)
             .map_err(|e| CliError::runtime(format!("--out {e}")))?;
@@ -521,15 +647,5 @@ fn slurm(mut args: SlurmArgs) -> Result<(), CliError> {
             let _ = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755));
         }
     }
-    println!(
-        "tessera farm: {n} parts ({}) of {} written to {}; submit with: bash {}/submit.sh",
-        match kind {
-            SplitKind::Frames => "frame ranges",
-            SplitKind::Regions => "regions",
-        },
-        args.scene,
-        abs.display(),
-        q(&abs)
-    );
     Ok(())
 }
