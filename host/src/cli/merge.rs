@@ -217,6 +217,47 @@ fn paste_aovs(
 /// Runs `tessera merge`.
 pub fn run(args: MergeArgs) -> Result<(), CliError> {
     let t = Instant::now();
+    let plan = output_plan(&args)?;
+    let parts = read_parts(&args.parts)?;
+    let size = check_same_render(&parts)?;
+    let (groups, end, last_frame) = check_coverage(&parts, size)?;
+    let fb = add_sums(&parts, &groups, size)?;
+    let aovs = match paste_aovs(&parts, &groups, size) {
+        Ok(a) => a,
+        Err(why) => {
+            if !args.quiet {
+                eprintln!("warning: merge: AOV layers left out: {why}");
+            }
+            Vec::new()
+        }
+    };
+    let meta = merged_meta(&parts, size, last_frame, end);
+    let stats = stats_json(&parts, &groups, &fb, &meta, t);
+    write_outputs(&plan, &fb, &aovs, &meta, &stats)?;
+    if !args.quiet {
+        eprintln!(
+            "tessera merge: {} parts ({} regions), {}x{}, frames 0..{last_frame} -> {}",
+            parts.len(),
+            groups.len(),
+            size.0,
+            size.1,
+            plan.iter()
+                .map(|o| o.path.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// A merge error: the parts do not fit together.
+fn merge_error(e: String) -> CliError {
+    CliError::input(format!("merge: {e}"))
+}
+
+/// The outputs to write (`--out`, then `--png` and `--stats` when given), checked to be
+/// writable and to be none of the parts.
+fn output_plan(args: &MergeArgs) -> Result<Vec<Output>, CliError> {
     let mut plan = vec![Output {
         flag: "--out",
         path: args.out.clone(),
@@ -240,8 +281,13 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
             )));
         }
     }
-    let mut parts = Vec::with_capacity(args.parts.len());
-    for path in &args.parts {
+    Ok(plan)
+}
+
+/// Reads the part EXRs, in the order given.
+fn read_parts(paths: &[PathBuf]) -> Result<Vec<Named>, CliError> {
+    let mut parts = Vec::with_capacity(paths.len());
+    for path in paths {
         let part = part::read_part_exr(path)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
         parts.push(Named {
@@ -249,6 +295,12 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
             part,
         });
     }
+    Ok(parts)
+}
+
+/// Checks that every part is of the first one's render (the same identity and image size);
+/// returns that size.
+fn check_same_render(parts: &[Named]) -> Result<(u32, u32), CliError> {
     let first = &parts[0];
     let size = (first.part.meta.width, first.part.meta.height);
     for p in &parts[1..] {
@@ -274,8 +326,16 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
             )));
         }
     }
-    let fail = |e: String| CliError::input(format!("merge: {e}"));
-    let groups = regions(&parts, size).map_err(fail)?;
+    Ok(size)
+}
+
+/// Checks that the regions tile the image and each region's frame ranges run from 0 to the
+/// render's end; returns the regions with their parts, that end, and the last frame merged.
+fn check_coverage(
+    parts: &[Named],
+    size: (u32, u32),
+) -> Result<(Vec<RegionParts>, u32, u32), CliError> {
+    let groups = regions(parts, size).map_err(merge_error)?;
     let end = parts
         .iter()
         .map(|p| p.part.meta.render_frames.max(p.part.meta.frames[1]))
@@ -283,44 +343,47 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
         .unwrap_or(0);
     let mut last_frame = 0;
     for (_, members) in &groups {
-        last_frame = last_frame.max(check_frames(&parts, members, end).map_err(fail)?);
+        last_frame = last_frame.max(check_frames(parts, members, end).map_err(merge_error)?);
     }
+    Ok((groups, end, last_frame))
+}
 
-    // The sums: regions pasted, a region's frame ranges added in frame order.
-    let (w, h) = size;
+/// The merged framebuffer: regions pasted, the f64 sums and counts of a region's frame ranges
+/// added in frame order (`regions` sorts a region's parts so), divided once.
+fn add_sums(
+    parts: &[Named],
+    groups: &[RegionParts],
+    (w, h): (u32, u32),
+) -> Result<Framebuffer, CliError> {
     let n = w as usize * h as usize;
     let mut sums = vec![[0.0f64; 3]; n];
     let mut counts = vec![0u32; n];
-    for (r, members) in &groups {
+    for (r, members) in groups {
         let rw = (r[2] - r[0]) as usize;
         for &i in members {
             let p = &parts[i].part;
             for (j, (s, &c)) in p.sums.iter().zip(&p.counts).enumerate() {
                 let (x, y) = (r[0] as usize + j % rw, r[1] as usize + j / rw);
                 let k = y * w as usize + x;
-                counts[k] = counts[k]
-                    .checked_add(c)
-                    .ok_or_else(|| fail(format!("{}: sample counts overflow", parts[i].name())))?;
+                counts[k] = counts[k].checked_add(c).ok_or_else(|| {
+                    merge_error(format!("{}: sample counts overflow", parts[i].name()))
+                })?;
                 for (acc, v) in sums[k].iter_mut().zip(s) {
                     *acc += v;
                 }
             }
         }
     }
-    let fb = Framebuffer::from_sums(w, h, sums, counts)
-        .ok_or_else(|| CliError::runtime("merge: internal error: framebuffer size"))?;
-    let aovs = match paste_aovs(&parts, &groups, size) {
-        Ok(a) => a,
-        Err(why) => {
-            if !args.quiet {
-                eprintln!("warning: merge: AOV layers left out: {why}");
-            }
-            Vec::new()
-        }
-    };
-    let meta = PartMeta {
+    Framebuffer::from_sums(w, h, sums, counts)
+        .ok_or_else(|| CliError::runtime("merge: internal error: framebuffer size"))
+}
+
+/// The merged part's metadata: the whole image and frames `0..last_frame` of a render of
+/// `end` frames, complete and converged when every part is, seconds and rays summed.
+fn merged_meta(parts: &[Named], (w, h): (u32, u32), last_frame: u32, end: u32) -> PartMeta {
+    PartMeta {
         format: FORMAT,
-        identity: first.part.meta.identity.clone(),
+        identity: parts[0].part.meta.identity.clone(),
         width: w,
         height: h,
         frames: [0, last_frame],
@@ -331,8 +394,19 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
         seconds: parts.iter().map(|p| p.part.meta.seconds).sum(),
         rays_primary: parts.iter().map(|p| p.part.meta.rays_primary).sum(),
         rays_total: parts.iter().map(|p| p.part.meta.rays_total).sum(),
-    };
-    let stats = json!({
+    }
+}
+
+/// The `--stats` JSON: every part with its range, region and cost, and the merged totals;
+/// `merge_seconds` counts from `t`.
+fn stats_json(
+    parts: &[Named],
+    groups: &[RegionParts],
+    fb: &Framebuffer,
+    meta: &PartMeta,
+    t: Instant,
+) -> serde_json::Value {
+    json!({
         "merged": parts.iter().map(|p| json!({
             "file": p.name(),
             "frame_range": p.part.meta.frames,
@@ -345,40 +419,36 @@ pub fn run(args: MergeArgs) -> Result<(), CliError> {
         })).collect::<Vec<_>>(),
         "parts": parts.len(),
         "regions": groups.len(),
-        "resolution": [w, h],
-        "frames": last_frame,
-        "render_frames": end,
+        "resolution": [meta.width, meta.height],
+        "frames": meta.frames[1],
+        "render_frames": meta.render_frames,
         "samples": fb.sample_counts().iter().map(|&c| u64::from(c)).sum::<u64>(),
         "identity": meta.identity.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "part_seconds": meta.seconds,
         "rays_primary": meta.rays_primary,
         "rays_total": meta.rays_total,
         "merge_seconds": t.elapsed().as_secs_f64(),
-    });
-    let write = |o: &Output| -> Result<(), CliError> {
+    })
+}
+
+/// Writes the outputs in the order planned: the merged part EXR, the PNG, the stats.
+fn write_outputs(
+    plan: &[Output],
+    fb: &Framebuffer,
+    aovs: &[AovImage],
+    meta: &PartMeta,
+    stats: &serde_json::Value,
+) -> Result<(), CliError> {
+    for o in plan {
         let result = match o.flag {
-            "--out" => part::write_part_exr(&o.path, &fb, &aovs, &meta),
-            "--png" => output::write_png(&o.path, &fb),
+            "--out" => part::write_part_exr(&o.path, fb, aovs, meta),
+            "--png" => output::write_png(&o.path, fb),
             _ => output::write_text(
                 &o.path,
-                &serde_json::to_string_pretty(&stats).map_err(CliError::runtime)?,
+                &serde_json::to_string_pretty(stats).map_err(CliError::runtime)?,
             ),
         };
-        result.map_err(|e| CliError::runtime(format!("{} {e}", o.flag)))
-    };
-    for o in &plan {
-        write(o)?;
-    }
-    if !args.quiet {
-        eprintln!(
-            "tessera merge: {} parts ({} regions), {w}x{h}, frames 0..{last_frame} -> {}",
-            parts.len(),
-            groups.len(),
-            plan.iter()
-                .map(|o| o.path.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        result.map_err(|e| CliError::runtime(format!("{} {e}", o.flag)))?;
     }
     Ok(())
 }
