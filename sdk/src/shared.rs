@@ -16,7 +16,7 @@
 //!
 //! The calling tile is not taken from the `&mut Tile` a stage may change but recorded by the
 //! sdk before the stage runs (the [`export_stage!`](crate::export_stage) wrapper and
-//! [`crate::testing::run_frame`] do it); a view asked for outside the call it belongs to, a
+//! `testing::run_frame` do it); a view asked for outside the call it belongs to, a
 //! second mutable view of one buffer in one call, or a handle of an earlier render epoch is an
 //! error ([`PluginError::Failed`]), never undefined behaviour.
 //!
@@ -44,7 +44,7 @@
 //! ```
 //!
 //! # The safety argument
-//! It is made once, in [`Span::slice`]. The host (host/src/chain/tiles.rs, services.rs)
+//! It is made once, in `Span::slice`. The host (host/src/chain/tiles.rs, services.rs)
 //! guarantees: a buffer's memory is fixed and valid for its epoch; `begin_frame` and
 //! `end_frame` run on one thread while no `process_tile` runs; each tile of a frame is processed
 //! by exactly one thread, its stages one after another; tiles cover disjoint pixels; no stage

@@ -28,7 +28,7 @@ pub use executor::{
 pub use job::{JobError, JobOptions, RenderJob};
 pub use loader::{LoadError, Plugin, Registry};
 pub use params::{check_repeats, route_sets, Assignment};
-pub use renderer::Renderer;
+pub use renderer::{Renderer, RunOptions};
 pub use services::BufferView;
 pub use tiles::{current_tile, with_scratch_tile, TileGrid};
 

@@ -18,11 +18,23 @@ use super::checkpoint::{self, Checkpoint, CheckpointError};
 use super::executor::{run_frames, tile_pool, FrameBoundary, Pool, Progress};
 use super::services::SharedBuffers;
 use super::tiles::{TileCosts, TileGrid};
+use super::watchdog::StageTimeout;
 use super::{Chain, ChainError, RenderLimits, RenderOutcome, RenderStart};
 use crate::engine::Engine;
 use crate::film::aov::AovImage;
 use crate::film::Framebuffer;
 use crate::scene::CameraDesc;
+
+/// What a [`Renderer::run`] watches and fills besides its limits.
+#[derive(Default)]
+pub struct RunOptions {
+    /// Report a `process_tile` call that takes longer than this (`--stage-timeout`).
+    pub stage_timeout: Option<StageTimeout>,
+    /// Render only these tiles (`render --region`); every tile when `None`.
+    pub tiles: Option<Vec<u32>>,
+    /// AOVs to have the stages fill after the last frame.
+    pub aovs: Vec<AovRequest>,
+}
 
 /// One chain rendering one image in steps (see the module docs).
 pub struct Renderer {
@@ -84,24 +96,42 @@ impl Renderer {
         aovs: &[AovRequest],
         on_frame: impl FnMut(&FrameBoundary<'_>),
     ) -> Result<RenderOutcome, ChainError> {
-        self.cancel.store(false, Ordering::Relaxed);
         let limits = RenderLimits {
             until_converged,
             ..RenderLimits::frames(self.progress.frames.saturating_add(frames))
         };
+        let options = RunOptions {
+            aovs: aovs.to_vec(),
+            ..RunOptions::default()
+        };
+        self.run(limits, options, on_frame)
+    }
+
+    /// Renders until `limits` stop it (`limits.frames` counts over the whole render, the
+    /// frames so far included), with a stage watchdog and a tile subset when `options` say,
+    /// calling `on_frame` at every frame boundary; [`Renderer::step`] is this for n more
+    /// frames. A camera change of `limits.camera_change_at` moves this renderer's camera.
+    pub fn run(
+        &mut self,
+        limits: RenderLimits,
+        options: RunOptions,
+        on_frame: impl FnMut(&FrameBoundary<'_>),
+    ) -> Result<RenderOutcome, ChainError> {
+        self.cancel.store(false, Ordering::Relaxed);
         let start = RenderStart {
             resume: Some(&self.progress),
             buffers: Some(&self.buffers),
-            stage_timeout: None,
-            aovs: aovs.to_vec(),
+            stage_timeout: options.stage_timeout,
+            aovs: options.aovs,
             camera: Some(self.camera),
-            tiles: None,
+            tiles: options.tiles,
             cancel: Some(&self.cancel),
         };
         let workers = Pool {
             pool: &self.pool,
             costs: &self.costs,
         };
+        let epoch = self.progress.epoch;
         let outcome = run_frames(
             &self.engine,
             &mut self.chain,
@@ -112,8 +142,20 @@ impl Renderer {
             on_frame,
         )?;
         self.progress = outcome.progress.clone();
+        // `--camera-change-at` orbits the camera once per new epoch, as the executor did.
+        for _ in epoch..self.progress.epoch {
+            self.camera = self.camera.orbit(10.0);
+        }
         self.aovs.clone_from(&outcome.aovs);
         Ok(outcome)
+    }
+
+    /// Numbers the frames from `progress` on: a part of a split render that starts at frame A
+    /// renders frames A.. with the random numbers of those frames. The framebuffer stays as it
+    /// is (a part starts empty).
+    pub fn start_at(&mut self, progress: Progress) {
+        self.camera = (0..progress.epoch).fold(self.engine.scene.camera, |c, _| c.orbit(10.0));
+        self.progress = progress;
     }
 
     /// Moves the camera: a new epoch, with a clear framebuffer and shared buffers (all pixels

@@ -3,12 +3,10 @@
 //! a render starts from.
 
 use super::RenderArgs;
-use crate::chain::services::SharedBuffers;
-use crate::chain::{self, checkpoint};
+use crate::chain::{self, checkpoint, Renderer};
 use crate::cli::outputs;
 use crate::cli::resume;
 use crate::cli::CliError;
-use crate::film::Framebuffer;
 use std::path::PathBuf;
 
 /// Fills the settings a checkpoint to resume holds and `--noise` implies into `args`, and
@@ -107,38 +105,28 @@ pub(super) fn check_stopping(
     Ok(())
 }
 
-/// The framebuffer and progress a render starts from: fresh, or a checkpoint's (its shared
-/// buffers restored into `buffers`) after its identity was checked against this render's.
+/// Puts a checkpoint's state (framebuffer, shared buffers, progress) into `renderer`, after
+/// its identity was checked against this render's; returns where it resumes.
 pub(super) fn restore(
     resumed: Option<checkpoint::Checkpoint>,
     args: &RenderArgs,
     identity: &[(String, String)],
     frames: u32,
-    (width, height): (u32, u32),
-    buffers: &SharedBuffers,
-) -> Result<(Framebuffer, Option<chain::Progress>), CliError> {
-    Ok(match resumed {
-        None => (Framebuffer::new(width, height), None),
-        Some(c) => {
-            let path = args.resume.clone().unwrap_or_default();
-            resume::check_identity(&path, &c.identity, identity)?;
-            let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
-            if c.progress.frames > frames {
-                return Err(bad(format!(
-                    "the checkpoint already holds {} frames, more than the {frames} asked for",
-                    c.progress.frames
-                )));
-            }
-            for v in c.buffer_views() {
-                buffers.restore(&v).map_err(bad)?;
-            }
-            let fb =
-                Framebuffer::from_sums(c.width, c.height, c.sums, c.counts).ok_or_else(|| {
-                    bad(format!(
-                        "the framebuffer is not {width}x{height} (corrupted)"
-                    ))
-                })?;
-            (fb, Some(c.progress))
-        }
-    })
+    renderer: &mut Renderer,
+) -> Result<Option<chain::Progress>, CliError> {
+    let Some(c) = resumed else {
+        return Ok(None);
+    };
+    let path = args.resume.clone().unwrap_or_default();
+    resume::check_identity(&path, &c.identity, identity)?;
+    let bad = |m: String| CliError::input(format!("--resume {}: {m}", path.display()));
+    if c.progress.frames > frames {
+        return Err(bad(format!(
+            "the checkpoint already holds {} frames, more than the {frames} asked for",
+            c.progress.frames
+        )));
+    }
+    let progress = c.progress.clone();
+    renderer.resume(c).map_err(bad)?;
+    Ok(Some(progress))
 }

@@ -5,6 +5,7 @@ mod report;
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use tessera_sdk::abi::{AovMeaning, Capabilities};
@@ -16,7 +17,7 @@ use crate::chain::aovs::AovRequest;
 use crate::chain::services::SharedBuffers;
 use crate::chain::watchdog::StageTimeout;
 use crate::chain::{self, ChainSpec, FrameBoundary, RenderLimits};
-use crate::chain::{JobOptions, RenderJob};
+use crate::chain::{JobOptions, RenderJob, Renderer, RunOptions};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::Framebuffer;
 use checks::{check_outputs, check_stopping, resolve, restore};
@@ -273,7 +274,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let job = prepare(&args, &spec)?;
     let (width, height) = job.size;
     let threads = job.threads;
-    let mut chain = job
+    let chain = job
         .chain
         .ok_or_else(|| CliError::runtime("the job has no chain"))?;
     let (scene, settings) = (job.scene, job.settings);
@@ -288,7 +289,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     let (frames, split) = frame_plan(&args, (width, height), scene.frames, &chain, emits_null)?;
     let scene_name = scene.name.clone();
     let triangles = scene.triangles.len();
-    let engine = Engine::new(scene, settings);
+    let engine = Arc::new(Engine::new(scene, settings));
     let (identity, part_identity) = identities(
         &args,
         checkpoint_path.is_some(),
@@ -299,19 +300,23 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         &chain,
     )?;
 
-    // The framebuffer and the stages' buffers: fresh, or the checkpoint's after its identity
+    // The render: fresh, a part's first frame, or the checkpoint's state after its identity
     // was checked against this render.
-    let buffers = SharedBuffers::default();
-    let (mut fb, start_progress) =
-        restore(resumed, &args, &identity, frames, (width, height), &buffers)?;
+    let mut renderer = Renderer::new(Arc::clone(&engine), chain, (width, height), threads)
+        .map_err(CliError::input)?;
+    let resumed_at = restore(resumed, &args, &identity, frames, &mut renderer)?;
+    if resumed_at.is_none() {
+        if let Some(p) = split.as_ref().and_then(split::Split::start) {
+            renderer.start_at(p);
+        }
+    }
     let setup_seconds = t_load.elapsed().as_secs_f64();
     if !args.quiet {
-        print_header(&engine, &scene_name, triangles, start_progress.as_ref());
+        print_header(&engine, &scene_name, triangles, resumed_at.as_ref());
     }
 
-    let start_progress = start_progress.or_else(|| split.as_ref().and_then(split::Split::start));
     let stats_ctx = stats_context(
-        &chain,
+        renderer.chain(),
         &engine,
         (&scene_name, triangles, setup_seconds),
         (width, height),
@@ -343,9 +348,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
     // current frame, write the image so far and the checkpoint, and exit with 130. A second
     // signal is not caught differently: the frame in progress is short.
     let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::Relaxed));
-    let start = chain::RenderStart {
-        resume: start_progress.as_ref(),
-        buffers: Some(&buffers),
+    let options = RunOptions {
         stage_timeout: stage_timeout.map(|limit| StageTimeout {
             limit,
             on_hang: on_hang(
@@ -355,18 +358,10 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             ),
         }),
         aovs: aov_requests,
-        camera: None,
         tiles: split.as_ref().and_then(split::Split::tiles),
-        cancel: None,
     };
-    let outcome = chain::render_resumable(
-        &engine,
-        &mut chain,
-        &mut fb,
-        threads,
-        limits,
-        start,
-        |b: &FrameBoundary<'_>| {
+    let outcome = renderer
+        .run(limits, options, |b: &FrameBoundary<'_>| {
             if show_progress && b.seconds > 1.0 && bar.is_hidden() {
                 bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
             }
@@ -374,18 +369,18 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
             if let Some(c) = &mut checkpointer {
                 c.on_frame(b);
             }
-        },
-    )
-    .map_err(CliError::input)?;
+        })
+        .map_err(CliError::input)?;
     bar.finish_and_clear();
 
-    let checkpoint_note = final_checkpoint(checkpointer.as_mut(), &outcome, &fb, &buffers);
+    let (fb, buffers) = (renderer.framebuffer(), renderer.buffers());
+    let checkpoint_note = final_checkpoint(checkpointer.as_mut(), &outcome, fb, buffers);
     let checkpoint_failure = checkpointer.as_ref().and_then(Checkpointer::failure_note);
 
     let done = Finished {
         outcome: &outcome,
-        fb: &fb,
-        chain: &chain,
+        fb,
+        chain: renderer.chain(),
         checkpointer: checkpointer.as_ref(),
         checkpoint_note: &checkpoint_note,
         checkpoint_failure: checkpoint_failure.as_ref(),
