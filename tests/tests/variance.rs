@@ -423,12 +423,12 @@ fn ab_compares_three_chains_side_by_side() {
     let active = std::fs::read_to_string(report.path().join("active.csv")).unwrap();
     assert!(active.lines().any(|l| l.starts_with("variance,")));
     assert!(active.lines().any(|l| l.starts_with("adaptive,")));
-    // Two chains given twice, or one alone, are refused.
+    // One chain alone is refused (a chain given twice is a null test now: tests/tests/chains.rs).
     let o = run_in(
         report.path(),
-        &["ab", &scene(), "--quick", "--chains", "stock,stock"],
+        &["ab", &scene(), "--quick", "--chains", "stock"],
     );
-    assert_one_line_error(&o, 2, &["--chains", "stock"]);
+    assert_one_line_error(&o, 2, &["--chains", "two or more"]);
 }
 
 #[test]

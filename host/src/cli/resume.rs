@@ -209,6 +209,14 @@ pub fn check_identity(
     }
 }
 
+/// `spec` made absolute when it names an existing file, else as given.
+fn absolute_file(spec: &str) -> String {
+    match std::fs::canonicalize(spec) {
+        Ok(p) if Path::new(spec).is_file() => p.display().to_string(),
+        _ => spec.to_string(),
+    }
+}
+
 /// The command-line settings a checkpoint records so `--resume FILE` alone recreates the
 /// render. The scene path is made absolute, so the resume may run from another directory.
 pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
@@ -218,7 +226,8 @@ pub fn settings(args: &RenderArgs, scene_spec: &str) -> Vec<(String, String)> {
     };
     let mut s = vec![
         ("scene".to_string(), scene),
-        ("chain".to_string(), args.chain.clone()),
+        // A chain file is named absolutely, as the scene is, so the resume may run elsewhere.
+        ("chain".to_string(), absolute_file(&args.chain)),
         ("seed".to_string(), args.seed.to_string()),
     ];
     for (k, v) in [

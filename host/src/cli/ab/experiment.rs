@@ -88,21 +88,21 @@ pub(super) struct Chains {
 }
 
 impl Chains {
-    /// Loads the presets `names` and routes the stage keys of each layer of `layers` (a later
+    /// Loads the labelled chains `specs` and routes the stage keys of each layer of `layers` (a later
     /// layer overrides an earlier one): every key must be a parameter of one of the chains,
     /// and each chain takes the keys it declares.
     pub fn load(
         registry: &Registry,
-        names: &[&str],
+        specs: &[(String, ChainSpec)],
         layers: &[&[(String, String)]],
     ) -> Result<Chains, CliError> {
         let mut loaded: Vec<(String, LoadedChain)> = Vec::new();
-        for name in names {
-            if loaded.iter().all(|(n, _)| n != name) {
-                let chain = LoadedChain::load(registry, &preset(name)?)
-                    .map_err(CliError::input)?
-                    .labelled(name);
-                loaded.push((name.to_string(), chain));
+        for (label, spec) in specs {
+            if loaded.iter().all(|(n, _)| n != label) {
+                let chain = LoadedChain::load(registry, spec)
+                    .map_err(|e| CliError::input(format!("chain {label}: {e}")))?
+                    .labelled(label);
+                loaded.push((label.clone(), chain));
             }
         }
         let refs: Vec<&LoadedChain> = loaded.iter().map(|(_, c)| c).collect();

@@ -31,17 +31,32 @@ pub struct AbArgs {
     /// Scene (built-in name, scene file or mesh).
     #[arg(value_name = "SCENE")]
     pub scene: String,
-    /// Chain A (a preset: stock, adaptive or variance).
-    #[arg(long, default_value = "stock", conflicts_with = "chains")]
+    /// Chain A: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
+    /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml.
+    #[arg(
+        long,
+        value_name = "CHAIN",
+        default_value = "stock",
+        conflicts_with = "chains"
+    )]
     pub a: String,
-    /// Chain B.
-    #[arg(long, default_value = "adaptive", conflicts_with = "chains")]
+    /// Chain B, in --a's syntax (`--a stock --b stock` is a null test).
+    #[arg(
+        long,
+        value_name = "CHAIN",
+        default_value = "adaptive",
+        conflicts_with = "chains"
+    )]
     pub b: String,
-    /// Two or more chain presets, compared side by side in every section
-    /// (`--chains stock,adaptive,variance`); the first is the baseline of every speed-up.
-    /// Replaces --a/--b.
+    /// Two or more chains, compared side by side in every section (`--chains
+    /// stock,mine=thinlens-raygen/count-trace/stock-shade,adaptive`: presets, or
+    /// LABEL=RAYGEN/TRACE/SHADE, or LABEL=FILE.toml); the first is the baseline of every
+    /// speed-up. A chain given twice is compared with itself (a null test). Replaces --a/--b.
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub chains: Vec<String>,
+    /// The chains' labels (filled from --chains or --a/--b) and specs.
+    #[arg(skip)]
+    pub specs: Vec<(String, crate::chain::ChainSpec)>,
     /// Frame counts to time (the largest is the length of each run).
     #[arg(
         long,
@@ -173,22 +188,8 @@ fn parse_sweep(list: &[String]) -> Result<Vec<(f64, i64, i64)>, CliError> {
 /// Applies `--quick`, resolves `--chains` (or `--a`/`--b`) into `chains`, and checks the frame
 /// and thread lists; returns the largest frame count.
 fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
-    if args.chains.is_empty() {
-        args.chains = vec![args.a.clone(), args.b.clone()];
-    }
-    if args.chains.len() < 2 {
-        return Err(CliError::input(
-            "--chains: give two or more chain presets, e.g. stock,variance",
-        ));
-    }
-    if let Some(c) = args
-        .chains
-        .iter()
-        .enumerate()
-        .find(|(i, c)| args.chains[..*i].contains(c))
-    {
-        return Err(CliError::input(format!("--chains: {} given twice", c.1)));
-    }
+    args.specs = chain_specs(args)?;
+    args.chains = args.specs.iter().map(|(l, _)| l.clone()).collect();
     if args.quick {
         args.resolution.get_or_insert((48, 48));
         args.frames = vec![8, 16];
@@ -205,6 +206,70 @@ fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
         .last()
         .copied()
         .ok_or_else(|| CliError::input("--frames: give frame counts >= 1"))
+}
+
+/// The labelled chains of `--chains` (or `--a`/`--b`): a preset is labelled by its name, a
+/// `LABEL=SPEC` item by its label, `--a`/`--b` chains that are no preset `a` and `b`; a label
+/// given twice gets `-2`, `-3` (the same chain compared with itself: a null test).
+fn chain_specs(args: &AbArgs) -> Result<Vec<(String, crate::chain::ChainSpec)>, CliError> {
+    use crate::chain::ChainSpec;
+    let items: Vec<(&str, String, String)> = if args.chains.is_empty() {
+        [("--a", &args.a, "a"), ("--b", &args.b, "b")]
+            .into_iter()
+            .map(|(flag, text, label)| {
+                let label = if ChainSpec::preset(text).is_some() {
+                    text
+                } else {
+                    label
+                };
+                (flag, label.to_string(), text.clone())
+            })
+            .collect()
+    } else {
+        args.chains
+            .iter()
+            .enumerate()
+            .map(|(i, item)| {
+                let (label, text) = match item.split_once('=') {
+                    Some((l, t)) if !matches!(l.trim(), "raygen" | "trace" | "shade") => {
+                        (l.trim().to_string(), t.to_string())
+                    }
+                    _ if ChainSpec::preset(item.trim()).is_some() => {
+                        (item.trim().to_string(), item.clone())
+                    }
+                    _ => (format!("chain{}", i + 1), item.clone()),
+                };
+                ("--chains", label, text)
+            })
+            .collect()
+    };
+    if items.len() < 2 {
+        return Err(CliError::input(
+            "--chains: give two or more chains, e.g. stock,variance",
+        ));
+    }
+    let mut out: Vec<(String, ChainSpec)> = Vec::new();
+    for (flag, label, text) in items {
+        let bad = |cause: String| CliError::input(format!("{flag} {text}: {cause}"));
+        if label.is_empty()
+            || !label
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c))
+        {
+            return Err(bad(format!(
+                "the label `{label}` may hold only letters, digits, `-` and `_`"
+            )));
+        }
+        let spec = ChainSpec::parse(&text).map_err(bad)?;
+        let mut unique = label.clone();
+        let mut n = 1;
+        while out.iter().any(|(l, _)| *l == unique) {
+            n += 1;
+            unique = format!("{label}-{n}");
+        }
+        out.push((unique, spec));
+    }
+    Ok(out)
 }
 
 /// The timed runs of sections 1, 2 and 5: each chain in `--chains` order for each thread
@@ -259,11 +324,11 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     let (width, height) = job.size;
     let (scene, settings, registry) = (job.scene, job.settings, job.registry);
     let (scene_sets, cli_sets) = (job.scene_sets, job.sets);
-    let mut names: Vec<&str> = args.chains.iter().map(String::as_str).collect();
-    if sections.sweep {
-        names.push("adaptive");
+    let mut specs = args.specs.clone();
+    if sections.sweep && specs.iter().all(|(l, _)| l != "adaptive") {
+        specs.push(("adaptive".into(), experiment::preset("adaptive")?));
     }
-    let chains = Chains::load(&registry, &names, &[&scene_sets, &cli_sets])?;
+    let chains = Chains::load(&registry, &specs, &[&scene_sets, &cli_sets])?;
     std::fs::create_dir_all(&args.report)
         .map_err(|e| CliError::input(format!("{}: {e}", args.report.display())))?;
     let mut log = String::new();

@@ -32,8 +32,9 @@ pub struct RenderArgs {
     /// Built-in scene name or scene file (.obj). Defaults to the built-in `default` scene.
     #[arg(value_name = "SCENE", default_value = "default")]
     pub scene: String,
-    /// Stage chain preset.
-    #[arg(long, value_name = "stock|adaptive|variance", default_value = "stock")]
+    /// The chain: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
+    /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml ([chain] raygen = ..).
+    #[arg(long, value_name = "CHAIN", default_value = "stock")]
     pub chain: String,
     /// Replace the RayGeneration stage (library path or plugin name).
     #[arg(long, value_name = "LIB")]
@@ -191,15 +192,12 @@ pub fn chain_spec(args: &RenderArgs) -> Result<ChainSpec, CliError> {
     preset_with(&args.chain, [&args.raygen, &args.trace, &args.shade])
 }
 
-/// Preset `name` with its RayGeneration, Trace and Shade replaced where `swaps` names a
-/// library (`--raygen/--trace/--shade`); `render` and `view` share it.
+/// The chain `name` (any syntax of [`ChainSpec::parse`]: a preset, `R/T/S`, stage keys or a
+/// chain file) with its RayGeneration, Trace and Shade replaced where `swaps` names a library
+/// (`--raygen/--trace/--shade`); `render` and `view` share it.
 pub fn preset_with(name: &str, swaps: [&Option<String>; 3]) -> Result<ChainSpec, CliError> {
-    let mut spec = ChainSpec::preset(name).ok_or_else(|| {
-        CliError::input(format!(
-            "--chain {name}: unknown chain (known: {})",
-            ChainSpec::PRESETS.join(", ")
-        ))
-    })?;
+    let mut spec =
+        ChainSpec::parse(name).map_err(|e| CliError::input(format!("--chain {name}: {e}")))?;
     let [r, t, s] = swaps;
     for (slot, lib) in [
         (&mut spec.raygen, r),

@@ -46,8 +46,9 @@ pub struct ViewArgs {
     /// Scene: `default`, a TOML scene file, or a mesh file.
     #[arg(default_value = "default")]
     pub scene: String,
-    /// Chain preset of side A.
-    #[arg(long, value_name = "stock|adaptive|variance", default_value = "stock")]
+    /// Side A's chain: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
+    /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml.
+    #[arg(long, value_name = "CHAIN", default_value = "stock")]
     pub chain: String,
     /// Replace A's RayGeneration (library path or plugin name).
     #[arg(long, value_name = "LIB")]
@@ -58,7 +59,8 @@ pub struct ViewArgs {
     /// Replace A's Shade.
     #[arg(long, value_name = "LIB")]
     pub shade: Option<String>,
-    /// Side B's chain preset (`b` flips or splits between A and B); `none` for no side B.
+    /// Side B's chain, in `--chain`'s syntax (`b` flips or splits between A and B); `none` for
+    /// no side B.
     #[arg(long = "ab", value_name = "CHAIN|none", default_value = "adaptive")]
     pub ab: String,
     /// A stage parameter of side A's chain or an engine setting (both sides), as for `render`.
