@@ -95,3 +95,60 @@ fn ab_compares_any_chains_under_labels_and_a_chain_with_itself() {
     );
     assert_one_line_error(&o, 2, &["--chains", "my chain", "label"]);
 }
+
+/// A plugin asked for by name whose library does not load says why (here another ABI
+/// version), not "found neither"; a name found nowhere suggests `--plugin-dir`.
+#[test]
+fn a_plugin_name_that_does_not_load_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let lib = plugin_lib("fixture-old-abi-raygen");
+    let fixtures = lib.parent().unwrap().to_str().unwrap().to_string();
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "--raygen",
+            "fixture-old-abi-raygen",
+            "--plugin-dir",
+            &fixtures,
+            "--out",
+            "x.exr",
+        ],
+    );
+    assert_one_line_error(
+        &o,
+        2,
+        &["fixture-old-abi-raygen", "does not load", "ABI version 999"],
+    );
+    let o = run_in(
+        dir.path(),
+        &["render", "--shade", "no-such-shade", "--out", "x.exr"],
+    );
+    assert_one_line_error(&o, 2, &["found neither", "--plugin-dir"]);
+}
+
+/// After a stage failure, no summary line of rays per second is printed beside the error
+/// (it used to say "0 frames in 0.00 s (2.62 Mrays/s ...)").
+#[test]
+fn a_failed_render_prints_no_throughput_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let lib = plugin_lib("fixture-panic-shade");
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "--resolution",
+            "64x64",
+            "--frames",
+            "3",
+            "--shade",
+            lib.to_str().unwrap(),
+            "--out",
+            "x.exr",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(err.contains("fixture panic on purpose"), "{err}");
+    assert!(!err.contains("Mrays/s"), "{err}");
+}

@@ -373,12 +373,17 @@ impl Registry {
             spec.replace('-', "_"),
             std::env::consts::DLL_SUFFIX
         );
+        // A library of that file name that does not load is the likely one meant: its own
+        // error (another ABI version or layout, no root module) says why, not "found neither".
+        let mut broken: Option<LoadError> = None;
         for dir in &self.dirs {
             let candidate = dir.join(&file);
             if candidate.is_file() {
-                if let Ok(p) = load(&candidate) {
-                    if p.manifest.name.as_str() == spec {
-                        return Ok(p);
+                match load(&candidate) {
+                    Ok(p) if p.manifest.name.as_str() == spec => return Ok(p),
+                    Ok(_) => {}
+                    Err(e) => {
+                        broken.get_or_insert(e);
                     }
                 }
             }
@@ -386,6 +391,15 @@ impl Registry {
         let (found, _) = self.discover();
         if let Some(p) = found.iter().find(|p| p.manifest.name.as_str() == spec) {
             return Ok(p.clone());
+        }
+        if let Some(e) = broken {
+            return Err(LoadError {
+                path: e.path,
+                message: format!(
+                    "the library of plugin `{spec}` does not load: {}",
+                    e.message
+                ),
+            });
         }
         let names: Vec<String> = found
             .iter()
@@ -401,7 +415,8 @@ impl Registry {
             path: spec.to_string(),
             message: format!(
                 "looked for a file and a plugin name, found neither: no such file in {cwd}, and \
-                 no {} plugin of that name (available: {}; searched {})",
+                 no {} plugin of that name (available: {}; searched {}; add --plugin-dir DIR \
+                 for plugins elsewhere)",
                 slot.cli_name(),
                 if names.is_empty() {
                     "none".to_string()

@@ -438,7 +438,9 @@ fn write_results(
         stats
     };
     let (written, rescued) = write_outputs(plan, fb, outcome, &stats, &args.aov, part.as_ref())?;
-    if !args.quiet {
+    // After a stage failure the error line says what was written; a throughput line of the
+    // failed render would mislead.
+    if !args.quiet && outcome.error.is_none() {
         print_summary(outcome, stats_ctx, chain, &written, checkpointer);
     }
     final_result(
