@@ -152,3 +152,71 @@ fn a_failed_render_prints_no_throughput_line() {
     assert!(err.contains("fixture panic on purpose"), "{err}");
     assert!(!err.contains("Mrays/s"), "{err}");
 }
+
+/// The last active fraction of chain `label` in an ab report's active.csv.
+fn last_active(report: &Path, label: &str) -> f64 {
+    let csv = std::fs::read_to_string(report.join("active.csv")).unwrap();
+    csv.lines()
+        .filter(|l| l.starts_with(&format!("{label},")))
+        .next_back()
+        .and_then(|l| l.rsplit(',').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no {label} row in {csv}"))
+}
+
+/// `--set-b` (and `--set LABEL.KEY=VALUE`) give one chain its own parameters: the same chain
+/// twice, B with a loose criterion, deactivates pixels that A still shoots; A alone keeps the
+/// defaults. A host key given to one chain is refused (it applies to every chain's scene).
+#[test]
+fn one_chain_gets_its_own_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (report, own) in [
+        ("b", vec!["--set-b", "n_eps=3", "--set-b", "epsilon=0.01"]),
+        (
+            "label",
+            vec![
+                "--set",
+                "adaptive-2.n_eps=3",
+                "--set",
+                "adaptive-2.epsilon=0.01",
+            ],
+        ),
+    ] {
+        let mut a = vec![
+            "ab", "default", "--quick", "--a", "adaptive", "--b", "adaptive", "--report", report,
+        ];
+        a.extend(own);
+        let o = run_in(d, &a);
+        assert!(o.status.success(), "{report}: {}", stderr(&o));
+        let (first, second) = (
+            last_active(&d.join(report), "adaptive"),
+            last_active(&d.join(report), "adaptive-2"),
+        );
+        assert_eq!(first, 1.0, "{report}: A must keep every pixel active");
+        assert!(second < 0.99, "{report}: B active fraction {second}");
+    }
+    let o = run_in(
+        d,
+        &[
+            "ab",
+            "default",
+            "--quick",
+            "--a",
+            "adaptive",
+            "--b",
+            "stock",
+            "--set-a",
+            "engine.max_depth=2",
+        ],
+    );
+    assert_one_line_error(
+        &o,
+        2,
+        &[
+            "engine.max_depth",
+            "every chain",
+            "--set engine.max_depth=2",
+        ],
+    );
+}

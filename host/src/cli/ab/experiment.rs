@@ -88,13 +88,15 @@ pub(super) struct Chains {
 }
 
 impl Chains {
-    /// Loads the labelled chains `specs` and routes the stage keys of each layer of `layers` (a later
+    /// Loads the labelled chains `specs` (with `own`, each chain's own stage keys, in order)
+    /// and routes the stage keys of each layer of `layers` (a later
     /// layer overrides an earlier one): every key must be a parameter of one of the chains,
     /// and each chain takes the keys it declares.
     pub fn load(
         registry: &Registry,
         specs: &[(String, ChainSpec)],
         layers: &[&[(String, String)]],
+        own: &[Vec<(String, String)>],
     ) -> Result<Chains, CliError> {
         let mut loaded: Vec<(String, LoadedChain)> = Vec::new();
         for (label, spec) in specs {
@@ -111,6 +113,15 @@ impl Chains {
             let routed =
                 route_sets(&refs, layer, &crate::engine::keys::names()).map_err(CliError::input)?;
             assignments.extend(routed);
+        }
+        // Each chain's own keys last: they override the shared layers for that chain alone.
+        for (index, sets) in own.iter().enumerate() {
+            let Some((label, chain)) = loaded.get(index) else {
+                continue;
+            };
+            let routed = route_sets(&[chain], sets, &[])
+                .map_err(|e| CliError::input(format!("chain {label}: {e}")))?;
+            assignments.extend(routed.into_iter().map(|a| Assignment { chain: index, ..a }));
         }
         Ok(Chains {
             loaded,

@@ -103,10 +103,17 @@ pub struct AbArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// `--set` values: host keys (`integrator`, `effects.*`, `engine.*`) apply to the scene of
-    /// both chains; a stage parameter goes to each chain that declares it. A key that neither
-    /// the host nor either chain knows is an error.
+    /// every chain; a stage parameter goes to each chain that declares it, or only to the
+    /// chain labelled LABEL when given as `LABEL.KEY=VALUE` (`--set adaptive.n_eps=20`). A key
+    /// that neither the host nor a chain knows is an error.
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
     pub set: Vec<(String, String)>,
+    /// A stage parameter of the first chain only (`--a`), after --set (repeatable).
+    #[arg(long = "set-a", value_name = "KEY=VALUE", value_parser = parse_set)]
+    pub set_a: Vec<(String, String)>,
+    /// A stage parameter of the second chain only (`--b`), after --set (repeatable).
+    #[arg(long = "set-b", value_name = "KEY=VALUE", value_parser = parse_set)]
+    pub set_b: Vec<(String, String)>,
     /// Report sections to run: `times` (frames vs time, 1), `errors` (accuracy vs time, 2),
     /// `equal-rays` (3), `sweep` (4), `aovs` (5). Without `errors`, `equal-rays` and `sweep`
     /// no reference is needed.
@@ -190,6 +197,16 @@ fn parse_sweep(list: &[String]) -> Result<Vec<(f64, i64, i64)>, CliError> {
 fn normalise(args: &mut AbArgs) -> Result<u32, CliError> {
     args.specs = chain_specs(args)?;
     args.chains = args.specs.iter().map(|(l, _)| l.clone()).collect();
+    if let Some(l) = args.chains.iter().find(|l| {
+        matches!(
+            l.as_str(),
+            "raygen" | "trace" | "shade" | "engine" | "effects"
+        )
+    }) {
+        return Err(CliError::input(format!(
+            "--chains: `{l}` cannot be a label (it prefixes --set keys)"
+        )));
+    }
     if args.quick {
         args.resolution.get_or_insert((48, 48));
         args.frames = vec![8, 16];
@@ -272,6 +289,40 @@ fn chain_specs(args: &AbArgs) -> Result<Vec<(String, crate::chain::ChainSpec)>, 
     Ok(out)
 }
 
+/// Each chain's own stage keys, in `args.specs` order: `--set-a` for the first, `--set-b` for
+/// the second, and every `--set LABEL.KEY=VALUE`, which is taken out of `args.set`. Host keys
+/// apply to the scene of every chain, so they are refused here.
+fn own_sets(args: &mut AbArgs) -> Result<Vec<Vec<(String, String)>>, CliError> {
+    let mut own: Vec<Vec<(String, String)>> = vec![Vec::new(); args.specs.len()];
+    own[0].clone_from(&args.set_a);
+    own[1].clone_from(&args.set_b);
+    let labels: Vec<String> = args.specs.iter().map(|(l, _)| l.clone()).collect();
+    let mut rest = Vec::new();
+    for (k, v) in std::mem::take(&mut args.set) {
+        let target = k
+            .split_once('.')
+            .and_then(|(label, key)| Some((labels.iter().position(|l| l == label)?, key)));
+        match target {
+            Some((i, key)) => own[i].push((key.to_string(), v)),
+            None => rest.push((k, v)),
+        }
+    }
+    args.set = rest;
+    for (i, sets) in own.iter().enumerate() {
+        for (k, v) in sets {
+            if crate::engine::keys::find(k).is_some() || k.starts_with("effects.") {
+                return Err(CliError::input(format!(
+                    "--set {}.{k}={v}: a host key applies to the scene of every chain; give it \
+                     as --set {k}={v}",
+                    labels[i]
+                )));
+            }
+        }
+        check_repeats(sets).map_err(CliError::input)?;
+    }
+    Ok(own)
+}
+
 /// The timed runs of sections 1, 2 and 5: each chain in `--chains` order for each thread
 /// count, their images written to the report.
 fn timed_runs(
@@ -303,6 +354,7 @@ fn timed_runs(
 /// Runs `tessera ab`.
 pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     let last = normalise(&mut args)?;
+    let own = own_sets(&mut args)?;
     let sweep = parse_sweep(&args.sweep)?;
     let sections = Sections::parse(&args.sections)?;
     check_repeats(&args.set).map_err(CliError::input)?;
@@ -328,7 +380,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     if sections.sweep && specs.iter().all(|(l, _)| l != "adaptive") {
         specs.push(("adaptive".into(), experiment::preset("adaptive")?));
     }
-    let chains = Chains::load(&registry, &specs, &[&scene_sets, &cli_sets])?;
+    let chains = Chains::load(&registry, &specs, &[&scene_sets, &cli_sets], &own)?;
     std::fs::create_dir_all(&args.report)
         .map_err(|e| CliError::input(format!("{}: {e}", args.report.display())))?;
     let mut log = String::new();
