@@ -157,8 +157,7 @@ fn a_failed_render_prints_no_throughput_line() {
 fn last_active(report: &Path, label: &str) -> f64 {
     let csv = std::fs::read_to_string(report.join("active.csv")).unwrap();
     csv.lines()
-        .filter(|l| l.starts_with(&format!("{label},")))
-        .next_back()
+        .rfind(|l| l.starts_with(&format!("{label},")))
         .and_then(|l| l.rsplit(',').next())
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no {label} row in {csv}"))
