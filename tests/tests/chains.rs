@@ -219,3 +219,68 @@ fn one_chain_gets_its_own_parameters() {
         ],
     );
 }
+
+/// A `--plugin-dir` library whose plugin name is a shipped plugin's is a warning naming both
+/// paths (it is the one that loads); the shipped library itself (the same file) is not.
+#[test]
+fn a_user_plugin_shadowing_a_shipped_one_is_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let shipped = plugin_lib("stock-shade");
+    std::fs::create_dir(d.join("mine")).unwrap();
+    let copy = d.join("mine").join(shipped.file_name().unwrap());
+    std::fs::copy(&shipped, &copy).unwrap();
+    let render = |dir: &str| {
+        run_in(
+            d,
+            &[
+                "render",
+                "--resolution",
+                "32x32",
+                "--frames",
+                "1",
+                "--plugin-dir",
+                dir,
+                "--out",
+                "x.exr",
+            ],
+        )
+    };
+    let o = render("mine");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let warning = err
+        .lines()
+        .find(|l| l.starts_with("warning: plugin `stock-shade`"))
+        .unwrap_or_else(|| panic!("no shadowing warning in: {err}"));
+    assert!(
+        warning.contains(
+            &Path::new("mine")
+                .join(shipped.file_name().unwrap())
+                .display()
+                .to_string()
+        ) && warning.contains("shadows the shipped"),
+        "{warning}"
+    );
+    let own = shipped.parent().unwrap().to_str().unwrap().to_string();
+    let err = stderr(&render(&own));
+    assert!(!err.contains("shadows the shipped"), "{err}");
+}
+
+/// `tessera plugins NAME` shows that plugin alone; an unknown name is one line that lists the
+/// known ones.
+#[test]
+fn plugins_name_shows_one_plugin() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(dir.path(), &["plugins", "adaptive-raygen"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.starts_with("adaptive-raygen "), "{out}");
+    assert!(!out.contains("stock-shade"), "{out}");
+    let o = run_in(dir.path(), &["plugins", "no-such-plugin"]);
+    assert_one_line_error(
+        &o,
+        2,
+        &["no-such-plugin", "no plugin of that name", "stock-shade"],
+    );
+}

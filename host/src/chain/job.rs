@@ -74,7 +74,7 @@ pub struct RenderJob {
     /// The chain, when one was asked for.
     pub chain: Option<Chain>,
     /// What the loader noticed (dropped triangles, meshes without triangles, non-finite
-    /// texels): one line each, naming the file.
+    /// texels, a user's plugin shadowing a shipped one): one line each, naming the file.
     pub warnings: Vec<String>,
 }
 
@@ -114,13 +114,15 @@ impl RenderJob {
         let threads = options.threads.unwrap_or_else(|| {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
         });
+        let registry = Registry::new(&options.plugin_dirs);
+        warnings.extend(registry.shadowing());
         let mut job = RenderJob {
             source: source.to_string(),
             scene,
             settings,
             size,
             threads,
-            registry: Registry::new(&options.plugin_dirs),
+            registry,
             scene_sets,
             sets: stage_sets,
             chain: None,

@@ -330,14 +330,72 @@ pub fn libraries_in(dir: &Path) -> Vec<PathBuf> {
 /// The plugin registry: every plugin found in the search directories.
 pub struct Registry {
     dirs: Vec<PathBuf>,
+    /// How many of `dirs` are the user's (`--plugin-dir`, `TESSERA_PLUGIN_PATH`); the rest
+    /// are the executable's, where the shipped plugins are.
+    user_dirs: usize,
+}
+
+/// Whether two paths are one file (the same inode: cargo hard-links a cdylib from `deps/`).
+fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (std::fs::metadata(a), std::fs::metadata(b)) {
+            (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        std::fs::canonicalize(a).ok() == std::fs::canonicalize(b).ok()
+    }
 }
 
 impl Registry {
     /// A registry over [`search_dirs`].
     pub fn new(plugin_dirs: &[PathBuf]) -> Self {
+        let dirs = search_dirs(plugin_dirs);
+        let exe_dirs = usize::from(std::env::current_exe().is_ok_and(|e| e.parent().is_some()));
         Registry {
-            dirs: search_dirs(plugin_dirs),
+            user_dirs: dirs.len() - 2 * exe_dirs,
+            dirs,
         }
+    }
+
+    /// One warning per plugin in a user's directory (`--plugin-dir`, `TESSERA_PLUGIN_PATH`)
+    /// that shadows a shipped plugin of the same name (found first, it is the one a name or a
+    /// preset loads): both paths named. Empty when there is no user directory.
+    pub fn shadowing(&self) -> Vec<String> {
+        let (user, shipped) = self.dirs.split_at(self.user_dirs);
+        if user.is_empty() {
+            return Vec::new();
+        }
+        let load_all = |dirs: &[PathBuf]| -> Vec<Plugin> {
+            dirs.iter()
+                .flat_map(|d| libraries_in(d))
+                .filter_map(|lib| load(&lib).ok())
+                .collect()
+        };
+        let shipped = load_all(shipped);
+        let mut warnings = Vec::new();
+        for p in load_all(user) {
+            let Some(s) = shipped
+                .iter()
+                .find(|s| s.manifest.name == p.manifest.name && !same_file(&s.path, &p.path))
+            else {
+                continue;
+            };
+            let line = format!(
+                "plugin `{}` in {} shadows the shipped one in {}",
+                p.manifest.name,
+                p.path.display(),
+                s.path.display()
+            );
+            if !warnings.contains(&line) {
+                warnings.push(line);
+            }
+        }
+        warnings
     }
 
     /// Every discovered plugin (first occurrence of each name wins) and the libraries that

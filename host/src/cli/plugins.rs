@@ -11,6 +11,9 @@ use crate::chain::{Plugin, Registry};
 /// Arguments of `tessera plugins`.
 #[derive(clap::Args, Debug)]
 pub struct PluginsArgs {
+    /// Show only this plugin (its name, as `tessera plugins` lists it).
+    #[arg(value_name = "NAME")]
+    pub name: Option<String>,
     /// Where else to look for plugins.
     #[command(flatten)]
     pub dirs: PluginDirs,
@@ -151,6 +154,24 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
     let registry = Registry::new(&args.dirs.plugin_dir);
     let (mut plugins, failed) = registry.discover();
     plugins.sort_by(|a, b| a.manifest.name.cmp(&b.manifest.name));
+    if let Some(name) = &args.name {
+        let known: Vec<String> = plugins
+            .iter()
+            .map(|p| p.manifest.name.to_string())
+            .collect();
+        plugins.retain(|p| p.manifest.name.as_str() == name);
+        if plugins.is_empty() {
+            return Err(CliError::input(format!(
+                "{name}: no plugin of that name (found: {}; add --plugin-dir DIR for plugins \
+                 elsewhere)",
+                if known.is_empty() {
+                    "none".to_string()
+                } else {
+                    known.join(", ")
+                }
+            )));
+        }
+    }
     if args.markdown {
         print!("{}", markdown(&plugins));
         return Ok(());
@@ -202,6 +223,9 @@ pub fn run(args: PluginsArgs) -> Result<(), CliError> {
         for e in &p.examples {
             println!("    example: {}\n        {}", e.command, e.what);
         }
+    }
+    if args.name.is_some() {
+        return Ok(());
     }
     println!("host keys (docs/host-keys.md):");
     for k in crate::engine::keys::HOST_KEYS {
