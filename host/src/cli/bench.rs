@@ -89,12 +89,7 @@ fn prepare(args: &BenchArgs) -> Result<RenderJob, CliError> {
         plugin_dirs: args.dirs.plugin_dir.clone(),
         ..JobOptions::default()
     };
-    let job =
-        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
-    for w in &job.warnings {
-        eprintln!("warning: {w}");
-    }
-    Ok(job)
+    super::prepare_job(&args.scene, &args.set, None, &options, false)
 }
 
 /// Runs `f` on every tile of every frame on a pool of `threads` threads, over the executor's

@@ -123,6 +123,25 @@ pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
     Ok((w, h))
 }
 
+/// [`RenderJob::prepare`](crate::chain::RenderJob::prepare) for a subcommand: its error is bad
+/// input (exit 2), and the loader's warnings are printed unless `quiet`.
+pub fn prepare_job(
+    scene: &str,
+    sets: &[(String, String)],
+    spec: Option<&crate::chain::ChainSpec>,
+    options: &crate::chain::JobOptions,
+    quiet: bool,
+) -> Result<crate::chain::RenderJob, CliError> {
+    let job =
+        crate::chain::RenderJob::prepare(scene, sets, spec, options).map_err(CliError::input)?;
+    if !quiet {
+        for w in &job.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
+    Ok(job)
+}
+
 /// Parses a frame count (`--frames`): an integer >= 1. Negative numbers reach this parser
 /// (the flags say `allow_negative_numbers`) so they are refused for what they are.
 pub fn parse_frames(s: &str) -> Result<u32, String> {

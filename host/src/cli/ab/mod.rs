@@ -18,7 +18,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{check_repeats, JobOptions, RenderJob, RenderLimits};
+use crate::chain::{check_repeats, JobOptions, RenderLimits};
 use crate::engine::{Engine, EngineSettings};
 use crate::film::metrics::RELMSE_EPSILON;
 use experiment::{error_frames, Chains, Ctx, Run};
@@ -368,11 +368,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         threads: None,
         plugin_dirs: args.dirs.plugin_dir.clone(),
     };
-    let job =
-        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
-    for w in &job.warnings {
-        eprintln!("warning: {w}");
-    }
+    let job = super::prepare_job(&args.scene, &args.set, None, &options, false)?;
     let (width, height) = job.size;
     let (scene, settings, registry) = (job.scene, job.settings, job.registry);
     let (scene_sets, cli_sets) = (job.scene_sets, job.sets);

@@ -177,14 +177,13 @@ pub fn job_options(args: &RenderArgs) -> JobOptions {
 /// Prepares the render of `args` with the chain `spec` ([`RenderJob::prepare`]), printing
 /// the loader's warnings unless `--quiet`.
 pub fn prepare(args: &RenderArgs, spec: &ChainSpec) -> Result<RenderJob, CliError> {
-    let job = RenderJob::prepare(&args.scene, &args.set, Some(spec), &job_options(args))
-        .map_err(CliError::input)?;
-    if !args.quiet {
-        for w in &job.warnings {
-            eprintln!("warning: {w}");
-        }
-    }
-    Ok(job)
+    super::prepare_job(
+        &args.scene,
+        &args.set,
+        Some(spec),
+        &job_options(args),
+        args.quiet,
+    )
 }
 
 /// The chain spec from `--chain` and the per-stage overrides.

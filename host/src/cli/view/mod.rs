@@ -35,7 +35,7 @@ use winit::window::{Window, WindowId};
 
 use super::render::preset_with;
 use super::{parse_resolution, parse_set, CliError, PluginDirs};
-use crate::chain::{check_repeats, JobOptions, RenderJob};
+use crate::chain::{check_repeats, JobOptions};
 use crate::engine::Engine;
 use crate::scene::CameraDesc;
 use session::{Command, Display, Published, Session, Status};
@@ -111,11 +111,7 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
         plugin_dirs: args.dirs.plugin_dir.clone(),
     };
     // The chains are built by the session (A now, B and every switch later).
-    let job =
-        RenderJob::prepare(&args.scene, &args.set, None, &options).map_err(CliError::input)?;
-    for w in &job.warnings {
-        eprintln!("warning: {w}");
-    }
+    let job = super::prepare_job(&args.scene, &args.set, None, &options, false)?;
     let (width, height) = job.size;
     let threads = job.threads;
     let a = (spec, job.sets.clone());
