@@ -155,6 +155,7 @@ pub fn quad(o: [f32; 3], a: [f32; 3], b: [f32; 3]) -> MeshData {
         positions: [o, o + a, o + a + b, o + b].map(|v| v.to_array()).to_vec(),
         normals: None,
         triangles: vec![[0, 1, 2], [0, 2, 3]],
+        uvs: None,
     }
 }
 
@@ -186,6 +187,7 @@ pub fn cuboid(lo: Vec3, hi: Vec3, yaw: f32) -> MeshData {
             .iter()
             .flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]])
             .collect(),
+        uvs: None,
     }
 }
 
@@ -256,6 +258,7 @@ pub fn icosphere(center: Vec3, radius: f32, levels: u32, smooth: bool) -> MeshDa
             .collect(),
         normals: smooth.then(|| verts.iter().map(|v| v.to_array()).collect()),
         triangles: tris,
+        uvs: None,
     }
 }
 

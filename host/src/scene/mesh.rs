@@ -15,6 +15,9 @@ pub struct MeshData {
     pub normals: Option<Vec<[f32; 3]>>,
     /// Triangles (polygons fan-triangulated), indices into positions.
     pub triangles: Vec<[u32; 3]>,
+    /// Per-vertex texture coordinates (u, v), same length as positions, when the file has
+    /// them. v runs up the image, as in OBJ, PLY and Mitsuba (a lookup flips it).
+    pub uvs: Option<Vec<[f32; 2]>>,
 }
 
 impl MeshData {
@@ -82,6 +85,8 @@ impl MeshData {
         let cos_crease = crease_deg.to_radians().cos();
         let mut positions = Vec::with_capacity(nv);
         let mut normals: Vec<[f32; 3]> = Vec::with_capacity(nv);
+        let mut uvs: Vec<[f32; 2]> = Vec::new();
+        let has_uvs = self.uvs.as_ref().is_some_and(|u| u.len() == nv);
         let mut triangles = self.triangles.clone();
         let mut group: Vec<usize> = Vec::new();
         for i in 0..nv {
@@ -127,6 +132,9 @@ impl MeshData {
                         }
                         roots.push(r);
                         positions.push(self.positions[i]);
+                        if has_uvs {
+                            uvs.push(self.uvs.as_ref().map_or([0.0; 2], |u| u[i]));
+                        }
                         normals.push(n.normalize_or_zero().to_array());
                         roots.len() - 1
                     }
@@ -137,6 +145,7 @@ impl MeshData {
         }
         self.positions = positions;
         self.normals = Some(normals);
+        self.uvs = has_uvs.then_some(uvs);
         self.triangles = triangles;
     }
 }

@@ -182,6 +182,9 @@ pub struct Scene {
     pub triangles: Vec<[Vec3; 3]>,
     /// Per-triangle vertex normals (unit length), or empty when the meshes have none.
     pub normals: Vec<[Vec3; 3]>,
+    /// Per-triangle vertex texture coordinates, or empty when no mesh has them (a mesh
+    /// without them among ones with them gets (0, 0)).
+    pub uvs: Vec<[glam::Vec2; 3]>,
     /// Material index per triangle.
     pub tri_material: Vec<u32>,
     /// Materials.
@@ -242,6 +245,7 @@ impl Scene {
             name: name.to_string(),
             triangles: Vec::new(),
             normals: Vec::new(),
+            uvs: Vec::new(),
             tri_material: Vec::new(),
             materials: Vec::new(),
             lights: Vec::new(),
@@ -272,6 +276,15 @@ impl Scene {
             .normals
             .as_ref()
             .is_some_and(|v| v.len() == mesh.positions.len());
+        let has_uvs = mesh
+            .uvs
+            .as_ref()
+            .is_some_and(|v| v.len() == mesh.positions.len());
+        if has_uvs && self.uvs.len() != self.triangles.len() {
+            let missing = self.triangles.len() - self.uvs.len();
+            self.uvs
+                .extend(std::iter::repeat_n([glam::Vec2::ZERO; 3], missing));
+        }
         if has_normals && self.normals.len() != self.triangles.len() {
             // Earlier meshes had no normals: give them their face normals.
             let missing: Vec<[Vec3; 3]> = self.triangles[self.normals.len()..]
@@ -313,6 +326,13 @@ impl Scene {
                     _ => [ng; 3],
                 };
                 self.normals.push(ns);
+            }
+            if has_uvs || !self.uvs.is_empty() {
+                let uv = match (&mesh.uvs, has_uvs) {
+                    (Some(uvs), true) => tri.map(|i| glam::Vec2::from(uvs[i as usize])),
+                    _ => [glam::Vec2::ZERO; 3],
+                };
+                self.uvs.push(uv);
             }
         }
         Ok(())
@@ -515,6 +535,40 @@ pub fn frame_automatically(scene: &mut Scene) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Texture coordinates stay aligned with the triangles: a mesh without them among ones
+    /// with them gets (0, 0), whichever comes first, and a dropped triangle drops its own.
+    #[test]
+    fn uvs_follow_their_triangles() {
+        let mut plain = builtin::quad([0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+        let mut textured = plain.clone();
+        textured.uvs = Some(vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]);
+        // A degenerate third triangle, dropped.
+        textured.triangles.push([0, 0, 1]);
+        let mut s = Scene::empty("uv");
+        s.add_mesh(&plain, 0).unwrap();
+        s.add_mesh(&textured, 0).unwrap();
+        plain.uvs = None;
+        s.add_mesh(&plain, 0).unwrap();
+        assert_eq!(s.triangles.len(), 6);
+        assert_eq!(s.uvs.len(), 6);
+        let zero = [glam::Vec2::ZERO; 3];
+        assert_eq!(s.uvs[0], zero);
+        assert_eq!(s.uvs[5], zero);
+        let uv = |u: f32, v: f32| glam::Vec2::new(u, v);
+        assert_eq!(s.uvs[2], [uv(0.0, 0.0), uv(1.0, 0.0), uv(1.0, 1.0)]);
+        assert_eq!(s.uvs[3], [uv(0.0, 0.0), uv(1.0, 1.0), uv(0.0, 1.0)]);
+        // Generated normals copy the uvs with the vertices they split.
+        let mut cube = builtin::cuboid(Vec3::ZERO, Vec3::ONE, 0.0);
+        cube.uvs = Some((0..8).map(|i| [i as f32, 0.0]).collect());
+        let before: Vec<[f32; 3]> = cube.positions.clone();
+        cube.smooth_normals(mesh::DEFAULT_CREASE_DEG);
+        let uvs = cube.uvs.as_ref().unwrap();
+        assert_eq!(uvs.len(), cube.positions.len());
+        for (p, uv) in cube.positions.iter().zip(uvs) {
+            assert_eq!(*p, before[uv[0] as usize]);
+        }
+    }
 
     /// The message of `load(spec)`'s error (it must fail), checked to be one line naming `spec`.
     fn load_error(spec: &str) -> String {

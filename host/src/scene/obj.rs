@@ -71,6 +71,7 @@ pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
                     positions,
                     normals,
                     triangles,
+                    uvs: None,
                 },
                 mesh.material_id,
             )
