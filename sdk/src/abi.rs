@@ -24,7 +24,7 @@ use abi_stable::{
 /// The host refuses a plugin whose `abi_version` differs. abi_stable additionally refuses a plugin
 /// built against an sdk whose semver-incompatible version differs (0.x minor or major). See
 /// `docs/abi-versioning.md` for which changes bump it.
-pub const ABI_VERSION: u32 = 1;
+pub const ABI_VERSION: u32 = 2;
 
 /// Side of a square tile in pixels (a *Kachel* in the thesis).
 pub const TILE_SIZE: u32 = 32;
@@ -152,16 +152,58 @@ pub struct Tile {
     pub samples: [SamplePack; PACKS_PER_TILE],
 }
 
-/// The camera as the thesis's RayGeneration uses it (thesis 7.1).
+/// [`CameraInfo::projection`]: rays from one point, through the view plane (thesis 7.1).
+pub const PROJECTION_PERSPECTIVE: u32 = 0;
+/// [`CameraInfo::projection`]: parallel rays from the view plane.
+pub const PROJECTION_ORTHOGRAPHIC: u32 = 1;
+
+/// [`PixelFilterInfo::kind`]: the box of radius 0.5, i.e. uniform jitter inside the pixel.
+pub const FILTER_BOX: u32 = 0;
+/// [`PixelFilterInfo::kind`]: the tent `max(0, 1 - |x| / radius)`, separable.
+pub const FILTER_TENT: u32 = 1;
+/// [`PixelFilterInfo::kind`]: Mitsuba's truncated gaussian `exp(-x^2 / 2 stddev^2) -
+/// exp(-radius^2 / 2 stddev^2)` on `|x| < radius = 4 stddev`, separable.
+pub const FILTER_GAUSSIAN: u32 = 2;
+
+/// The pixel (reconstruction) filter of the image, as RayGenerations importance-sample it.
 ///
-/// Layout: `repr(C)`, 48 bytes, align 4. World units. The view plane lies at distance 1 in front
-/// of `position`; `top_left` is the top-left corner of pixel (0, 0); `step_x` / `step_y` move one
-/// pixel right / down. A primary ray through the point at pixel coordinates (px, py) has origin
-/// `position` and direction `top_left + px*step_x + py*step_y - position`.
+/// Layout: `repr(C)`, 12 bytes, align 4. Units: pixels. A sample of pixel (x, y) is taken at
+/// pixel-plane point `(x + 0.5 + dx, y + 0.5 + dy)`, with `dx`, `dy` drawn independently with
+/// density proportional to the 1D filter ([`PixelFilterInfo::sample_offset`]), so every sample
+/// has the same weight and the running mean converges to the filtered (weighted-average)
+/// image. The offset may leave the pixel; the sample still belongs to pixel (x, y).
+#[repr(C)]
+#[derive(StableAbi, Clone, Copy, Debug, Default, PartialEq)]
+pub struct PixelFilterInfo {
+    /// [`FILTER_BOX`], [`FILTER_TENT`] or [`FILTER_GAUSSIAN`].
+    pub kind: u32,
+    /// Support radius (the box: ignored, 0.5; the gaussian: 4 stddev).
+    pub radius: f32,
+    /// Standard deviation of the gaussian (0 for the others).
+    pub stddev: f32,
+}
+
+/// The camera of a frame (thesis 7.1, extended by orthographic projection, a near clip and the
+/// pixel filter in sdk 0.2.0).
+///
+/// Layout: `repr(C)`, 80 bytes, align 4. World units. `top_left` is the view-plane point of the
+/// top-left corner of pixel (0, 0); `step_x` / `step_y` move one pixel right / down; the
+/// view-plane point of pixel coordinates (px, py) is `P = top_left + px*step_x + py*step_y`.
+///
+/// - [`PROJECTION_PERSPECTIVE`]: the view plane lies at depth 1 in front of `position`; the
+///   primary ray has direction `P - position` and origin `position + near_clip * (P -
+///   position)` (so hits closer than `near_clip` along the view axis are skipped, as in
+///   Mitsuba).
+/// - [`PROJECTION_ORTHOGRAPHIC`]: the view plane is the near plane; the ray has origin `P` and
+///   direction `direction` (unit length); `near_clip` is already in `top_left`.
+///
+/// [`CameraInfo::primary_ray`] builds these rays and [`FrameInfo::jittered_primary_ray_with`]
+/// adds the jitter through `filter`.
 #[repr(C)]
 #[derive(StableAbi, Clone, Copy, Debug, Default, PartialEq)]
 pub struct CameraInfo {
-    /// Camera origin (thesis: Position der Kamera).
+    /// Camera origin (thesis: Position der Kamera); for an orthographic camera the centre of
+    /// the view plane's camera (the headlight sits here).
     pub position: Vec3f,
     /// Top-left corner of the view plane (thesis: ObenLinks).
     pub top_left: Vec3f,
@@ -169,11 +211,20 @@ pub struct CameraInfo {
     pub step_x: Vec3f,
     /// One-pixel step downwards (thesis: Schrittvektor v_Y).
     pub step_y: Vec3f,
+    /// [`PROJECTION_PERSPECTIVE`] (0, the thesis's pinhole) or [`PROJECTION_ORTHOGRAPHIC`].
+    pub projection: u32,
+    /// Direction of every orthographic ray (unit length); zero for a perspective camera.
+    pub direction: Vec3f,
+    /// Perspective: the depth (in units of the view plane's distance, 1) at which rays start;
+    /// 0 starts them at `position`. Orthographic: unused (0).
+    pub near_clip: f32,
+    /// The pixel filter.
+    pub filter: PixelFilterInfo,
 }
 
 /// Read-only facts about the frame being rendered.
 ///
-/// Layout: `repr(C)`, 88 bytes, align 8. Same value for every stage call of one frame.
+/// Layout: `repr(C)`, 120 bytes, align 8. Same value for every stage call of one frame.
 #[repr(C)]
 #[derive(StableAbi, Clone, Copy, Debug, PartialEq)]
 pub struct FrameInfo {

@@ -58,6 +58,7 @@
 pub mod abi;
 #[doc(hidden)]
 pub mod abi_v0;
+pub mod filter;
 pub mod geometry;
 pub mod prelude;
 pub mod sampler;
@@ -175,8 +176,12 @@ mod tests {
         assert_eq!((size_of::<HitPack>(), align_of::<HitPack>()), (68, 4));
         assert_eq!((size_of::<SamplePack>(), align_of::<SamplePack>()), (52, 4));
         assert_eq!((size_of::<Tile>(), align_of::<Tile>()), (55_316, 4));
-        assert_eq!((size_of::<CameraInfo>(), align_of::<CameraInfo>()), (48, 4));
-        assert_eq!((size_of::<FrameInfo>(), align_of::<FrameInfo>()), (88, 8));
+        assert_eq!((size_of::<CameraInfo>(), align_of::<CameraInfo>()), (80, 4));
+        assert_eq!(
+            (size_of::<PixelFilterInfo>(), align_of::<PixelFilterInfo>()),
+            (12, 4)
+        );
+        assert_eq!((size_of::<FrameInfo>(), align_of::<FrameInfo>()), (120, 8));
         assert_eq!((size_of::<ShadeQuery>(), align_of::<ShadeQuery>()), (24, 4));
         assert_eq!(
             (size_of::<SurfaceInfo>(), align_of::<SurfaceInfo>()),

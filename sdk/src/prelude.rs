@@ -7,10 +7,11 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub use crate::abi::{
     AovMeaning, AovSpec, CameraInfo, Capabilities, EngineHandle, FrameContext, FrameInfo,
-    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PluginError,
-    PluginExample, RayPack, SamplePack, ShadeQuery, SharedBuffer, StageKind, SurfaceInfo, Tile,
-    Value, Vec3f, ABI_VERSION, ALL_LANES, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE,
-    PACK_SIZE, TILE_SIZE,
+    FramebufferView, HitPack, Manifest, ParamRange, ParamSpec, ParamValue, PixelFilterInfo,
+    PluginError, PluginExample, RayPack, SamplePack, ShadeQuery, SharedBuffer, StageKind,
+    SurfaceInfo, Tile, Value, Vec3f, ABI_VERSION, ALL_LANES, FILTER_BOX, FILTER_GAUSSIAN,
+    FILTER_TENT, HEADLIGHT, LANES, PACKS_PER_SIDE, PACKS_PER_TILE, PACK_SIZE,
+    PROJECTION_ORTHOGRAPHIC, PROJECTION_PERSPECTIVE, TILE_SIZE,
 };
 pub use crate::geometry::offset_ray_origin;
 pub use crate::sampler::{sample_1d, sample_2d, stage_dimension, SamplerKind};
@@ -575,21 +576,47 @@ impl Tile {
 
 impl CameraInfo {
     /// The primary ray through pixel-plane point (sx, sy) (pixel units from the top-left corner,
-    /// e.g. `x + jitter`), as in thesis 7.1: origin at the camera, direction to the 3D raster
-    /// position. The direction is not normalised.
+    /// e.g. `x + 0.5 + offset`), as the type documents: for the perspective camera of thesis
+    /// 7.1 the origin is the camera (moved to the near clip, if any) and the direction points to
+    /// the 3D raster position (not normalised); for an orthographic camera the origin is the
+    /// raster position and the direction the camera's.
     #[inline(always)]
     pub fn primary_ray(&self, sx: f32, sy: f32) -> (Vec3, Vec3) {
         let position = Vec3::from(self.position);
         let raster =
             Vec3::from(self.top_left) + sx * Vec3::from(self.step_x) + sy * Vec3::from(self.step_y);
-        (position, raster - position)
+        if self.projection == crate::abi::PROJECTION_ORTHOGRAPHIC {
+            return (raster, Vec3::from(self.direction));
+        }
+        let direction = raster - position;
+        if self.near_clip == 0.0 {
+            (position, direction)
+        } else {
+            (position + self.near_clip * direction, direction)
+        }
+    }
+
+    /// The pixel-plane point of pixel (x, y) for the jitter `u` in `[0, 1)^2`: `x + u` with the
+    /// box filter (the thesis's uniform jitter, bit for bit), else the pixel centre plus the
+    /// filter-distributed offset of [`PixelFilterInfo::sample_offset`] on each axis.
+    #[inline(always)]
+    pub fn pixel_sample(&self, x: u32, y: u32, u: [f32; 2]) -> (f32, f32) {
+        if self.filter.kind == crate::abi::FILTER_BOX {
+            (x as f32 + u[0], y as f32 + u[1])
+        } else {
+            (
+                x as f32 + 0.5 + self.filter.sample_offset(u[0]),
+                y as f32 + 0.5 + self.filter.sample_offset(u[1]),
+            )
+        }
     }
 }
 
 impl FrameInfo {
-    /// The stock primary ray of pixel (x, y) in this frame: jittered uniformly inside the pixel
-    /// with the sampler's jitter dimensions (thesis 7.2), through the camera of thesis 7.1.
-    /// Every RayGeneration that wants the same samples as the stock one uses this.
+    /// The stock primary ray of pixel (x, y) in this frame: jittered with the sampler's jitter
+    /// dimensions (thesis 7.2) as the camera's pixel filter says ([`CameraInfo::pixel_sample`]),
+    /// through the camera ([`CameraInfo::primary_ray`]). Every RayGeneration that wants the same
+    /// samples as the stock one uses this.
     #[inline(always)]
     pub fn jittered_primary_ray(&self, x: u32, y: u32) -> (Vec3, Vec3) {
         self.jittered_primary_ray_with(crate::sampler::SamplerKind::Independent, x, y)
@@ -597,7 +624,8 @@ impl FrameInfo {
 
     /// Like [`FrameInfo::jittered_primary_ray`] with the jitter drawn from `sampler`: with
     /// [`SamplerKind::Sobol`] a pixel's first 2^k frames
-    /// cover it as a (0,k,2)-net. `Independent` gives exactly `jittered_primary_ray`.
+    /// cover it as a (0,k,2)-net (warped by the pixel filter, which keeps the strata).
+    /// `Independent` gives exactly `jittered_primary_ray`.
     #[inline(always)]
     pub fn jittered_primary_ray_with(
         &self,
@@ -607,7 +635,7 @@ impl FrameInfo {
     ) -> (Vec3, Vec3) {
         use crate::sampler::{SamplerKind, DIM_JITTER_X, DIM_JITTER_Y};
         let pixel = y * self.width + x;
-        let [jx, jy] = match sampler {
+        let u = match sampler {
             SamplerKind::Independent => [
                 sample_1d(self.seed, pixel, self.frame, DIM_JITTER_X),
                 sample_1d(self.seed, pixel, self.frame, DIM_JITTER_Y),
@@ -616,7 +644,8 @@ impl FrameInfo {
                 crate::sobol::sobol_2d(self.seed, pixel, self.frame, DIM_JITTER_X)
             }
         };
-        self.camera.primary_ray(x as f32 + jx, y as f32 + jy)
+        let (sx, sy) = self.camera.pixel_sample(x, y, u);
+        self.camera.primary_ray(sx, sy)
     }
 }
 

@@ -238,6 +238,10 @@ fn aim(
     let camera = desc
         .info(width, height)
         .map_err(|e| ChainError::Invalid(e.to_string()))?;
+    if desc.sensor.is_some() {
+        desc.check_far_clip(engine.scene.bounds())
+            .map_err(|e| ChainError::Invalid(e.to_string()))?;
+    }
     engine.set_headlight_position(desc.position);
     Ok(camera)
 }

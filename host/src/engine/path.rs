@@ -445,6 +445,7 @@ mod tests {
                     look_at: Vec3::ZERO,
                     up: Vec3::Z,
                     fov_deg: 40.0,
+                    sensor: None,
                 };
                 scene.finish_lights();
                 let engine = Engine::new(

@@ -63,6 +63,7 @@ pub fn default_scene() -> Scene {
         look_at: Vec3::new(0.0, 0.7, 0.0),
         up: Vec3::Y,
         fov_deg: 40.0,
+        sensor: None,
     };
     s.resolution = (320, 240);
     s.frames = 32;

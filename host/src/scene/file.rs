@@ -366,6 +366,7 @@ fn parse_camera(c: &mut Table<'_>) -> Result<CameraDesc, SceneError> {
         look_at,
         up: c.vec3_or("up", Vec3::Y)?,
         fov_deg: c.f32_or("fov", 40.0)?,
+        sensor: None,
     })
 }
 

@@ -20,7 +20,9 @@ use std::sync::Arc;
 use glam::Vec3;
 
 pub use bsdf::Bsdf;
-pub use camera::CameraDesc;
+pub use camera::{
+    fov_from_focal_length, CameraDesc, FovAxis, PixelFilter, Projection, SensorCamera, SensorSpec,
+};
 pub use envmap::EnvMap;
 use input::NotReadable;
 pub use mesh::{MeshData, MeshError};
@@ -528,6 +530,7 @@ pub fn frame_automatically(scene: &mut Scene) {
         look_at: center,
         up: Vec3::Y,
         fov_deg: fov,
+        sensor: None,
     };
     scene.headlight_intensity = Vec3::splat(dist * dist * 1.5);
 }

@@ -187,6 +187,7 @@ impl FrameBuilder {
             top_left: (position + corner).into(),
             step_x: (right * (2.0 * half_w / width)).into(),
             step_y: (up * (-2.0 * half_h / height)).into(),
+            ..CameraInfo::default()
         };
         self
     }

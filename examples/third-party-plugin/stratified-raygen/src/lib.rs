@@ -186,6 +186,11 @@ impl TileStage for StratifiedRayGen {
         }
         let info = &ctx.info;
         let camera = &info.camera;
+        if camera.projection != PROJECTION_PERSPECTIVE {
+            return Err(PluginError::failed(
+                "the thin lens (aperture > 0) needs a perspective camera",
+            ));
+        }
         let (origin, centre) =
             camera.primary_ray(info.width as f32 * 0.5, info.height as f32 * 0.5);
         let degenerate = || PluginError::failed("camera: degenerate view or step vectors");
@@ -230,8 +235,10 @@ impl TileStage for StratifiedRayGen {
                 let pixel = y * info.width + x;
                 let (cx, cy) = stratum(info.seed, pixel, info.frame, self.strata);
                 let [jx, jy] = sample_2d(info.seed, pixel, info.frame, DIM_CELL_JITTER);
-                let sx = x as f32 + (cx as f32 + jx) / s;
-                let sy = y as f32 + (cy as f32 + jy) / s;
+                // The stratified jitter, warped by the camera's pixel filter (`x + u` for the
+                // box filter).
+                let u = [(cx as f32 + jx) / s, (cy as f32 + jy) / s];
+                let (sx, sy) = info.camera.pixel_sample(x, y, u);
                 let (mut origin, mut direction) = info.camera.primary_ray(sx, sy);
                 if let Some(lens) = &self.lens {
                     let u = sample_2d(info.seed, pixel, info.frame, DIM_LENS);

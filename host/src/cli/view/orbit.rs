@@ -62,6 +62,7 @@ mod tests {
             look_at: Vec3::ZERO,
             up: Vec3::Y,
             fov_deg: 40.0,
+            sensor: None,
         }
     }
 

@@ -256,6 +256,7 @@ mod tests {
             look_at: Vec3::ZERO,
             up: Vec3::Y,
             fov_deg: 40.0,
+            sensor: None,
         };
         scene.finish_lights();
         Engine::new(
