@@ -247,6 +247,9 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
         // abi_stable refuses a plugin whose prefix types have fewer fields than this host's
         // (it was built against an older sdk). If it matches the 0.1.0 layout exactly, read it
         // through the current type: its own prefix metadata makes the appended fields `None`.
+        // (Since sdk 0.2.0 changed `CameraInfo` no 0.1.x plugin passes this check either, so
+        // it reports the version error; the fallback is kept for the next appending release,
+        // docs/abi-versioning.md.)
         Err(e @ LibraryError::AbiInstability(_)) => {
             header
                 .init_root_module::<tessera_sdk::abi_v0::StageModule_Ref>()

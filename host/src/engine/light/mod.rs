@@ -355,6 +355,7 @@ mod tests {
             look_at: Vec3::new(0.0, 0.0, 1.0),
             up: Vec3::Y,
             fov_deg: 120.0,
+            sensor: None,
         };
         scene.finish_lights();
         for integrator in [Integrator::Whitted, Integrator::Path] {
