@@ -106,9 +106,12 @@ fn a_010_host_refuses_current_plugins_and_still_runs_its_own() {
         "stock-shade",
         "adaptive-shade",
     ] {
-        let e = probe(&plugin_lib(lib)).expect_err("refused by the 0.1.0 host");
+        // The probe prints only the first line of abi_stable's report (empty for a layout
+        // mismatch), so the refusal itself is what is checked: exit code 1 naming the file.
+        let path = plugin_lib(lib);
+        let e = probe(&path).expect_err("refused by the 0.1.0 host");
         assert!(
-            e.contains("0.2.0") || e.to_lowercase().contains("version"),
+            e.starts_with(&format!("error: {}:", path.display())),
             "{lib}: {e}"
         );
     }
