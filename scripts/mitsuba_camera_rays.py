@@ -1,6 +1,7 @@
 # Prints the camera rays of host/src/scene/camera.rs's MITSUBA_RAYS test constants:
 # /work/mi-venv/bin/python scripts/mitsuba_camera_rays.py (Mitsuba 3.9.1, scalar_rgb).
 import mitsuba as mi
+import numpy as np
 mi.set_variant('scalar_rgb')
 T = mi.ScalarTransform4f
 def sensor(kind, film=(64,48), crop=None, to_world=None, **kw):
@@ -25,4 +26,7 @@ for name, s in cases.items():
     w, h = s.film().crop_size()
     for (sx, sy) in [(0,0),(w,h),(w/2,h/2),(10.25,7.5)]:
         ray, _ = s.sample_ray(0, 0.5, mi.Point2f(sx/w, sy/h), mi.Point2f(0.5,0.5))
-        print(f'("{name}", [{float(sx)}, {float(sy)}], [{ray.o[0]:.8f}, {ray.o[1]:.8f}, {ray.o[2]:.8f}], [{ray.d[0]:.8f}, {ray.d[1]:.8f}, {ray.d[2]:.8f}]),')
+        f = lambda v: np.format_float_positional(np.float32(v))  # shortest f32 literal
+        o = ', '.join(f(ray.o[i]) for i in range(3))
+        d = ', '.join(f(ray.d[i]) for i in range(3))
+        print(f'("{name}", [{float(sx)}, {float(sy)}], [{o}], [{d}]),')
