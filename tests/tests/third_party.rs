@@ -136,7 +136,8 @@ fn plugins_built_against_an_incompatible_sdk_are_refused_in_both_directions() {
     let host_version = <tessera_sdk::abi::StageModule_Ref as RootModule>::VERSION_STRINGS
         .version
         .as_str();
-    for version in ["0.2.0", "0.0.1"] {
+    // A newer and an older semver-incompatible sdk than this host's 0.2.x.
+    for version in ["0.3.0", "0.1.1"] {
         let lib = plugin_against_sdk_version(version);
         let dir = tempfile::tempdir().unwrap();
         let o = run_in(

@@ -128,6 +128,67 @@ mod tests {
     }
 
     #[test]
+    fn orthographic_and_filtered_cameras_reach_the_rays() {
+        // An orthographic camera with Mitsuba's gaussian filter, and a perspective one with a
+        // near clip and a tent filter: every ray is the sdk helper's, and the projection shows
+        // (orthographic: one direction, per-pixel origins; near clip: origins off the eye).
+        let (engine, fb) = (FakeEngine::new(), TestFramebuffer::new(20, 12));
+        let v = |x, y, z| Vec3f { x, y, z };
+        let ortho = CameraInfo {
+            top_left: v(-1.0, 0.6, 0.0),
+            step_x: v(0.1, 0.0, 0.0),
+            step_y: v(0.0, -0.1, 0.0),
+            projection: PROJECTION_ORTHOGRAPHIC,
+            direction: v(0.0, 0.0, -1.0),
+            filter: PixelFilterInfo::gaussian(0.5),
+            ..CameraInfo::default()
+        };
+        let near = CameraInfo {
+            position: v(0.0, 0.0, 3.0),
+            top_left: v(-1.0, 0.6, 2.0),
+            step_x: v(0.1, 0.0, 0.0),
+            step_y: v(0.0, -0.1, 0.0),
+            near_clip: 0.5,
+            filter: PixelFilterInfo::tent(1.0),
+            ..CameraInfo::default()
+        };
+        for camera in [ortho, near] {
+            let mut outside = 0;
+            let ctx = FrameBuilder::new(20, 12)
+                .camera(camera)
+                .context(&engine, &fb);
+            let out = run_frame(
+                &mut stage(true, "independent"),
+                StageKind::RayGeneration,
+                &ctx,
+            )
+            .unwrap();
+            for y in 0..12 {
+                for x in 0..20 {
+                    let (o, d) = ctx.info.jittered_primary_ray(x, y);
+                    let px = out.pixel(x, y);
+                    assert_eq!((px.origin, px.direction), (o, d), "({x}, {y})");
+                    if camera.projection == PROJECTION_ORTHOGRAPHIC {
+                        assert_eq!(d, Vec3::NEG_Z);
+                        assert_eq!(o.z, 0.0);
+                        // The gaussian's offset leaves the pixel about a third of the time.
+                        let dx = (o.x + 1.0) / 0.1 - (x as f32 + 0.5);
+                        outside += usize::from(dx.abs() > 0.5);
+                    } else {
+                        // Half way to the view plane at depth 1: z = 3 - 0.5.
+                        assert!((o.z - 2.5).abs() < 1e-6, "{o}");
+                    }
+                }
+            }
+            if camera.projection == PROJECTION_ORTHOGRAPHIC {
+                // 240 pixels, P(|dx| > 0.5) = 0.32 for stddev 0.5: expect ~76, fewer than 30
+                // is a 9-sigma event.
+                assert!(outside > 30, "{outside} of 240 offsets outside the pixel");
+            }
+        }
+    }
+
+    #[test]
     fn without_jitter_rays_go_through_pixel_centres_and_outside_lanes_stay_null() {
         let (engine, fb) = (FakeEngine::new(), TestFramebuffer::new(33, 33));
         let ctx = FrameBuilder::new(33, 33).context(&engine, &fb);
