@@ -37,6 +37,8 @@ pub struct Plugin {
     pub aovs: Vec<AovSpec>,
     /// Its documented command lines (none from a plugin older than sdk 0.1.2).
     pub examples: Vec<PluginExample>,
+    /// The tessera-sdk version it was built against (its library header's).
+    pub sdk_version: String,
 }
 
 impl Plugin {
@@ -242,6 +244,7 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
         return Err(fail("is a directory, not a plugin library".into()));
     }
     let header = lib_header_from_path(path).map_err(|e| fail(library_error(path, &e)))?;
+    let sdk_version = header.version_strings().version.to_string();
     let module = match header.init_root_module::<StageModule_Ref>() {
         Ok(m) => m,
         // abi_stable refuses a plugin whose prefix types have fewer fields than this host's
@@ -287,6 +290,7 @@ pub fn load(path: &Path) -> Result<Plugin, LoadError> {
         ranges,
         aovs,
         examples,
+        sdk_version,
     })
 }
 

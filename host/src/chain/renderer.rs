@@ -189,6 +189,11 @@ impl Renderer {
         &self.fb
     }
 
+    /// The framebuffer, keeping nothing else (the A/B report keeps a run's image).
+    pub fn into_framebuffer(self) -> Framebuffer {
+        self.fb
+    }
+
     /// The counters so far.
     pub fn progress(&self) -> &Progress {
         &self.progress

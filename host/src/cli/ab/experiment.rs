@@ -29,8 +29,10 @@ pub(super) struct Run {
     pub chain: String,
     /// Worker threads.
     pub threads: usize,
-    /// Render seconds to reach each of `AbArgs::frames`.
+    /// Render seconds to reach each of `AbArgs::frames` (the median over the repeats).
     pub frame_times: Vec<(u32, f64)>,
+    /// The same per repeat (empty for a single untimed run).
+    pub repeat_times: Vec<Vec<(u32, f64)>>,
     /// Error measurements.
     pub checkpoints: Vec<Checkpoint>,
     /// (seconds, active fraction) per frame.
@@ -152,9 +154,9 @@ impl Chains {
 }
 
 /// What the runs share: the scene, the chains, the reference and the image size.
-pub(super) struct Ctx<'a> {
+pub(super) struct Ctx {
     /// The scene, with the host keys applied.
-    pub engine: &'a Engine,
+    pub engine: std::sync::Arc<Engine>,
     /// The chains.
     pub chains: Chains,
     /// The reference image (zeros when no section needs one).
@@ -165,7 +167,7 @@ pub(super) struct Ctx<'a> {
     pub height: u32,
 }
 
-impl Ctx<'_> {
+impl Ctx {
     /// The error of `fb` against the reference.
     pub fn errors_of(&self, fb: &Framebuffer) -> Errors {
         errors(
@@ -191,7 +193,7 @@ impl Ctx<'_> {
         let mut checkpoints = Vec::new();
         let mut per_frame = Vec::new();
         let outcome = chain::render(
-            self.engine,
+            &self.engine,
             &mut chain,
             &mut fb,
             threads,
@@ -226,6 +228,7 @@ impl Ctx<'_> {
             chain: name.to_string(),
             threads,
             frame_times,
+            repeat_times: Vec::new(),
             checkpoints,
             active,
             outcome,

@@ -8,8 +8,12 @@
 //! resolution, samples, seed, depth, integrator and effects (or a user EXR via `--reference`);
 //! never an adaptive one.
 
+mod budget;
 mod experiment;
+mod header;
+mod interleave;
 mod plot;
+mod progress;
 mod reference;
 mod report;
 mod sections;
@@ -124,6 +128,19 @@ pub struct AbArgs {
         default_value = "times,errors,equal-rays,sweep,aovs"
     )]
     pub sections: Vec<String>,
+    /// Repeats of the timed runs: every time is the median over them, and each speed-up the
+    /// median of the paired ratios with their range ("within noise" when it holds 1.0).
+    #[arg(long, value_name = "N", default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub repeats: u32,
+    /// Frames per turn of the interleaved timed runs (default: a hundredth of the longest
+    /// run, 1 to 10).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub block: Option<u32>,
+    /// Fit the report into this much time (`90s`, `10m`, `1.5h`): from a short measured run
+    /// of every chain it picks the repeats, frame counts, thread counts and sections that fit
+    /// and says what it dropped.
+    #[arg(long, value_name = "DURATION", value_parser = budget::parse_duration)]
+    pub time_budget: Option<f64>,
     /// Small and fast: 48x48, frames 8,16, one thread, a 256-spp reference.
     #[arg(long)]
     pub quick: bool,
@@ -323,40 +340,117 @@ fn own_sets(args: &mut AbArgs) -> Result<Vec<Vec<(String, String)>>, CliError> {
     Ok(own)
 }
 
-/// The timed runs of sections 1, 2 and 5: each chain in `--chains` order for each thread
-/// count, their images written to the report.
+/// The timed runs of sections 1, 2 and 5: for each thread count, the chains interleaved in
+/// one process and repeated (`interleave`), their images written to the report.
 fn timed_runs(
     args: &AbArgs,
-    ctx: &Ctx<'_>,
+    ctx: &Ctx,
     rep: &Report,
     last: u32,
     measure: &[u32],
+    bar: &mut progress::Bar,
 ) -> Result<Vec<Run>, CliError> {
+    let timing = interleave::Interleave {
+        repeats: args.repeats,
+        block: args
+            .block
+            .unwrap_or_else(|| interleave::Interleave::default_block(last)),
+    };
     let mut runs = Vec::new();
     for &threads in &args.threads {
-        for name in &args.chains {
-            eprintln!("ab: {name} chain, {threads} threads, {last} frames");
-            let r = ctx.run(
-                name,
-                &[],
-                threads,
-                RenderLimits::frames(last),
-                &args.frames,
-                measure,
-            )?;
+        bar.stage(&format!(
+            "{} interleaved, {threads} thread(s), {last} frames, {} repeat(s)",
+            args.chains.join(" + "),
+            timing.repeats
+        ));
+        let group = interleave::interleaved_runs(
+            ctx,
+            &args.chains,
+            threads,
+            last,
+            &args.frames,
+            measure,
+            timing,
+            bar,
+        )?;
+        for r in &group {
             rep.write_png(&format!("frames_{}_{}t.png", r.chain, r.threads), &r.fb)?;
-            runs.push(r);
         }
+        runs.extend(group);
     }
     Ok(runs)
 }
 
+/// Seconds per frame of every chain at every thread count of `args`, from a few frames of
+/// each (the first frames, which cost the most in an adaptive chain: the estimate errs long).
+fn frame_costs(args: &AbArgs, ctx: &Ctx, last: u32) -> Result<Vec<Vec<f64>>, CliError> {
+    let frames = last.min(4);
+    let mut costs = Vec::new();
+    for &threads in &args.threads {
+        let mut row = Vec::new();
+        for name in &args.chains {
+            let r = ctx.run(name, &[], threads, RenderLimits::frames(frames), &[], &[])?;
+            row.push(r.outcome.seconds / f64::from(frames.max(1)));
+        }
+        costs.push(row);
+    }
+    Ok(costs)
+}
+
+/// Applies `--time-budget`: measures a frame of every chain, fits the plan into the budget
+/// (`budget::fit`) and returns what was dropped, one line each.
+fn apply_budget(
+    args: &mut AbArgs,
+    ctx: &Ctx,
+    sections: &mut Sections,
+    last: &mut u32,
+    reference_secs: f64,
+    sweep_sets: usize,
+) -> Result<Vec<String>, CliError> {
+    let Some(seconds) = args.time_budget else {
+        return Ok(Vec::new());
+    };
+    let per_frame = frame_costs(args, ctx, *last)?;
+    let pixels = f64::from(ctx.width) * f64::from(ctx.height);
+    let costs = budget::Costs {
+        per_frame,
+        reference: reference_secs,
+        equal_rays_frames: equal_rays_target(args, ctx) as f64 / pixels,
+        sweep_frames: sweep_sets as f64 * f64::from(*last),
+    };
+    let wanted = budget::Plan {
+        frames: args.frames.clone(),
+        repeats: args.repeats,
+        threads: args.threads.clone(),
+        equal_rays: sections.equal_rays,
+        sweep: sections.sweep,
+    };
+    let (plan, dropped) = budget::fit(&wanted, &costs, seconds);
+    args.frames = plan.frames;
+    args.repeats = plan.repeats;
+    args.threads = plan.threads;
+    sections.equal_rays = plan.equal_rays;
+    sections.sweep = plan.sweep;
+    *last = *args.frames.last().unwrap_or(last);
+    Ok(dropped)
+}
+
+/// The primary rays of the equal-rays section: `--equal-rays`, or 20 million scaled to the
+/// image as at 512x512, at least one per pixel.
+fn equal_rays_target(args: &AbArgs, ctx: &Ctx) -> u64 {
+    let pixels = u64::from(ctx.width) * u64::from(ctx.height);
+    args.equal_rays
+        .unwrap_or(20_000_000 * pixels / (512 * 512))
+        .max(pixels)
+}
+
 /// Runs `tessera ab`.
 pub fn run(mut args: AbArgs) -> Result<(), CliError> {
-    let last = normalise(&mut args)?;
+    let started = std::time::Instant::now();
+    let mut last = normalise(&mut args)?;
     let own = own_sets(&mut args)?;
     let sweep = parse_sweep(&args.sweep)?;
-    let sections = Sections::parse(&args.sections)?;
+    let mut sections = Sections::parse(&args.sections)?;
     check_repeats(&args.set).map_err(CliError::input)?;
     // Before the scene is built: a typo in the report path must not cost the runs.
     super::outputs::check_report_dir("--report", &args.report)?;
@@ -372,11 +466,18 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     let (width, height) = job.size;
     let (scene, settings, registry) = (job.scene, job.settings, job.registry);
     let (scene_sets, cli_sets) = (job.scene_sets, job.sets);
-    let mut specs = args.specs.clone();
-    if sections.sweep && specs.iter().all(|(l, _)| l != "adaptive") {
-        specs.push(("adaptive".into(), experiment::preset("adaptive")?));
+    let chains = Chains::load(&registry, &args.specs, &[&scene_sets, &cli_sets], &own)?;
+    // The sweep varies the thesis's parameters: it runs on the first chain declaring all three.
+    let sweep_chain = adaptive_chain(&chains, &args.chains)?;
+    let mut omitted = Vec::new();
+    if sections.sweep && sweep_chain.is_none() {
+        sections.sweep = false;
+        omitted.push(
+            "4. Adaptive parameter sweep: left out, as no chain declares the thesis's \
+             parameters epsilon, n and n_eps."
+                .to_string(),
+        );
     }
-    let chains = Chains::load(&registry, &specs, &[&scene_sets, &cli_sets], &own)?;
     std::fs::create_dir_all(&args.report)
         .map_err(|e| CliError::input(format!("{}: {e}", args.report.display())))?;
     let mut log = String::new();
@@ -395,14 +496,26 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         let _ = writeln!(log, "no reference (sections without error figures)");
         vec![[0.0; 3]; (width * height) as usize]
     };
-    let engine = Engine::new(scene, settings);
+    let engine = std::sync::Arc::new(Engine::new(scene, settings));
     let ctx = Ctx {
-        engine: &engine,
+        engine: std::sync::Arc::clone(&engine),
         chains,
         reference,
         width,
         height,
     };
+    let dropped = match args.time_budget {
+        Some(budget) => {
+            let left = budget - started.elapsed().as_secs_f64();
+            args.time_budget = Some(left.max(1e-3));
+            let (s, n) = (&mut sections, sweep.len());
+            apply_budget(&mut args, &ctx, s, &mut last, 0.0, n)?
+        }
+        None => Vec::new(),
+    };
+    for d in &dropped {
+        eprintln!("ab: --time-budget: dropped {d}");
+    }
     let title = format!("tessera A/B: {} on {scene_name}", args.chains.join(" vs "));
     let mut rep = Report::new(args.report.clone(), &title);
     let measure = if sections.errors {
@@ -410,28 +523,57 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     } else {
         Vec::new()
     };
+    let pixels = u64::from(width) * u64::from(height);
+    let chain_count = args.chains.len() as u64;
+    let mut total = 0;
+    if sections.runs() {
+        total +=
+            args.threads.len() as u64 * u64::from(args.repeats) * chain_count * u64::from(last);
+    }
+    if sections.equal_rays {
+        total += chain_count * equal_rays_target(&args, &ctx) / pixels.max(1);
+    }
+    if sections.sweep {
+        total += sweep.len() as u64 * u64::from(last);
+    }
+    let mut bar = progress::Bar::new(total, false);
     let runs = if sections.runs() {
-        timed_runs(&args, &ctx, &rep, last, &measure)?
+        timed_runs(&args, &ctx, &rep, last, &measure, &mut bar)?
     } else {
         Vec::new()
     };
+    header::header(&mut rep, &ctx, &args.chains)?;
     rep.para(&format!(
-        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}, effects: {}. {} Error \
+        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}. {} Error \
          metrics against the reference: MRSE = mean over pixels and channels of \
          (v-r)^2/(r+0.01)^2 (pbrt-v4), RMSE, relMSE = mean of (v-r)^2/(r^2+{RELMSE_EPSILON}). \
-         Time spent measuring error is excluded from render time.",
+         Time spent measuring error is excluded from render time. Timed runs: the chains \
+         interleaved in one process, {} repeat(s), each time the median over the repeats \
+         (docs/ab-method.md).",
         args.scene,
         args.seed,
         engine.settings.integrator.name(),
         engine.settings.max_depth,
-        engine.effects.names().join(", "),
-        log.trim()
+        log.trim(),
+        args.repeats,
     ));
+    if let Some(budget) = args.time_budget {
+        rep.para(&format!(
+            "--time-budget: {} left for the runs; dropped: {}.",
+            progress::clock(budget),
+            if dropped.is_empty() {
+                "nothing".to_string()
+            } else {
+                dropped.join(", ")
+            }
+        ));
+    }
     let page = Page {
         args: &args,
         ctx: &ctx,
         runs: &runs,
         last,
+        bar: std::cell::RefCell::new(bar),
     };
     if sections.times {
         sections::times(&mut rep, &page)?;
@@ -442,13 +584,35 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     if sections.equal_rays {
         sections::equal_rays(&mut rep, &page)?;
     }
-    if sections.sweep {
-        sections::sweep(&mut rep, &page, &sweep)?;
+    if let Some(chain) = sweep_chain.filter(|_| sections.sweep) {
+        sections::sweep(&mut rep, &page, &chain, &sweep)?;
     }
     if sections.aovs {
         sections::aovs(&mut rep, &page)?;
     }
+    for line in &omitted {
+        rep.para(line);
+    }
+    page.bar.borrow_mut().finish();
     let html = rep.finish()?;
     eprintln!("ab: report written to {}", html.display());
     Ok(())
+}
+
+/// The first chain whose stages declare `epsilon`, `n` and `n_eps` (the thesis's adaptive
+/// parameters, which the sweep varies).
+fn adaptive_chain(chains: &Chains, labels: &[String]) -> Result<Option<String>, CliError> {
+    for label in labels {
+        let chain = chains.build(label, &[])?;
+        let declared = |name: &str| {
+            chain
+                .slots()
+                .iter()
+                .any(|(s, _)| s.params.iter().any(|p| p.name.as_str() == name))
+        };
+        if ["epsilon", "n", "n_eps"].iter().all(|n| declared(n)) {
+            return Ok(Some(label.clone()));
+        }
+    }
+    Ok(None)
 }

@@ -16,11 +16,13 @@ pub(super) struct Page<'a> {
     /// The arguments.
     pub args: &'a AbArgs,
     /// Engine, chains and reference.
-    pub ctx: &'a Ctx<'a>,
+    pub ctx: &'a Ctx,
     /// The timed runs.
     pub runs: &'a [Run],
     /// The largest frame count.
     pub last: u32,
+    /// The progress bar over all runs.
+    pub bar: std::cell::RefCell<super::progress::Bar>,
 }
 
 impl Page<'_> {
@@ -66,8 +68,11 @@ fn series(
     runs.iter().map(|r| (r.label(), points(r))).collect()
 }
 
-/// Section 1: render time to each frame count, per thread count.
+/// Section 1: render time to each frame count, per thread count: the median over the repeats
+/// with its range, and each speed-up as the median of the paired ratios (repeat by repeat)
+/// with their range, marked "within noise" when the range holds 1.0.
 pub(super) fn times(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
+    use super::interleave::{paired_ratio, within_noise};
     let args = page.args;
     rep.heading("1. Frames vs time");
     let mut rows = Rows::default();
@@ -80,20 +85,80 @@ pub(super) fn times(rep: &mut Report, page: &Page<'_>) -> Result<(), CliError> {
                     .find(|(g, _)| *g == f)
                     .map_or(f64::NAN, |x| x.1)
             };
-            let times: Vec<f64> = group.iter().map(t).collect();
+            let spread = |r: &Run| {
+                let at: Vec<f64> = r
+                    .repeat_times
+                    .iter()
+                    .filter_map(|s| s.iter().find(|(g, _)| *g == f).map(|x| x.1))
+                    .collect();
+                let lo = at.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = at.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                (lo, hi)
+            };
             let mut row = vec![threads.to_string(), f.to_string()];
-            row.extend(times.iter().map(|t| format!("{t:.2}")));
-            row.extend(times[1..].iter().map(|t| format!("{:.2}x", times[0] / t)));
+            let mut csv = vec![threads.to_string(), f.to_string()];
+            for r in group {
+                let (lo, hi) = spread(r);
+                row.push(if args.repeats > 1 {
+                    format!("{:.3} ({lo:.3}-{hi:.3})", t(r))
+                } else {
+                    format!("{:.3}", t(r))
+                });
+                csv.push(format!("{:.4},{lo:.4},{hi:.4}", t(r)));
+            }
+            for r in &group[1..] {
+                match paired_ratio(&group[0], r, f) {
+                    Some((m, lo, hi)) => {
+                        let noise = match within_noise(lo, hi, args.repeats) {
+                            Some(true) => ", within noise",
+                            _ => "",
+                        };
+                        row.push(if args.repeats > 1 {
+                            format!("{m:.2}x ({lo:.2}-{hi:.2}{noise})")
+                        } else {
+                            format!("{m:.2}x")
+                        });
+                        let n = within_noise(lo, hi, args.repeats)
+                            .map_or(String::new(), |b| b.to_string());
+                        csv.push(format!("{m:.4},{lo:.4},{hi:.4},{n}"));
+                    }
+                    None => {
+                        row.push("-".to_string());
+                        csv.push(",,,".to_string());
+                    }
+                }
+            }
             rows.table.push(row);
-            let csv: Vec<String> = times.iter().map(|t| format!("{t:.4}")).collect();
-            rows.csv.push(format!("{threads},{f},{}", csv.join(",")));
+            rows.csv.push(csv.join(","));
         }
     }
+    rep.para(&format!(
+        "Render time (s) to each frame count: the median over {} interleaved repeat(s){}; a \
+         speed-up is the median of the baseline's time over the chain's, repeat by repeat{}.",
+        args.repeats,
+        if args.repeats > 1 {
+            " with its range"
+        } else {
+            ""
+        },
+        if args.repeats > 1 {
+            ", with their range; \"within noise\" marks a range that holds 1.00x"
+        } else {
+            " (one repeat: no spread, so nothing can be said about noise; use --repeats)"
+        }
+    ));
     let mut header = vec!["threads".to_string(), "frames".to_string()];
     header.extend(args.chains.iter().map(|c| format!("{c} (s)")));
     header.extend(page.others().iter().map(|c| format!("speed-up {c}")));
     rep.table(&strs(&header), &rows.table);
-    let columns: Vec<String> = args.chains.iter().map(|c| format!("{c}_s")).collect();
+    let mut columns: Vec<String> = args
+        .chains
+        .iter()
+        .map(|c| format!("{c}_s,{c}_min_s,{c}_max_s"))
+        .collect();
+    columns.extend(page.others().iter().map(|c| {
+        format!("speed_up_{c},speed_up_{c}_min,speed_up_{c}_max,speed_up_{c}_within_noise")
+    }));
     rep.csv(
         "frames_time.csv",
         &format!("threads,frames,{}", columns.join(",")),
@@ -251,10 +316,7 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
     let (args, ctx, threads) = (page.args, page.ctx, page.threads());
     rep.heading("3. Equal primary rays (thesis 9.2.2)");
     let pixels = u64::from(ctx.width) * u64::from(ctx.height);
-    let target = args
-        .equal_rays
-        .unwrap_or(20_000_000 * pixels / (512 * 512))
-        .max(pixels);
+    let target = super::equal_rays_target(args, ctx);
     let mut rows = Rows::default();
     for name in &args.chains {
         let limits = RenderLimits {
@@ -264,7 +326,11 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
             ..RenderLimits::frames(0)
         };
         let file = format!("equal_rays_{name}.png");
+        page.bar
+            .borrow_mut()
+            .stage(&format!("equal rays: {name}, {target} primary rays"));
         let (r, e) = page.final_image(rep, name, &[], limits, &file)?;
+        page.bar.borrow_mut().advance(target / pixels.max(1));
         let o = &r.outcome;
         rows.images.push((
             file,
@@ -322,6 +388,7 @@ pub(super) fn equal_rays(rep: &mut Report, page: &Page<'_>) -> Result<(), CliErr
 pub(super) fn sweep(
     rep: &mut Report,
     page: &Page<'_>,
+    chain: &str,
     sets: &[(f64, i64, i64)],
 ) -> Result<(), CliError> {
     rep.heading("4. Adaptive parameter sweep (thesis 9.1)");
@@ -337,7 +404,11 @@ pub(super) fn sweep(
             ..RenderLimits::frames(page.last)
         };
         let file = format!("sweep_{i}.png");
-        let (r, e) = page.final_image(rep, "adaptive", &extra, limits, &file)?;
+        page.bar.borrow_mut().stage(&format!(
+            "sweep {chain}: epsilon {eps}, n {n}, n_eps {neps}"
+        ));
+        let (r, e) = page.final_image(rep, chain, &extra, limits, &file)?;
+        page.bar.borrow_mut().advance(u64::from(page.last));
         let o = &r.outcome;
         let conv = if o.converged { "yes" } else { "no" };
         rows.images.push((
@@ -364,7 +435,7 @@ pub(super) fn sweep(
     }
     rep.rows(
         &format!(
-            "Adaptive chain until convergence or {} frames, {} thread(s).",
+            "Chain {chain} until convergence or {} frames, {} thread(s).",
             page.last,
             page.threads()
         ),
