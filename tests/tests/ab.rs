@@ -119,7 +119,9 @@ fn quick_ab_report_is_complete_and_self_contained() {
     );
     // CSVs: a header and numeric rows.
     for (file, cols) in [
-        ("frames_time.csv", 4),
+        // Per chain the median time and its range over the repeats; per compared chain the
+        // speed-up's median, range and whether it is within noise.
+        ("frames_time.csv", 12),
         ("error_time.csv", 8),
         ("sweep.csv", 10),
         // A chain column since ab compares any number of chains (issue 11).
@@ -266,4 +268,71 @@ fn ab_refuses_a_key_nobody_knows() {
     );
     assert_one_line_error(&o, 2, &["integrator", "photon-mapping"]);
     assert!(!report.exists());
+}
+
+/// A null A/B (stock against itself): the chains run interleaved in one process, so however
+/// the machine drifts the speed-up is 1.00x up to the noise of the repeats. The bound is
+/// generous (0.75x to 1.33x), since tests run beside each other; each speed-up's range over
+/// the repeats is reported, and a ratio whose range holds 1.0 is marked "within noise".
+#[test]
+fn a_null_ab_gives_one_within_the_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("null");
+    let o = ab_with(
+        &report,
+        &dir.path().join("cache"),
+        &[
+            "--chains",
+            "stock,stock",
+            "--frames",
+            "16,32",
+            "--repeats",
+            "5",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(report.join("frames_time.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (m, lo, hi, noise) = (
+        col("speed_up_stock-2"),
+        col("speed_up_stock-2_min"),
+        col("speed_up_stock-2_max"),
+        col("speed_up_stock-2_within_noise"),
+    );
+    let mut rows = 0;
+    for line in lines {
+        let v: Vec<&str> = line.split(',').collect();
+        let f = |i: usize| v[i].parse::<f64>().unwrap();
+        assert!((0.75..=1.33).contains(&f(m)), "null speed-up {line}");
+        assert!(f(lo) <= f(m) && f(m) <= f(hi), "{line}");
+        let holds_one = f(lo) <= 1.0 && f(hi) >= 1.0;
+        assert_eq!(v[noise], holds_one.to_string(), "{line}");
+        rows += 1;
+    }
+    assert_eq!(rows, 2);
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    assert!(md.contains("median over 5 interleaved repeat(s)"), "{md}");
+    // Neither chain is adaptive: the sweep is left out with one line saying why.
+    let dir2 = dir.path().join("sweep");
+    let o = Command::new(tessera_bin())
+        .args([
+            "ab",
+            "default",
+            "--quick",
+            "--chains",
+            "stock,stock",
+            "--sections",
+            "sweep",
+        ])
+        .arg("--report")
+        .arg(&dir2)
+        .env("XDG_CACHE_HOME", dir.path().join("cache"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(dir2.join("report.md")).unwrap();
+    assert!(!md.contains("## 4."), "{md}");
+    assert!(md.contains("sweep: left out, as no chain declares"), "{md}");
 }

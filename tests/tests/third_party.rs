@@ -78,6 +78,86 @@ fn example_plugins_build_out_of_tree_and_render_in_a_mixed_chain() {
     assert!(img.samples.unwrap().iter().all(|&s| s == 4));
 }
 
+/// A third-party chain A/B'd against stock through `--chains`: the report's header names every
+/// stage of both chains with its plugin, library file and sdk version, and every parameter with
+/// the value used, a default and a `--set` value alike.
+#[test]
+fn a_third_party_chain_is_ab_compared_and_the_header_says_what_ran() {
+    let example = repo_root().join("examples/third-party-plugin");
+    cargo_build(&example);
+    let shade = ext_lib("example-ao-shade");
+    let dir = tempfile::tempdir().unwrap();
+    // A chain file: `--chains` splits its list at commas, and a path holds slashes.
+    std::fs::write(
+        dir.path().join("ao.toml"),
+        format!("[chain]\nshade = \"{}\"\n", shade.display()),
+    )
+    .unwrap();
+    let chain = "ao=ao.toml";
+    let o = run_in(
+        dir.path(),
+        &[
+            "ab",
+            "default",
+            "--quick",
+            "--sections",
+            "times",
+            "--chains",
+            &format!("stock,{chain}"),
+            "--set",
+            "ao.radius=0.5",
+            "--report",
+            "r",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(dir.path().join("r/report.md")).unwrap();
+    let header = &md[md.find("## What ran").expect("a header")..];
+    let header = &header[..header.find("\n## 1.").unwrap_or(header.len())];
+    let row = |chain: &str, stage: &str| {
+        header
+            .lines()
+            .find(|l| l.starts_with(&format!("| {chain} | {stage} |")))
+            .unwrap_or_else(|| panic!("no row for {chain} {stage}: {header}"))
+            .to_string()
+    };
+    let ao = row("ao", "shade");
+    assert!(ao.contains("example-ao-shade"), "{ao}");
+    assert!(
+        ao.contains(shade.to_str().unwrap()),
+        "the library file: {ao}"
+    );
+    assert!(ao.contains("radius=0.5"), "the --set value: {ao}");
+    assert!(
+        ao.contains("samples=1") && ao.contains("mode=ao"),
+        "the defaults: {ao}"
+    );
+    assert!(
+        ao.contains(&format!("| {} |", tessera_sdk_version())),
+        "sdk version: {ao}"
+    );
+    assert!(row("ao", "trace").contains("stock-trace"));
+    assert!(row("stock", "shade").contains("stock-shade"));
+    assert!(row("stock", "raygen").contains("jitter=true"));
+    for needle in [
+        "Host keys: integrator=",
+        "Machine: ",
+        "hardware threads",
+        "commit ",
+    ] {
+        assert!(header.contains(needle), "{needle}: {header}");
+    }
+}
+
+/// The sdk version the example plugins are built against: this repository's.
+fn tessera_sdk_version() -> String {
+    let toml = std::fs::read_to_string(repo_root().join("sdk/Cargo.toml")).unwrap();
+    toml.lines()
+        .find_map(|l| l.strip_prefix("version = "))
+        .map(|v| v.trim_matches('"').to_string())
+        .expect("sdk/Cargo.toml has a version")
+}
+
 /// Builds a tiny RayGeneration against a copy of the sdk whose version is `version`.
 fn plugin_against_sdk_version(version: &str) -> PathBuf {
     let root = out_of_tree_target().join(format!("drift-{version}"));

@@ -97,10 +97,8 @@ pub(super) fn header(rep: &mut Report, ctx: &Ctx, labels: &[String]) -> Result<(
         .collect();
     let threads = std::thread::available_parallelism().map_or(0, |n| n.get());
     rep.para(&format!(
-        "Host keys: {}. Effects: {}. Machine: {}, {threads} hardware threads. tessera {} \
-         (commit {}).",
+        "Host keys: {}. Machine: {}, {threads} hardware threads. tessera {} (commit {}).",
         keys.join(", "),
-        ctx.engine.effects.names().join(", "),
         cpu_model(),
         env!("CARGO_PKG_VERSION"),
         git_commit().unwrap_or_else(|| "unknown: not built from a git checkout".to_string())

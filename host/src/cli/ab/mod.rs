@@ -544,7 +544,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
     };
     header::header(&mut rep, &ctx, &args.chains)?;
     rep.para(&format!(
-        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}. {} Error \
+        "Scene {}, {width}x{height}, seed {}, integrator {}, max depth {}, effects: {}. {} Error \
          metrics against the reference: MRSE = mean over pixels and channels of \
          (v-r)^2/(r+0.01)^2 (pbrt-v4), RMSE, relMSE = mean of (v-r)^2/(r^2+{RELMSE_EPSILON}). \
          Time spent measuring error is excluded from render time. Timed runs: the chains \
@@ -554,6 +554,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         args.seed,
         engine.settings.integrator.name(),
         engine.settings.max_depth,
+        engine.effects.names().join(", "),
         log.trim(),
         args.repeats,
     ));
