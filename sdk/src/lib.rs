@@ -19,8 +19,7 @@
 //!         for pack in 0..PACKS_PER_TILE {
 //!             let rays = tile.rays[pack];
 //!             let hits = tile.hits[pack];
-//!             let sample = &mut tile.samples[pack];
-//!             sample.has_sample = 0;
+//!             tile.samples[pack].has_sample = 0;
 //!             for lane in 0..LANES {
 //!                 if rays.live_mask() & (1 << lane) == 0 {
 //!                     continue; // NULL ray: no sample, the pixel keeps its value
@@ -29,7 +28,11 @@
 //!                     Some(s) => (Vec3::from(s.normal) + Vec3::ONE) * 0.5,
 //!                     None => Vec3::ZERO,
 //!                 };
-//!                 sample.set(lane, rgb);
+//!                 // Index the pack at the write rather than holding `&mut tile.samples[pack]`
+//!                 // across the loop: that borrow would forbid `tile.pixel(pack, lane)` here
+//!                 // (E0502).
+//! #               let _ = tile.pixel(pack, lane); // compiles: no borrow held (the guide's test)
+//!                 tile.samples[pack].set(lane, rgb);
 //!             }
 //!         }
 //!         Ok(())

@@ -332,13 +332,26 @@ impl Params<'_> {
             .map(|p| &p.value)
             .ok_or_else(|| PluginError::InvalidParam {
                 key: name.into(),
-                message: "missing".into(),
+                message: "the plugin reads a parameter its manifest does not declare (a bug in \
+                           the plugin, not in the --set value)"
+                    .into(),
             })
     }
-    fn wrong(name: &str, what: &str) -> PluginError {
+    /// The plugin's own mistake: it reads a parameter as another type than it declared (the
+    /// host always passes a value of the declared default's type).
+    fn wrong(&self, name: &str, what: &str) -> PluginError {
+        let declared = self
+            .0
+            .iter()
+            .find(|p| p.name.as_str() == name)
+            .map_or("another", |p| p.value.type_name());
         PluginError::InvalidParam {
             key: name.into(),
-            message: format!("expected {what}").into(),
+            message: format!(
+                "the plugin reads it as {what} but declares it as a {declared} parameter (a bug \
+                 in the plugin, not in the --set value)"
+            )
+            .into(),
         }
     }
     /// A float parameter (integers are accepted).
@@ -346,14 +359,14 @@ impl Params<'_> {
         match self.get(name)? {
             Value::Float(f) => Ok(*f),
             Value::Int(i) => Ok(*i as f64),
-            _ => Err(Self::wrong(name, "a number")),
+            _ => Err(self.wrong(name, "a number")),
         }
     }
     /// An integer parameter.
     pub fn int(&self, name: &str) -> Result<i64, PluginError> {
         match self.get(name)? {
             Value::Int(i) => Ok(*i),
-            _ => Err(Self::wrong(name, "an integer")),
+            _ => Err(self.wrong(name, "an integer")),
         }
     }
     /// An integer parameter converted to `T` (e.g. `u32`), refused when it does not fit. The
@@ -370,14 +383,14 @@ impl Params<'_> {
     pub fn bool(&self, name: &str) -> Result<bool, PluginError> {
         match self.get(name)? {
             Value::Bool(b) => Ok(*b),
-            _ => Err(Self::wrong(name, "true or false")),
+            _ => Err(self.wrong(name, "a bool")),
         }
     }
     /// A string parameter.
     pub fn text(&self, name: &str) -> Result<&str, PluginError> {
         match self.get(name)? {
             Value::Text(s) => Ok(s.as_str()),
-            _ => Err(Self::wrong(name, "a string")),
+            _ => Err(self.wrong(name, "a string")),
         }
     }
 
@@ -732,5 +745,36 @@ impl SharedBuffer {
         debug_assert!((index + 1) * std::mem::size_of::<T>() <= self.len as usize);
         // SAFETY: the caller vouches that `index` is in bounds and its element is theirs.
         unsafe { (self.ptr as *mut T).add(index).write(value) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plugin reading a parameter as another type than it declared, or one it never
+    /// declared, is told it is its own mistake, not the user's `--set` value.
+    #[test]
+    fn reading_a_parameter_as_the_wrong_type_names_the_plugins_mistake() {
+        let values = [ParamValue {
+            name: "max_distance".into(),
+            value: Value::Float(f64::INFINITY),
+        }];
+        let params = Params(&values);
+        assert_eq!(params.float("max_distance").ok(), Some(f64::INFINITY));
+        let message = |e: PluginError| match e {
+            PluginError::InvalidParam { key, message } => format!("{key}: {message}"),
+            other => panic!("{other:?}"),
+        };
+        let e = message(params.int("max_distance").unwrap_err());
+        assert!(
+            e.starts_with(
+                "max_distance: the plugin reads it as an integer but declares it as a \
+                           float parameter (a bug in the plugin"
+            ),
+            "{e}"
+        );
+        let e = message(params.bool("radius").unwrap_err());
+        assert!(e.contains("does not declare (a bug in the plugin"), "{e}");
     }
 }

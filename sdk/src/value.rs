@@ -26,16 +26,17 @@ impl Value {
         }
     }
 
-    /// Parses `text` as a value of this value's type (a float must be finite, a bool is spelt
-    /// as [`parse_bool`] accepts). The error says what was expected, e.g. `expected an integer`.
+    /// Parses `text` as a value of this value's type (a float may be `inf` or `-inf`, as a
+    /// default may be and as [`Value`]'s display writes it, but not NaN; a bool is spelt as
+    /// [`parse_bool`] accepts). The error says what was expected, e.g. `expected an integer`.
     pub fn parse_like(&self, text: &str) -> Result<Value, String> {
         let expected = |what: &str| format!("expected {what}");
         Ok(match self {
             Value::Float(_) => Value::Float(
                 text.parse::<f64>()
                     .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| expected("a finite number"))?,
+                    .filter(|v| !v.is_nan())
+                    .ok_or_else(|| expected("a number (or inf; not NaN)"))?,
             ),
             Value::Int(_) => Value::Int(text.parse().map_err(|_| expected("an integer"))?),
             Value::Bool(_) => {
@@ -83,9 +84,18 @@ mod tests {
             Value::Text("a".into()).parse_like("b"),
             Ok(Value::Text("b".into()))
         );
+        // `inf` reads back as it displays (a default may be infinite); NaN is no value.
         assert_eq!(
             Value::Float(1.0).parse_like("inf"),
-            Err("expected a finite number".to_string())
+            Ok(Value::Float(f64::INFINITY))
+        );
+        assert_eq!(
+            Value::Float(1.0).parse_like(&Value::Float(f64::NEG_INFINITY).to_string()),
+            Ok(Value::Float(f64::NEG_INFINITY))
+        );
+        assert_eq!(
+            Value::Float(1.0).parse_like("NaN"),
+            Err("expected a number (or inf; not NaN)".to_string())
         );
         assert_eq!(
             Value::Int(1).parse_like("1.5"),

@@ -284,3 +284,54 @@ fn plugins_name_shows_one_plugin() {
         &["no-such-plugin", "no plugin of that name", "stock-shade"],
     );
 }
+
+/// `inf` is one value everywhere: a float parameter takes `--set KEY=inf` (within its declared
+/// range), and the stats write it back as `"inf"` (JSON has no infinity; it used to be `null`),
+/// the spelling `--set` takes and a default displays.
+#[test]
+fn an_infinite_parameter_is_taken_and_written_as_inf() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "default",
+            "--chain",
+            "adaptive",
+            "--resolution",
+            "32x32",
+            "--frames",
+            "2",
+            "--set",
+            "epsilon=inf",
+            "--quiet",
+            "--out",
+            "x.exr",
+            "--stats",
+            "s.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stats = read_stats(&dir.path().join("s.json"));
+    assert_eq!(
+        stats["params"]["raygen.epsilon"], "inf",
+        "{}",
+        stats["params"]
+    );
+    let o = run_in(
+        dir.path(),
+        &[
+            "render",
+            "default",
+            "--chain",
+            "adaptive",
+            "--frames",
+            "1",
+            "--set",
+            "epsilon=nan",
+            "--out",
+            "y.exr",
+        ],
+    );
+    assert_one_line_error(&o, 2, &["epsilon", "not NaN"]);
+}

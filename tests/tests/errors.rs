@@ -421,3 +421,65 @@ fn flags_that_were_silently_accepted_or_cut_short_are_one_whole_line() {
         );
     }
 }
+
+/// Stage faults a user must see: a Shade whose samples are all NaN stops after its first frame
+/// with one line naming the stage (it used to finish with exit 0 and a black image), unless
+/// `--max-nonfinite` allows it; a rare NaN of a sound stage does not stop the render; a Shade
+/// that never calls `sample.set` gets a warning naming it.
+#[test]
+fn a_shade_of_nan_stops_and_a_shade_that_sets_nothing_is_named() {
+    let lib = plugin_lib("fixture-nan-shade");
+    let lib = lib.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let render = |extra: &[&str]| {
+        let mut a = vec![
+            "render",
+            "default",
+            "--resolution",
+            "64x64",
+            "--frames",
+            "4",
+            "--shade",
+            lib,
+            "--out",
+            "x.exr",
+            "--stats",
+            "s.json",
+            "--quiet",
+        ];
+        a.extend_from_slice(extra);
+        run_in(dir.path(), &a)
+    };
+    let o = render(&[]);
+    assert_one_line_error(
+        &o,
+        1,
+        &[
+            "fixture-nan-shade (shade)",
+            "4096 non-finite samples",
+            "--max-nonfinite 2048",
+        ],
+    );
+    let o = render(&["--max-nonfinite", "100000"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        read_stats(&dir.path().join("s.json"))["nan_samples"],
+        4 * 4096
+    );
+    let o = render(&["--set", "mode=rare"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(read_stats(&dir.path().join("s.json"))["nan_samples"], 4);
+    let o = render(&["--set", "mode=none"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let warning = stderr(&o);
+    assert!(
+        warning.contains("warning: fixture-nan-shade (shade) set no sample in frame 0")
+            && warning.contains("sample.set"),
+        "{warning}"
+    );
+    assert_eq!(
+        warning.matches("set no sample").count(),
+        1,
+        "once: {warning}"
+    );
+}

@@ -33,6 +33,10 @@ pub struct RenderLimits {
     pub ray_limit: Option<u64>,
     /// Stop when this flag is set (Ctrl-C), after the current frame.
     pub stop: Option<&'static AtomicBool>,
+    /// Stop with an error naming the Shade once more than this many non-finite samples were
+    /// refused (`--max-nonfinite`); `None`: half a frame's pixels, so a stage whose every
+    /// sample is NaN stops after its first frame while a rare NaN of a sound one does not.
+    pub max_nonfinite: Option<u64>,
 }
 
 impl RenderLimits {
@@ -45,6 +49,7 @@ impl RenderLimits {
             camera_change_at: None,
             ray_limit: None,
             stop: None,
+            max_nonfinite: None,
         }
     }
 }
@@ -85,6 +90,9 @@ pub struct RenderOutcome {
     pub aovs: Vec<crate::film::aov::AovImage>,
     /// The counters at the end (what a checkpoint stores).
     pub progress: Progress,
+    /// Problems a user must see that did not stop the render, one line each naming the stage
+    /// (a Shade that set no sample in a frame that shot rays).
+    pub warnings: Vec<String>,
 }
 
 impl RenderOutcome {
@@ -308,6 +316,8 @@ struct FrameTiles {
     primary: u64,
     /// Non-finite samples refused.
     nan: u64,
+    /// Samples the stages set (merged or refused).
+    samples: u64,
     /// Tiles merged.
     merged: u32,
     /// The message of what stopped the frame, if anything did.
@@ -341,6 +351,7 @@ fn run_frame_tiles(
     FrameTiles {
         primary: run.primary.load(Ordering::Relaxed),
         nan: run.nan.load(Ordering::Relaxed),
+        samples: run.samples.load(Ordering::Relaxed),
         merged: run.merged.load(Ordering::Relaxed),
         failure,
     }
@@ -475,6 +486,25 @@ pub fn run_frames(
             outcome.error = tiles.failure;
             outcome.partial_tiles = tiles.merged;
             break;
+        }
+        if tiles.primary > 0 && tiles.samples == 0 && outcome.warnings.is_empty() {
+            outcome.warnings.push(format!(
+                "{} (shade) set no sample in frame {frame}, which shot {} primary rays: the \
+                 image stays black (a Shade must call `sample.set` for every lane it shades)",
+                chain.shade.name(),
+                tiles.primary
+            ));
+        }
+        let max_nonfinite = limits
+            .max_nonfinite
+            .unwrap_or(u64::from(width) * u64::from(height) / 2);
+        if progress.nan_samples > max_nonfinite {
+            outcome.error = Some(format!(
+                "{} (shade) produced {} non-finite samples by frame {frame}, more than \
+                 --max-nonfinite {max_nonfinite}: the stage's samples are NaN or infinite",
+                chain.shade.name(),
+                progress.nan_samples
+            ));
         }
         if let Err(e) = each_stage(chain, "end_frame", frame, |s| {
             s.end_frame(&ctx).into_result()

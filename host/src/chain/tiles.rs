@@ -227,6 +227,8 @@ pub struct TileRun<'a> {
     pub primary: AtomicU64,
     /// Non-finite samples refused by the merge.
     pub nan: AtomicU64,
+    /// Samples the stages set (merged or refused).
+    pub samples: AtomicU64,
     /// Tiles merged into the framebuffer.
     pub merged: AtomicU32,
     /// The first stage failure of the frame.
@@ -254,6 +256,7 @@ impl<'a> TileRun<'a> {
             frame,
             primary: AtomicU64::new(0),
             nan: AtomicU64::new(0),
+            samples: AtomicU64::new(0),
             merged: AtomicU32::new(0),
             failure: Mutex::new(None),
         }
@@ -312,6 +315,8 @@ impl<'a> TileRun<'a> {
         // SAFETY: each tile index is processed by exactly one thread in this frame.
         let counts = unsafe { self.framebuffer.merge_tile(tile) };
         self.nan.fetch_add(counts.non_finite, Ordering::Relaxed);
+        self.samples
+            .fetch_add(counts.merged + counts.non_finite, Ordering::Relaxed);
         self.merged.fetch_add(1, Ordering::Relaxed);
         if let Some(w) = watch {
             w.merged(worker);

@@ -137,6 +137,11 @@ pub struct RenderArgs {
     /// tile), write the image so far and exit 1. Default: no limit.
     #[arg(long, value_name = "SECS")]
     pub stage_timeout: Option<f64>,
+    /// Stop with an error naming the Shade once more than N non-finite samples were dropped
+    /// (default: half the image's pixels, so a stage whose samples are all NaN stops after its
+    /// first frame).
+    #[arg(long, value_name = "N")]
+    pub max_nonfinite: Option<u64>,
     /// Render only frames FIRST to END-1 of the render: one part of a split render, merged by
     /// `tessera merge` (docs/farm.md). Not for chains whose raygen deactivates pixels.
     #[arg(long, value_name = "FIRST..END", value_parser = split::parse_frame_range)]
@@ -331,6 +336,7 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         camera_change_at: args.camera_change_at,
         ray_limit: None,
         stop: Some(&INTERRUPTED),
+        max_nonfinite: args.max_nonfinite,
     };
     let mut checkpointer = checkpoint_path.clone().map(|p| {
         Checkpointer::new(
@@ -369,6 +375,9 @@ pub fn run(mut args: RenderArgs) -> Result<(), CliError> {
         })
         .map_err(CliError::input)?;
     bar.finish_and_clear();
+    for w in &outcome.warnings {
+        eprintln!("warning: {w}");
+    }
 
     let (fb, buffers) = (renderer.framebuffer(), renderer.buffers());
     let checkpoint_note = final_checkpoint(checkpointer.as_mut(), &outcome, fb, buffers);

@@ -38,6 +38,8 @@ pub(super) fn stats_context(
         for p in &s.params {
             let key = format!("{}.{}", s.plugin.manifest.stage.cli_name(), p.name);
             let v = match &p.value {
+                // JSON has no infinity: an infinite value is written as `--set` takes it.
+                tessera_sdk::abi::Value::Float(f) if !f.is_finite() => json!(f.to_string()),
                 tessera_sdk::abi::Value::Float(f) => json!(f),
                 tessera_sdk::abi::Value::Int(i) => json!(i),
                 tessera_sdk::abi::Value::Bool(b) => json!(b),
