@@ -69,6 +69,7 @@ impl Effects {
         let follows = match self.integrator {
             Integrator::Path => self.indirect,
             Integrator::Whitted => self.mirror || self.refraction,
+            Integrator::Direct { .. } => false,
         };
         if !follows {
             self.max_depth = 0;

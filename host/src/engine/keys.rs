@@ -64,6 +64,7 @@ enum Target {
     Lights,
     SolidAngleMin,
     AreaSpreadMax,
+    HideEmitters,
     /// `effects.NAME`.
     Effect,
 }
@@ -114,7 +115,8 @@ pub const HOST_KEYS: &[HostKey] = &[
         KeyType::Choice(Integrator::NAMES),
         "the scene's `[render] integrator` (`path`)",
         "`whitted`: ray traced as RenderGin did (direct light, shadows, mirror and refraction \
-         chains); `path`: path traced",
+         chains); `path`: path traced; `direct`: Mitsuba 3's `direct` (one light and one BSDF \
+         sample per primary hit, MIS-combined; a Mitsuba scene sets other counts)",
         Target::Integrator,
     ),
     key(
@@ -166,6 +168,14 @@ pub const HOST_KEYS: &[HostKey] = &[
         "triangle lights whose area pdf varies by at most this factor are sampled by area (1: \
          never by this rule, `inf`: always)",
         Target::AreaSpreadMax,
+    ),
+    key(
+        "engine.hide_emitters",
+        KeyType::Bool,
+        "`false` (a Mitsuba scene's `hide_emitters`)",
+        "camera rays pass through area emitters and see no environment or background (Mitsuba's \
+         `hide_emitters`)",
+        Target::HideEmitters,
     ),
     effect(
         "effects.shadows",
@@ -241,6 +251,10 @@ impl HostKey {
             Target::RrDepth => settings.rr_depth = int().ok_or_else(expected)?,
             Target::SolidAngleMin => settings.solid_angle_min = float().ok_or_else(expected)?,
             Target::AreaSpreadMax => settings.area_spread_max = float().ok_or_else(expected)?,
+            Target::HideEmitters => {
+                settings.hide_emitters =
+                    tessera_sdk::value::parse_bool(value).ok_or_else(expected)?
+            }
             Target::Effect => {
                 tessera_sdk::value::parse_bool(value).ok_or_else(expected)?;
                 effects::parse_override(self.name, value, overrides)?;
@@ -254,13 +268,22 @@ impl HostKey {
     pub fn value(&self, settings: &EngineSettings) -> Option<serde_json::Value> {
         use serde_json::json;
         Some(match self.target {
-            Target::Integrator => json!(settings.integrator.name()),
+            Target::Integrator => match settings.integrator {
+                Integrator::Direct {
+                    emitter_samples,
+                    bsdf_samples,
+                } => json!(format!(
+                    "direct(emitter_samples={emitter_samples}, bsdf_samples={bsdf_samples})"
+                )),
+                other => json!(other.name()),
+            },
             Target::MaxDepth => json!(settings.max_depth),
             Target::RrDepth => json!(settings.rr_depth),
             Target::Sampler => json!(settings.sampler.name()),
             Target::Lights => json!(settings.lights.name()),
             Target::SolidAngleMin => json!(settings.solid_angle_min.to_string()),
             Target::AreaSpreadMax => json!(settings.area_spread_max.to_string()),
+            Target::HideEmitters => json!(settings.hide_emitters),
             Target::Effect => return None,
         })
     }

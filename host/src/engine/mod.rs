@@ -15,6 +15,7 @@ macro_rules! count {
 }
 
 pub mod bvh;
+pub mod direct;
 pub mod effects;
 pub mod keys;
 mod light;
@@ -65,6 +66,9 @@ pub struct EngineSettings {
     /// variance, and an area sample costs a fraction of a solid-angle one. 1: never by this
     /// rule; `inf`: always by area.
     pub area_spread_max: f32,
+    /// Mitsuba's `hide_emitters`: camera rays pass through area emitters and see no
+    /// environment or background (black), as in Mitsuba 3's `path` and `direct`.
+    pub hide_emitters: bool,
 }
 
 /// The default [`EngineSettings::area_spread_max`]: where the area pdf varies by at most 4x
@@ -120,6 +124,7 @@ impl Default for EngineSettings {
             lights: LightSelection::default(),
             solid_angle_min: tessera_sdk::spherical::MIN_SOLID_ANGLE,
             area_spread_max: AREA_SPREAD_MAX,
+            hide_emitters: false,
         }
     }
 }
@@ -241,7 +246,11 @@ impl Engine {
             secondary_rays: ShardedCounter::default(),
             effects,
             flags,
-            kernel: path::select(flags),
+            kernel: if matches!(effects.integrator, Integrator::Direct { .. }) {
+                direct::select(flags)
+            } else {
+                path::select(flags)
+            },
             tri_light,
             env_light,
             emitters,

@@ -138,7 +138,12 @@ pub fn radiance<
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
-    let mut hit = first;
+    let hide_emitters = engine.settings.hide_emitters;
+    let mut hit = if hide_emitters {
+        skip_emitters(engine, dir, first, &mut rays)
+    } else {
+        first
+    };
     // pdf of the BSDF sample that led here (0 = camera ray or delta: no MIS), and where it
     // started (the light-sampling pdf depends on the point: solid angle).
     let mut prev_pdf = 0.0f32;
@@ -150,7 +155,9 @@ pub fn radiance<
     let mut light_u: Option<[f32; 2]> = None;
     loop {
         let Some(h) = hit else {
-            add_escaped::<ENV>(engine, dir, depth, prev_pdf, select, beta, &mut radiance);
+            if !(hide_emitters && depth == 0) {
+                add_escaped::<ENV>(engine, dir, depth, prev_pdf, select, beta, &mut radiance);
+            }
             break;
         };
         let s = engine.surface_at_unit(dir, &h);
@@ -196,6 +203,7 @@ pub fn radiance<
                 numbers: &numbers,
                 dim,
                 mis: depth < max_depth,
+                bsdf_ratio: 1.0,
                 u: light_u,
             };
             let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
@@ -289,21 +297,50 @@ fn add_escaped<const ENV: bool>(
     }
 }
 
+/// The first hit along the camera ray from `first` on that is not an emitter (any side of an
+/// emissive triangle): Mitsuba's `hide_emitters` lets camera rays pass through area emitters
+/// (`Integrator::skip_area_emitters`). Adds the rays it traces to `rays`; gives up (no hit)
+/// after 64 emitters in a row.
+pub(super) fn skip_emitters(
+    engine: &Engine,
+    dir: Vec3,
+    first: Option<Hit>,
+    rays: &mut u64,
+) -> Option<Hit> {
+    let scene = &engine.scene;
+    let mut hit = first;
+    for _ in 0..64 {
+        let h = hit?;
+        let material = scene.tri_material[h.prim as usize];
+        if scene.materials[material as usize].emission == Vec3::ZERO {
+            return Some(h);
+        }
+        let s = engine.surface_at_unit(dir, &h);
+        *rays += 1;
+        hit = engine.accel().closest(
+            offset_ray_origin(s.position, -s.geometric_normal),
+            dir,
+            f32::INFINITY,
+        );
+    }
+    None
+}
+
 /// A path vertex as the bounce sees it.
-struct Vertex<'a> {
-    surface: &'a Surface,
-    material: &'a Material,
+pub(super) struct Vertex<'a> {
+    pub surface: &'a Surface,
+    pub material: &'a Material,
     /// The shading frame (its normal faces the incoming ray, or the outside of a dielectric).
-    frame: &'a ShadingFrame,
+    pub frame: &'a ShadingFrame,
     /// Outgoing direction in the local frame.
-    wo: Vec3,
+    pub wo: Vec3,
 }
 
 /// The bounce from `v` for the numbers `u` (and `dim + 5` for a BSDF's lobe choice):
 /// world direction (unit), weight, pdf and whether it was a delta lobe; `None` where the
 /// path ends. Multiplies `radiance_scale` by a refraction's radiance scaling.
 #[inline(always)]
-fn sample_bounce<const GENERAL: bool>(
+pub(super) fn sample_bounce<const GENERAL: bool>(
     engine: &Engine,
     v: &Vertex<'_>,
     numbers: &PixelSample,
@@ -339,7 +376,7 @@ fn sample_bounce<const GENERAL: bool>(
 /// (refraction goes through); `None` where a shading normal bent the sample below a surface
 /// that does not transmit, which ends the path.
 #[inline(always)]
-fn leave<const GENERAL: bool>(s: &Surface, material: &Material, wi: Vec3) -> Option<Vec3> {
+pub(super) fn leave<const GENERAL: bool>(s: &Surface, material: &Material, wi: Vec3) -> Option<Vec3> {
     if wi.dot(s.geometric_normal) >= 0.0 {
         Some(s.origin)
     } else if !(GENERAL && material.bsdf.transmits()) {

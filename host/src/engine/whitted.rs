@@ -117,6 +117,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 numbers: &numbers,
                 dim,
                 mis: gather,
+                bsdf_ratio: 1.0,
                 u: None,
             };
             let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);

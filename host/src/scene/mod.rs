@@ -107,6 +107,92 @@ pub enum Light {
     },
     /// The environment map, importance-sampled.
     Environment,
+    /// Mitsuba 3's `spot` light: a point light whose radiant intensity `intensity` (W/sr per
+    /// channel, at the centre of the beam) is shaped by [`spot_falloff`] around the axis
+    /// `frame.z_axis` (it looks along its local +z, as Mitsuba's `to_world`).
+    ///
+    /// Mitsuba's optional `texture` (issue 36, a projected image multiplying the intensity at
+    /// the local direction's uv) is not supported yet: a loader refuses it. It would be a field
+    /// here, evaluated beside [`spot_falloff`] in `engine::light::sample`.
+    Spot {
+        /// World position (the translation of `to_world`).
+        position: Vec3,
+        /// Unit axes of the light's local frame in world space; the beam points along `z_axis`.
+        frame: glam::Mat3,
+        /// Radiant intensity at the centre of the beam.
+        intensity: Vec3,
+        /// Cosine of the cutoff angle: no light outside it.
+        cos_cutoff: f32,
+        /// Cosine of the beam width: full intensity inside it.
+        cos_beam: f32,
+        /// Cutoff angle in radians.
+        cutoff: f32,
+        /// 1 / (cutoff - beam width) in 1/radians (infinite when they are equal: a hard edge).
+        inv_transition: f32,
+    },
+}
+
+/// Mitsuba 3's spot falloff (`src/emitters/spot.cpp`, `falloff_curve`) for the cosine of the
+/// angle between the beam axis and the direction of emission: 1 inside the beam width, 0
+/// outside the cutoff, linear in the angle between them.
+#[inline]
+pub fn spot_falloff(cos_theta: f32, cos_cutoff: f32, cos_beam: f32, cutoff: f32, inv: f32) -> f32 {
+    if cos_theta <= cos_cutoff {
+        0.0
+    } else if cos_theta >= cos_beam {
+        1.0
+    } else {
+        ((cutoff - cos_theta.clamp(-1.0, 1.0).acos()) * inv).clamp(0.0, 1.0)
+    }
+}
+
+impl Light {
+    /// Mitsuba 3's `spot` light at `position` looking along `frame`'s z axis (its other axes
+    /// only orient the frame; they are re-orthonormalised here), with the cutoff angle and the
+    /// beam width in degrees (Mitsuba's defaults: 20 and 3/4 of the cutoff). Errors name the
+    /// offending parameter: a cutoff outside (0, 180), a beam width outside [0, cutoff] (Mitsuba asserts it), a degenerate frame,
+    /// non-finite values.
+    pub fn spot(
+        position: Vec3,
+        frame: glam::Mat3,
+        intensity: Vec3,
+        cutoff_deg: f32,
+        beam_width_deg: f32,
+    ) -> Result<Light, SceneError> {
+        let bad = |what: &str| Err(SceneError::Invalid(format!("spot light: {what}")));
+        if !(cutoff_deg > 0.0 && cutoff_deg < 180.0) {
+            return bad(&format!(
+                "cutoff_angle {cutoff_deg} must be in (0, 180) degrees"
+            ));
+        }
+        if !(beam_width_deg >= 0.0 && beam_width_deg <= cutoff_deg) {
+            return bad(&format!(
+                "beam_width {beam_width_deg} must be in [0, cutoff_angle {cutoff_deg}] degrees"
+            ));
+        }
+        if !position.is_finite() || !intensity.is_finite() {
+            return bad("position and intensity must be finite");
+        }
+        let Some(z) = frame.z_axis.try_normalize() else {
+            return bad("to_world maps +z to a zero or non-finite direction");
+        };
+        let x = (frame.x_axis - z * frame.x_axis.dot(z))
+            .try_normalize()
+            .unwrap_or_else(|| tessera_sdk::warp::orthonormal_basis(z).0);
+        let frame = glam::Mat3::from_cols(x, z.cross(x), z);
+        // Mitsuba asserts beam width <= cutoff (refused above).
+        let beam = beam_width_deg.to_radians();
+        let cutoff = cutoff_deg.to_radians();
+        Ok(Light::Spot {
+            position,
+            frame,
+            intensity: intensity.max(Vec3::ZERO),
+            cos_cutoff: cutoff.cos(),
+            cos_beam: beam.cos(),
+            cutoff,
+            inv_transition: 1.0 / (cutoff - beam),
+        })
+    }
 }
 
 impl Light {
@@ -117,6 +203,7 @@ impl Light {
             Light::Directional { irradiance, .. } => *irradiance,
             Light::Area { emission, .. } => *emission,
             Light::Environment => Vec3::ONE,
+            Light::Spot { intensity, .. } => *intensity,
         }
     }
 }
@@ -130,17 +217,36 @@ pub enum Integrator {
     /// A path tracer with next-event estimation and Russian roulette.
     #[default]
     Path,
+    /// Mitsuba 3's `direct` integrator (`src/integrators/direct.cpp`): at the primary hit,
+    /// `emitter_samples` light samples and `bsdf_samples` BSDF samples (rays that count only
+    /// where they hit an emitter), combined by the power heuristic over the sample counts;
+    /// no bounce beyond. Both 0 (refused by [`Scene::set_mitsuba_direct`], as Mitsuba does)
+    /// shows only the emitters the camera sees: Mitsuba's `path` with `max_depth` 1.
+    Direct {
+        /// Light samples per primary hit.
+        emitter_samples: u32,
+        /// BSDF samples per primary hit.
+        bsdf_samples: u32,
+    },
 }
+
+/// The most samples of one strategy [`Integrator::Direct`] takes per pixel sample: its samples
+/// use the random dimensions of that many path vertices (`engine::direct`).
+pub const MAX_SHADING_SAMPLES: u32 = MAX_DEPTH / 2;
 
 impl Integrator {
     /// The accepted names.
-    pub const NAMES: &'static [&'static str] = &["whitted", "path"];
+    pub const NAMES: &'static [&'static str] = &["whitted", "path", "direct"];
 
-    /// The integrator called `name`.
+    /// The integrator called `name` (`direct`: one sample of each strategy, Mitsuba's default).
     pub fn parse(name: &str) -> Option<Integrator> {
         match name {
             "whitted" => Some(Integrator::Whitted),
             "path" => Some(Integrator::Path),
+            "direct" => Some(Integrator::Direct {
+                emitter_samples: 1,
+                bsdf_samples: 1,
+            }),
             _ => None,
         }
     }
@@ -150,6 +256,7 @@ impl Integrator {
         match self {
             Integrator::Whitted => "whitted",
             Integrator::Path => "path",
+            Integrator::Direct { .. } => "direct",
         }
     }
 }
@@ -380,6 +487,136 @@ impl Scene {
         if self.environment.is_some() {
             self.lights.push(Light::Environment);
         }
+    }
+
+    /// Sets a `--set` default of the scene ([`Scene::render_set`]): replaces an earlier one of
+    /// the same key, so the last call wins; the command line still overrides it.
+    pub fn set_default(&mut self, key: &str, value: &str) {
+        self.render_set.retain(|(k, _)| k != key);
+        self.render_set.push((key.to_string(), value.to_string()));
+    }
+
+    /// Sums every light at every path vertex (`engine.lights=all` as a scene default), as
+    /// Mitsuba's expected value does; scenes from Mitsuba's XML use this instead of the thesis's
+    /// one light per frame (docs/architecture.md, "Light sampling").
+    pub fn sum_all_lights(&mut self) {
+        self.set_default("engine.lights", "all");
+    }
+
+    /// Mitsuba 3's `path` integrator: `max_depth` counts path vertices including the camera's
+    /// (-1: unlimited, i.e. [`MAX_DEPTH`] bounces; 0: black; 1: only the emitters the camera
+    /// sees; 2: direct light; n: n - 2 bounces after the primary hit), `rr_depth` (> 0) the vertex
+    /// from which Russian roulette plays (tessera's `engine.rr_depth` is it minus 1), and
+    /// `hide_emitters` makes emitters the camera sees directly black, the environment
+    /// included (camera rays pass through area emitters, as Mitsuba's do). Also sums all
+    /// lights ([`Scene::sum_all_lights`]). Errors name the parameter.
+    pub fn set_mitsuba_path(
+        &mut self,
+        max_depth: i32,
+        rr_depth: i32,
+        hide_emitters: bool,
+    ) -> Result<(), SceneError> {
+        if max_depth < -1 {
+            return Err(SceneError::Invalid(format!(
+                "integrator path: max_depth {max_depth} must be -1 (unlimited) or >= 0"
+            )));
+        }
+        if rr_depth <= 0 {
+            return Err(SceneError::Invalid(format!(
+                "integrator path: rr_depth {rr_depth} must be > 0"
+            )));
+        }
+        let mut hide = hide_emitters;
+        match max_depth {
+            // Mitsuba returns 0 at once; the emitters-only image with them hidden is black.
+            0 | 1 => {
+                hide |= max_depth == 0;
+                self.integrator = Integrator::Direct {
+                    emitter_samples: 0,
+                    bsdf_samples: 0,
+                };
+                self.max_depth = 0;
+            }
+            _ => {
+                self.integrator = Integrator::Path;
+                self.max_depth = if max_depth < 0 {
+                    MAX_DEPTH
+                } else {
+                    (max_depth as u32 - 2).min(MAX_DEPTH)
+                };
+                if max_depth > 0 && max_depth as u32 - 2 > MAX_DEPTH {
+                    self.warnings.push(format!(
+                        "integrator path: max_depth {max_depth} clamped to {} (tessera's                          limit of {MAX_DEPTH} bounces)",
+                        MAX_DEPTH + 2
+                    ));
+                }
+            }
+        }
+        let rr = (rr_depth as u32 - 1).min(MAX_DEPTH);
+        self.set_default("engine.rr_depth", &rr.to_string());
+        self.set_default("engine.hide_emitters", if hide { "true" } else { "false" });
+        self.sum_all_lights();
+        Ok(())
+    }
+
+    /// Mitsuba 3's `direct` integrator ([`Integrator::Direct`]) with `hide_emitters` as in
+    /// [`Scene::set_mitsuba_path`]; also sums all lights. Both counts 0, or one above
+    /// [`MAX_SHADING_SAMPLES`], is an error naming the parameter.
+    pub fn set_mitsuba_direct(
+        &mut self,
+        emitter_samples: u32,
+        bsdf_samples: u32,
+        hide_emitters: bool,
+    ) -> Result<(), SceneError> {
+        if emitter_samples + bsdf_samples == 0 {
+            return Err(SceneError::Invalid(
+                "integrator direct: emitter_samples and bsdf_samples are both 0 (Mitsuba: \
+                 \"Must have at least 1 BSDF or emitter sample\")"
+                    .into(),
+            ));
+        }
+        for (name, n) in [
+            ("emitter_samples", emitter_samples),
+            ("bsdf_samples", bsdf_samples),
+        ] {
+            if n > MAX_SHADING_SAMPLES {
+                return Err(SceneError::Invalid(format!(
+                    "integrator direct: {name} {n} above tessera's limit of \
+                     {MAX_SHADING_SAMPLES}"
+                )));
+            }
+        }
+        self.integrator = Integrator::Direct {
+            emitter_samples,
+            bsdf_samples,
+        };
+        self.max_depth = 0;
+        self.set_default(
+            "engine.hide_emitters",
+            if hide_emitters { "true" } else { "false" },
+        );
+        self.sum_all_lights();
+        Ok(())
+    }
+
+    /// Mitsuba 3's `constant` emitter: an environment of uniform `radiance` (W/(m² sr) per
+    /// channel) seen by escaping rays and sampled uniformly over the sphere (a 1x1
+    /// [`EnvMap`]: its one texel is the whole sphere, sampled uniformly in solid angle).
+    /// Replaces an environment set before. Non-finite or negative radiance is an error.
+    pub fn set_constant_environment(&mut self, radiance: Vec3) -> Result<(), SceneError> {
+        if !radiance.is_finite() || radiance.min_element() < 0.0 {
+            return Err(SceneError::Invalid(format!(
+                "constant emitter: radiance {radiance} must be finite and >= 0"
+            )));
+        }
+        self.environment = Some(Arc::new(EnvMap::from_texels(
+            1,
+            1,
+            vec![radiance],
+            1.0,
+            0.0,
+        )));
+        Ok(())
     }
 
     /// Adds a material and returns its index.

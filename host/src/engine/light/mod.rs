@@ -102,6 +102,9 @@ pub(super) struct NeeQuery<'a> {
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
     pub mis: bool,
+    /// Factor on the BSDF pdf in that weight: the BSDF samples per light sample (1 in the path
+    /// tracer; Mitsuba's `direct` weighs each strategy's pdf by its share of the samples).
+    pub bsdf_ratio: f32,
     /// The light sample's two numbers when the caller drew them (jointly with the bounce that
     /// led here). Used by light 0 only, and only where every frame samples it at the path's
     /// own index (one light, or `engine.lights=all`): with one light of several per frame,
@@ -219,7 +222,7 @@ pub(super) fn direct_light<
     }
     let weight = if ls.pdf > 0.0 {
         if q.mis {
-            power_heuristic_over_first(ls.pdf, pdf_b)
+            power_heuristic_over_first(ls.pdf, pdf_b * q.bsdf_ratio)
         } else {
             1.0 / ls.pdf
         }

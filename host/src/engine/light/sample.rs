@@ -205,6 +205,38 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
                 pdf,
             })
         }
+        Light::Spot {
+            position,
+            frame,
+            intensity,
+            cos_cutoff,
+            cos_beam,
+            cutoff,
+            inv_transition,
+        } => {
+            let d = *position - p;
+            let dist2 = d.length_squared();
+            if !(dist2 > 0.0) {
+                return None;
+            }
+            let dist = dist2.sqrt();
+            let wi = d / dist;
+            // Mitsuba: the falloff of the direction of emission in the light's frame.
+            let cos_theta = (-wi).dot(frame.z_axis);
+            let falloff = crate::scene::spot_falloff(
+                cos_theta,
+                *cos_cutoff,
+                *cos_beam,
+                *cutoff,
+                *inv_transition,
+            );
+            (falloff > 0.0).then(|| LightSample {
+                wi,
+                li: *intensity * (falloff / dist2),
+                dist: dist * (1.0 - 1e-4),
+                pdf: 0.0,
+            })
+        }
         Light::Environment if ENV => {
             count!(engine, env);
             let env = scene.environment.as_ref()?;

@@ -118,6 +118,13 @@ pub struct EnvMap {
     average: Vec3,
     /// Number of input texels that had a non-finite component.
     non_finite: usize,
+    /// World to map space (orthonormal) for a map in Mitsuba's frame
+    /// ([`EnvMap::with_mitsuba_to_world`]); `None`: world space is map space.
+    to_local: Option<glam::Mat3>,
+    /// Mitsuba's row placement for [`EnvMap::radiance`]: row `j`'s centre at
+    /// `v = j / (H - 1)` (the first and last rows on the poles) instead of
+    /// `(j + 0.5) / H`.
+    mitsuba_rows: bool,
 }
 
 impl std::fmt::Debug for EnvMap {
@@ -232,10 +239,47 @@ impl EnvMap {
             inv_total_power: 0.0,
             average: Vec3::ZERO,
             non_finite,
+            to_local: None,
+            mitsuba_rows: false,
         };
         map.flush_tiny_texels();
         map.build_distribution();
         map
+    }
+
+    /// The map in Mitsuba 3's `envmap` convention (`src/emitters/envmap.cpp`): a
+    /// direction `d` of the map's local frame (`to_world` maps it to world
+    /// space; +Y up) has `u = atan2(d.x, -d.z) / (2 pi)` (wrapped; texel
+    /// centres at `(i + 0.5) / W`, as here) and `v = acos(d.y) / pi`, and the
+    /// bilinear lookup puts row `j` at `v = j / (H - 1)`. So `-Z` (local) is
+    /// the left edge of the image, `+X` a quarter across. `to_world` must be a
+    /// rotation (orthonormal columns within 1e-3, a reflection allowed); the
+    /// error says why not. Only the bilinear lookup takes Mitsuba's rows; the
+    /// sampled (nearest-texel) function keeps this map's texel layout, which
+    /// differs by under half a texel in `v`.
+    pub fn with_mitsuba_to_world(mut self, to_world: glam::Mat3) -> Result<EnvMap, String> {
+        let cols = [to_world.x_axis, to_world.y_axis, to_world.z_axis];
+        for (i, a) in cols.iter().enumerate() {
+            if !a.is_finite() || (a.length() - 1.0).abs() > 1e-3 {
+                return Err(format!(
+                    "envmap to_world is not a rotation (axis {i} has length {})",
+                    a.length()
+                ));
+            }
+            for b in &cols[i + 1..] {
+                if a.dot(*b).abs() > 1e-3 {
+                    return Err("envmap to_world is not a rotation (its axes are not \
+                                orthogonal)"
+                        .into());
+                }
+            }
+        }
+        // Mitsuba's u is this map's u - 1/2: turn the local frame half a turn
+        // about +Y (x, z -> -x, -z) after taking world directions to it.
+        let flip = glam::Mat3::from_diagonal(Vec3::new(-1.0, 1.0, -1.0));
+        self.to_local = Some(flip * to_world.transpose());
+        self.mitsuba_rows = true;
+        Ok(self)
     }
 
     /// Map-space `(u, v)` of a world direction, `u` in `[0, 1]` (1 only by
@@ -245,6 +289,10 @@ impl EnvMap {
         if self.width == 0 || self.height == 0 || !dir.is_finite() {
             return None;
         }
+        let dir = match &self.to_local {
+            Some(m) => *m * dir,
+            None => dir,
+        };
         let scale = dir.abs().max_element();
         if scale <= 0.0 {
             return None;
@@ -280,7 +328,11 @@ impl EnvMap {
         let z1 = ((j as f64 + 1.0) * PI / h).cos();
         let y = z0 + (z1 - z0) * tv;
         let s = (1.0 - y * y).max(0.0).sqrt();
-        Vec3::new((s * phi.sin()) as f32, y as f32, (-s * phi.cos()) as f32)
+        let local = Vec3::new((s * phi.sin()) as f32, y as f32, (-s * phi.cos()) as f32);
+        match &self.to_local {
+            Some(m) => m.transpose() * local,
+            None => local,
+        }
     }
 
     /// Radiance arriving from direction `dir` (need not be normalised; zero
@@ -297,7 +349,12 @@ impl EnvMap {
         // x0 is in [-1, w - 1]; rem_euclid wraps -1 to the last column.
         let i0 = ((x0 as i64).rem_euclid(w as i64)) as usize;
         let i1 = (i0 + 1) % w;
-        let y = (v * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        let y = if self.mitsuba_rows {
+            v * (h - 1) as f64
+        } else {
+            v * h as f64 - 0.5
+        }
+        .clamp(0.0, (h - 1) as f64);
         let y0 = y.floor();
         let fy = (y - y0) as f32;
         let j0 = (y0 as usize).min(h - 1);
