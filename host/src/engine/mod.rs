@@ -17,6 +17,8 @@ macro_rules! count {
 pub mod bvh;
 pub mod direct;
 pub mod effects;
+#[cfg(test)]
+mod identical;
 pub mod keys;
 mod light;
 pub mod path;

@@ -236,7 +236,7 @@ pub(super) fn direct_light<
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::engine::{EngineSettings, Integrator};
     use crate::scene::{builtin, CameraDesc, Light, Scene};
@@ -383,7 +383,7 @@ mod tests {
 
     /// A 2x2 emitter in the plane y = 1 facing down (-Y), over a grey floor at y = 0, plus
     /// optionally a point light; Lambert floor.
-    pub(super) fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
+    pub(crate) fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
         let mut scene = Scene::empty("lit-floor");
         let floor = scene.add_material(Material::lambert("floor", Vec3::splat(0.5)));
         let mut emitter = Material::lambert("light", Vec3::ZERO);

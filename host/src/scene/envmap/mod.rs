@@ -732,4 +732,67 @@ mod tests {
         }
         let _ = std::fs::remove_file(&path);
     }
+
+    /// Mitsuba's lat-long convention ([`EnvMap::with_mitsuba_to_world`]) against Mitsuba
+    /// 3.9.1: an 8x4 map whose texel (column i, row j) is (i + 1, j + 1, 0.5), seen along
+    /// axes and a diagonal, without and with `to_world` = a 90-degree rotation about +X, gives
+    /// Mitsuba's red (the column, so u and its direction) and green (the row) within 0.03
+    /// (Mitsuba's values are 16x16-pixel means of a 2-degree camera, hence the tolerance).
+    /// Made with `scalar_rgb`, `path`, a `perspective` sensor (fov 2) at the origin looking
+    /// along each direction (up +Y, or +Z when looking along Y), `envmap` of that map,
+    /// 16 spp, `np.array(mi.render(...)).mean((0, 1))`.
+    #[test]
+    fn the_mitsuba_frame_matches_a_mitsuba_render() {
+        let texels = (0..4)
+            .flat_map(|j| (0..8).map(move |i| Vec3::new(i as f32 + 1.0, j as f32 + 1.0, 0.5)))
+            .collect();
+        let map = EnvMap::from_texels(8, 4, texels, 1.0, 0.0);
+        let d1 = Vec3::new(1.0, 0.3, 1.0);
+        let cases: [(bool, Vec3, Option<f32>, f32); 12] = [
+            (false, Vec3::X, Some(2.5), 2.5),
+            (false, -Vec3::X, Some(6.5), 2.5),
+            (false, Vec3::Z, Some(4.5), 2.5),
+            (false, Vec3::Y, None, 1.0128),
+            (false, -Vec3::Y, None, 3.9872),
+            (false, d1, Some(3.5), 2.3004),
+            (true, Vec3::X, Some(2.5), 2.5),
+            (true, -Vec3::X, Some(6.5), 2.5),
+            (true, Vec3::Z, None, 1.0128),
+            (true, -Vec3::Z, None, 3.9872),
+            (true, Vec3::Y, Some(4.5), 2.5),
+            (true, d1, Some(2.1289), 1.7706),
+        ];
+        let plain = map.clone().with_mitsuba_to_world(glam::Mat3::IDENTITY).unwrap();
+        let turned = map
+            .with_mitsuba_to_world(glam::Mat3::from_rotation_x(std::f32::consts::FRAC_PI_2))
+            .unwrap();
+        for (rotated, d, red, green) in cases {
+            let m = if rotated { &turned } else { &plain };
+            let got = m.radiance(d);
+            if let Some(red) = red {
+                assert!((got.x - red).abs() < 0.03, "{rotated} {d}: red {}", got.x);
+            }
+            assert!((got.y - green).abs() < 0.03, "{rotated} {d}: green {}", got.y);
+        }
+        let skew = glam::Mat3::from_cols(Vec3::X, Vec3::new(0.5, 1.0, 0.0), Vec3::Z);
+        assert!(plain.with_mitsuba_to_world(skew).is_err());
+    }
+
+    /// A map in Mitsuba's frame is still sampled exactly: over 2,000 samples of a random
+    /// map under a rotation, each sample's direction maps back to a texel whose nearest
+    /// radiance and pdf are what the sample reports (within 1e-6 relative).
+    #[test]
+    fn a_rotated_mitsuba_map_samples_consistently() {
+        let map = random_map(16, 8, 3)
+            .with_mitsuba_to_world(glam::Mat3::from_euler(glam::EulerRot::XYZ, 0.3, 1.1, -0.4))
+            .unwrap();
+        let mut rng = Rng::new(4);
+        for _ in 0..2000 {
+            let Some((d, l, pdf)) = map.sample(rng.u2()) else {
+                continue;
+            };
+            assert_eq!(map.radiance_nearest(d), l);
+            assert!((map.pdf(d) / pdf - 1.0).abs() < 1e-6);
+        }
+    }
 }
