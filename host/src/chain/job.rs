@@ -110,6 +110,9 @@ impl RenderJob {
         };
         let scene_sets = apply(&scene.render_set, &mut settings, &mut overrides)?;
         let stage_sets = apply(sets, &mut settings, &mut overrides)?;
+        settings
+            .check()
+            .map_err(|e| JobError(format!("{source}: {e}")))?;
         scene.effect_overrides = overrides;
         let threads = options.threads.unwrap_or_else(|| {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)

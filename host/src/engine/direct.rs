@@ -17,8 +17,8 @@ use glam::Vec3;
 use tessera_sdk::sampler::DIM_PATH_BASE;
 
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
-use super::path::{leave, sample_bounce, skip_emitters, KernelFlags, KernelFn, Vertex};
 use super::path::DIMS_PER_BOUNCE;
+use super::path::{leave, sample_bounce, skip_emitters, KernelFlags, KernelFn, Vertex};
 use super::{Engine, Hit};
 use crate::scene::{Bsdf, Integrator};
 
@@ -152,7 +152,10 @@ pub fn radiance<const SHADOWS: bool, const GENERAL: bool>(
                     let emission = scene.materials[s2.material as usize].emission;
                     if emission != Vec3::ZERO && s2.front_face {
                         let w = if mis {
-                            power_heuristic(pdf, area_pdf(engine, origin, h2.prim, wi, h2.t) * ratio)
+                            power_heuristic(
+                                pdf,
+                                area_pdf(engine, origin, h2.prim, wi, h2.t) * ratio,
+                            )
                         } else {
                             1.0
                         };
@@ -273,14 +276,24 @@ mod tests {
         for deg in [10.0f32, 25.0, 35.0] {
             // Looking down: local +z is world -Y.
             let frame = glam::Mat3::from_cols(Vec3::X, Vec3::Z, -Vec3::Y);
-            let spot = Light::spot(Vec3::new(0.0, 2.0, 0.0), frame, Vec3::splat(4.0), 30.0, 20.0)
-                .unwrap();
+            let spot = Light::spot(
+                Vec3::new(0.0, 2.0, 0.0),
+                frame,
+                Vec3::splat(4.0),
+                30.0,
+                20.0,
+            )
+            .unwrap();
             let (t, c) = (deg.to_radians().tan(), deg.to_radians().cos());
             // Mitsuba's falloff: 1 inside the beam, (cutoff - angle) / (cutoff - beam) up to
             // the cutoff.
             let falloff = ((30.0 - deg) / 10.0).clamp(0.0, 1.0);
             let r2 = (2.0 / c) * (2.0 / c);
-            cases.push((spot, Vec3::new(2.0 * t, 0.0, 0.0), k * 4.0 * falloff * c / r2));
+            cases.push((
+                spot,
+                Vec3::new(2.0 * t, 0.0, 0.0),
+                k * 4.0 * falloff * c / r2,
+            ));
         }
         for (light, p, want) in cases {
             for integrator in [DIRECT, Integrator::Path] {
@@ -475,7 +488,11 @@ mod tests {
             let past = top + d * ((2.0 - 0.99) / -d.y);
             let h = hidden.accel().closest(past, d, f32::INFINITY);
             let want: f32 = (0..8u32)
-                .map(|f| (hidden.kernel)(&hidden, 3, f, hidden.light_for_frame(f), d, h).0.x)
+                .map(|f| {
+                    (hidden.kernel)(&hidden, 3, f, hidden.light_for_frame(f), d, h)
+                        .0
+                        .x
+                })
                 .sum::<f32>()
                 / 8.0;
             assert!(
@@ -509,13 +526,20 @@ mod tests {
         let lamp = (Vec3::new(0.5, 0.2, 0.0), Vec3::new(0.0, 1.0, 0.0));
         assert_eq!(render(0, floor.0, floor.1).0, 0.0);
         assert_eq!(render(0, lamp.0, lamp.1).0, 0.0);
-        assert_eq!(render(1, floor.0, floor.1).0, 0.0, "depth 1: no direct light");
+        assert_eq!(
+            render(1, floor.0, floor.1).0,
+            0.0,
+            "depth 1: no direct light"
+        );
         assert!((render(1, lamp.0, lamp.1).0 - 3.0).abs() < 1e-6);
         let a = 1.0f32 / 2f32.sqrt();
         let direct = 0.5 / PI * 4.0 * 3.0 * a * a.atan();
         let (d2, depth) = render(2, floor.0, floor.1);
         assert_eq!(depth, 0);
-        assert!((d2 / direct - 1.0).abs() < 0.02, "depth 2: {d2} vs {direct}");
+        assert!(
+            (d2 / direct - 1.0).abs() < 0.02,
+            "depth 2: {d2} vs {direct}"
+        );
         assert_eq!(render(5, floor.0, floor.1).1, 3);
         assert_eq!(render(-1, floor.0, floor.1).1, crate::scene::MAX_DEPTH);
         let mut scene = base.scene.clone();

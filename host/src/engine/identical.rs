@@ -57,7 +57,25 @@ fn thesis_scenes_render_as_before_the_mitsuba_lights() {
     if let Some(out) = std::env::var_os("TESSERA_IDENTICAL_OUT") {
         std::fs::write(out, &text).unwrap();
     }
-    assert_eq!(text, EXPECTED, "hashes changed");
+    assert_eq!(
+        text, EXPECTED,
+        "a thesis scene renders differently from main: new features must be opt-in"
+    );
 }
 
-const EXPECTED: &str = "";
+/// The hashes on main at b2a6d9b (before this branch), by this file's `image_hash`
+/// (`TESSERA_IDENTICAL_OUT=FILE` writes them).
+const EXPECTED: &str = "\
+default 9b1d7db09ee5fd37\n\
+armadillo-gold-env.toml c04f61a3acf24386\n\
+armadillo-phong-white.toml c4f060e8708214c1\n\
+bunny-diffuse-env.toml 1ef6f9f42c165491\n\
+bunny-shadow.toml bc4985808ab62135\n\
+cornell-spheres.toml 422b635442a50238\n\
+cornell.toml c7150849f7c57003\n\
+dragon-env.toml ff0fc9416774a497\n\
+dragon-phong-env.toml 759cc9734c6e6b11\n\
+dragon-white.toml 026177e7d6f472b1\n\
+materials.toml 2f43a1d6f1c0378f\n\
+menger.toml 4f5bd2a115fb55b9\n\
+";

@@ -132,6 +132,19 @@ impl Default for EngineSettings {
 }
 
 impl EngineSettings {
+    /// Refuses combinations no kernel implements (one line naming the keys):
+    /// `engine.hide_emitters` with the `whitted` integrator.
+    pub fn check(&self) -> Result<(), String> {
+        if self.hide_emitters && self.integrator == Integrator::Whitted {
+            return Err(
+                "engine.hide_emitters=true: not supported by integrator whitted (use path or \
+                 direct)"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
     /// The scene's own settings (bounce limit, integrator) with `seed`; `--set` keys may
     /// change them afterwards.
     pub fn for_scene(scene: &Scene, seed: u64) -> Self {

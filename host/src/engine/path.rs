@@ -376,7 +376,11 @@ pub(super) fn sample_bounce<const GENERAL: bool>(
 /// (refraction goes through); `None` where a shading normal bent the sample below a surface
 /// that does not transmit, which ends the path.
 #[inline(always)]
-pub(super) fn leave<const GENERAL: bool>(s: &Surface, material: &Material, wi: Vec3) -> Option<Vec3> {
+pub(super) fn leave<const GENERAL: bool>(
+    s: &Surface,
+    material: &Material,
+    wi: Vec3,
+) -> Option<Vec3> {
     if wi.dot(s.geometric_normal) >= 0.0 {
         Some(s.origin)
     } else if !(GENERAL && material.bsdf.transmits()) {

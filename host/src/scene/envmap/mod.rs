@@ -762,7 +762,10 @@ mod tests {
             (true, Vec3::Y, Some(4.5), 2.5),
             (true, d1, Some(2.1289), 1.7706),
         ];
-        let plain = map.clone().with_mitsuba_to_world(glam::Mat3::IDENTITY).unwrap();
+        let plain = map
+            .clone()
+            .with_mitsuba_to_world(glam::Mat3::IDENTITY)
+            .unwrap();
         let turned = map
             .with_mitsuba_to_world(glam::Mat3::from_rotation_x(std::f32::consts::FRAC_PI_2))
             .unwrap();
@@ -772,7 +775,11 @@ mod tests {
             if let Some(red) = red {
                 assert!((got.x - red).abs() < 0.03, "{rotated} {d}: red {}", got.x);
             }
-            assert!((got.y - green).abs() < 0.03, "{rotated} {d}: green {}", got.y);
+            assert!(
+                (got.y - green).abs() < 0.03,
+                "{rotated} {d}: green {}",
+                got.y
+            );
         }
         let skew = glam::Mat3::from_cols(Vec3::X, Vec3::new(0.5, 1.0, 0.0), Vec3::Z);
         assert!(plain.with_mitsuba_to_world(skew).is_err());
