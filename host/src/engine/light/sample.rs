@@ -216,7 +216,7 @@ pub(super) fn sample_light<const ENV: bool, const AREA: bool>(
         } => {
             let d = *position - p;
             let dist2 = d.length_squared();
-            if !(dist2 > 0.0) {
+            if dist2 <= 0.0 || !dist2.is_finite() {
                 return None;
             }
             let dist = dist2.sqrt();
