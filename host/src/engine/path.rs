@@ -2,7 +2,9 @@
 //!
 //! From a primary hit: next-event estimation towards the frame's one light (weighted by the
 //! light count L, thesis 6.2), BSDF-sampled bounces up to `max_depth` with Russian roulette,
-//! one-sided emission, and the environment or background for escaping paths. Area and environment lights
+//! one-sided emission, and the environment or background for escaping paths. With
+//! `engine.hide_emitters` (Mitsuba's `hide_emitters`) camera rays pass through area emitters
+//! and escaping camera rays are black. Mitsuba's `direct` integrator is `super::direct`. Area and environment lights
 //! are combined with BSDF sampling by multiple importance sampling (power heuristic); since each
 //! frame samples light `frame % L`, the light-selection probability in the weights is 1/L.
 //!

@@ -78,7 +78,8 @@ impl Material {
     }
 }
 
-/// A light source for next-event estimation. One light per frame (thesis 6.2).
+/// A light source for next-event estimation. One light per frame (thesis 6.2), or all of them
+/// at every vertex (`engine.lights=all`, the default of scenes from Mitsuba's XML).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Light {
     /// Isotropic point light: radiant intensity (W/sr per channel) at a position.

@@ -72,6 +72,7 @@ use std::path::Path;
 
 use crate::film::exr::read_exr;
 
+mod hdr;
 mod sampling;
 
 /// Largest texel component value kept after scaling by the intensity.
@@ -146,7 +147,8 @@ fn luminance(c: Vec3) -> f64 {
 }
 
 impl EnvMap {
-    /// Loads an OpenEXR environment map.
+    /// Loads an OpenEXR environment map, or a Radiance RGBE one (`.hdr`, `.pic`: flat or
+    /// run-length-encoded scanlines, the standard `-Y H +X W` orientation).
     ///
     /// Uses the first layer that has `R`, `G` and `B` channels (any sample
     /// type); if no layer has them, the first layer with a `Y` channel is
@@ -174,14 +176,28 @@ impl EnvMap {
                 message: format!("cannot read file: {why}"),
             });
         }
-        let image = read_exr(path).map_err(|e| EnvMapError {
-            path: e.path,
-            message: e.message,
-        })?;
-        let texels = image.rgb.into_iter().map(Vec3::from_array).collect();
+        let ext = path
+            .extension()
+            .map(|e| e.to_string_lossy().to_ascii_lowercase());
+        let (width, height, rgb) = if matches!(ext.as_deref(), Some("hdr" | "pic")) {
+            let fail = |message: String| EnvMapError {
+                path: path.display().to_string(),
+                message,
+            };
+            let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
+            let image = hdr::decode_hdr(&bytes).map_err(fail)?;
+            (image.width, image.height, image.rgb)
+        } else {
+            let image = read_exr(path).map_err(|e| EnvMapError {
+                path: e.path,
+                message: e.message,
+            })?;
+            (image.width, image.height, image.rgb)
+        };
+        let texels = rgb.into_iter().map(Vec3::from_array).collect();
         Ok(Self::from_texels(
-            image.width,
-            image.height,
+            width,
+            height,
             texels,
             intensity,
             rotation_deg,
@@ -801,5 +817,29 @@ mod tests {
             assert_eq!(map.radiance_nearest(d), l);
             assert!((map.pdf(d) / pdf - 1.0).abs() < 1e-6);
         }
+    }
+
+    /// `.hdr` files load through [`EnvMap::load`] with the scale applied: a 2x1 map of
+    /// RGBE (128, 128, 128, 129) = 1.00390625 scaled by 3 has that times 3 as its average
+    /// (within 1e-5); a corrupt one is an error naming the file.
+    #[test]
+    fn radiance_hdr_maps_load_with_their_scale() {
+        let dir = std::env::temp_dir().join(format!("tessera-hdr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("sky.hdr");
+        let mut bytes = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 1 +X 2\n".to_vec();
+        bytes.extend_from_slice(&[128, 128, 128, 129, 128, 128, 128, 129]);
+        std::fs::write(&good, &bytes).unwrap();
+        let map = EnvMap::load(&good, 3.0, 0.0).unwrap();
+        assert!(
+            (map.average().x - 3.0 * 1.003_906_25).abs() < 1e-5,
+            "{:?}",
+            map.average()
+        );
+        let bad = dir.join("bad.hdr");
+        std::fs::write(&bad, &bytes[..bytes.len() - 3]).unwrap();
+        let e = EnvMap::load(&bad, 1.0, 0.0).unwrap_err().to_string();
+        assert!(e.contains("bad.hdr") && e.contains("truncated"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
