@@ -832,7 +832,7 @@ mod tests {
         std::fs::write(&good, &bytes).unwrap();
         let map = EnvMap::load(&good, 3.0, 0.0).unwrap();
         assert!(
-            (map.average().x - 3.0 * 1.003_906_25).abs() < 1e-5,
+            (map.average().x - 3.0 * (128.5f32 / 128.0)).abs() < 1e-5,
             "{:?}",
             map.average()
         );
