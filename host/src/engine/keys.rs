@@ -143,7 +143,7 @@ pub const HOST_KEYS: &[HostKey] = &[
     key(
         "engine.lights",
         KeyType::Choice(&LightSelection::NAMES),
-        "`one`",
+        "`one` (`all` in scenes from Mitsuba's XML, `Scene::sum_all_lights`)",
         "`one`: light `frame % L` per frame, weighted by L (RenderGin, thesis 6.2); `all`: \
          every light at every vertex",
         Target::Lights,
