@@ -405,6 +405,37 @@ mod tests {
         );
     }
 
+    /// `integrator=direct` is Mitsuba's `direct` with one sample of each strategy, recorded
+    /// with its counts; `engine.hide_emitters` sets the flag, and with `whitted` the settings
+    /// are refused with a message naming both.
+    #[test]
+    fn direct_and_hide_emitters_apply_and_are_recorded() {
+        let (mut s, mut o) = (settings(), EffectOverrides::default());
+        let sets: Vec<(String, String)> = [("integrator", "direct"), ("engine.hide_emitters", "1")]
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        assert!(apply_host_keys(&sets, &mut s, &mut o).unwrap().is_empty());
+        assert_eq!(
+            s.integrator,
+            Integrator::Direct {
+                emitter_samples: 1,
+                bsdf_samples: 1
+            }
+        );
+        assert!(s.hide_emitters);
+        let v = values(&s);
+        assert!(v.contains(&(
+            "integrator",
+            serde_json::json!("direct(emitter_samples=1, bsdf_samples=1)")
+        )));
+        assert!(v.contains(&("engine.hide_emitters", serde_json::json!(true))));
+        assert!(s.check().is_ok());
+        s.integrator = Integrator::Whitted;
+        let e = s.check().unwrap_err();
+        assert!(e.contains("hide_emitters") && e.contains("whitted"), "{e}");
+    }
+
     /// docs/host-keys.md is the generated table; `TESSERA_BLESS=1` rewrites it.
     #[test]
     fn the_host_keys_doc_is_current() {
