@@ -549,4 +549,31 @@ mod tests {
         assert!(scene.set_mitsuba_path(3, 0, false).is_err());
         assert!(scene.set_mitsuba_direct(0, 0, false).is_err());
     }
+
+    /// Several emitters are summed as Mitsuba sums them: the lit floor's area light (2 x 2,
+    /// radiance 3) and point light (intensity 4 at (2, 2, 0.5)), a spot (intensity 5 at
+    /// (1, 2, 1) looking down, cutoff 30, beam 15 degrees) and a constant environment of 0.2,
+    /// all lights per vertex, give the floor point (1.5, 0, 0.5) Mitsuba 3.9.1's radiance
+    /// 0.569 (0.5703 by `direct`, 0.5683 by `path` max_depth 2, 4,096 spp, each +-0.0012)
+    /// within 1.2% (4,096 frames), by both integrators.
+    #[test]
+    fn several_emitters_sum_as_in_mitsuba() {
+        let base = super::super::light::tests::lit_floor(true, LightSelection::All);
+        let mut scene = base.scene.clone();
+        let down = glam::Mat3::from_cols(Vec3::X, Vec3::Z, -Vec3::Y);
+        scene.lights.push(
+            Light::spot(Vec3::new(1.0, 2.0, 1.0), down, Vec3::splat(5.0), 30.0, 15.0).unwrap(),
+        );
+        scene.set_constant_environment(Vec3::splat(0.2)).unwrap();
+        let p = Vec3::new(1.5, 0.0, 0.5);
+        for integrator in [DIRECT, Integrator::Path] {
+            let e = engine(scene.clone(), integrator, 0);
+            assert_eq!(e.light_count(), 4);
+            let got = mean(&e, eye(p), p, 5, 4096);
+            assert!(
+                (got / 0.569 - 1.0).abs() < 0.012,
+                "{integrator:?}: {got} vs Mitsuba's 0.569"
+            );
+        }
+    }
 }
