@@ -102,6 +102,9 @@ pub(super) struct NeeQuery<'a> {
     /// Whether a BSDF sample of this vertex also gathers emitted light, so the light sample
     /// takes its multiple-importance weight rather than the full contribution.
     pub mis: bool,
+    /// Factor on the BSDF pdf in that weight: the BSDF samples per light sample (1 in the path
+    /// tracer; Mitsuba's `direct` weighs each strategy's pdf by its share of the samples).
+    pub bsdf_ratio: f32,
     /// The light sample's two numbers when the caller drew them (jointly with the bounce that
     /// led here). Used by light 0 only, and only where every frame samples it at the path's
     /// own index (one light, or `engine.lights=all`): with one light of several per frame,
@@ -219,7 +222,7 @@ pub(super) fn direct_light<
     }
     let weight = if ls.pdf > 0.0 {
         if q.mis {
-            power_heuristic_over_first(ls.pdf, pdf_b)
+            power_heuristic_over_first(ls.pdf, pdf_b * q.bsdf_ratio)
         } else {
             1.0 / ls.pdf
         }
@@ -233,7 +236,7 @@ pub(super) fn direct_light<
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::engine::{EngineSettings, Integrator};
     use crate::scene::{builtin, CameraDesc, Light, Scene};
@@ -380,7 +383,7 @@ mod tests {
 
     /// A 2x2 emitter in the plane y = 1 facing down (-Y), over a grey floor at y = 0, plus
     /// optionally a point light; Lambert floor.
-    pub(super) fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
+    pub(crate) fn lit_floor(point_light: bool, lights: crate::engine::LightSelection) -> Engine {
         let mut scene = Scene::empty("lit-floor");
         let floor = scene.add_material(Material::lambert("floor", Vec3::splat(0.5)));
         let mut emitter = Material::lambert("light", Vec3::ZERO);
