@@ -53,7 +53,7 @@ impl Effects {
         Effects {
             shadows: lit,
             glossy: has(Bsdf::is_glossy),
-            mirror: has(|b| matches!(b, Bsdf::Mirror { .. })),
+            mirror: has(Bsdf::reflects_specularly),
             refraction: has(Bsdf::transmits),
             environment: scene.environment.is_some(),
             area_lights: emissive,
@@ -114,6 +114,15 @@ impl Effects {
     }
 }
 
+/// Whether some material of `scene` has textures, and whether some is one-sided: the kernel
+/// flags `textures` and `one_sided` (`path::KernelFlags`), which compile the per-hit texture
+/// evaluation and the side test out of scenes without them.
+pub fn material_extras(scene: &Scene) -> (bool, bool) {
+    let textures = scene.materials.iter().any(|m| !m.textures.is_empty());
+    let one_sided = scene.materials.iter().any(|m| !m.two_sided);
+    (textures, one_sided)
+}
+
 /// Parses `effects.NAME=true|false` into `o`; false if `key` is not an effects key.
 pub fn parse_override(key: &str, value: &str, o: &mut EffectOverrides) -> Result<bool, String> {
     let Some(name) = key.strip_prefix("effects.") else {
@@ -148,6 +157,9 @@ pub fn parse_override(key: &str, value: &str, o: &mut EffectOverrides) -> Result
 pub fn reduce_scene(scene: &mut Scene, effects: &Effects) {
     for m in &mut scene.materials {
         m.bsdf = reduce_bsdf(&m.bsdf, effects);
+        // A fallback BSDF keeps the textures of the parameters it still has.
+        let bsdf = &m.bsdf;
+        m.textures.retain(|b| bsdf.has_param(b.slot));
     }
     if !effects.environment {
         if let Some(env) = scene.environment.take() {
@@ -186,6 +198,24 @@ fn reduce_bsdf(b: &Bsdf, e: &Effects) -> Bsdf {
         Bsdf::Mirror { reflectance } if !e.mirror => Bsdf::Lambert {
             albedo: *reflectance,
         },
+        // Mitsuba's smooth BSDFs: a switched-off delta reflection falls back to Lambert of
+        // the colour it shows, a switched-off refraction to the reflection (as glass).
+        Bsdf::SmoothConductor { .. } if !e.mirror => Bsdf::Lambert { albedo: b.albedo() },
+        Bsdf::Plastic { diffuse, .. } if !e.mirror => Bsdf::Lambert { albedo: *diffuse },
+        Bsdf::TintedDielectric { eta, .. } | Bsdf::ThinDielectric { eta, .. } if !e.refraction => {
+            reduce_bsdf(&Bsdf::Dielectric { eta: *eta }, e)
+        }
+        Bsdf::Mask { opacity, nested } => {
+            let nested = reduce_bsdf(nested, e);
+            if e.refraction {
+                Bsdf::Mask {
+                    opacity: *opacity,
+                    nested: Box::new(nested),
+                }
+            } else {
+                nested
+            }
+        }
         Bsdf::Dielectric { eta } if !e.refraction => {
             let f0 = ((eta - 1.0) / (eta + 1.0)).powi(2);
             if e.mirror {

@@ -192,9 +192,12 @@ impl Engine {
         force: Option<KernelFlags>,
     ) -> Self {
         settings.max_depth = settings.max_depth.min(MAX_DEPTH);
-        let general = scene.materials.iter().any(|m| {
-            !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
-        });
+        let (textures, one_sided) = effects::material_extras(&scene);
+        let general = textures
+            || one_sided
+            || scene.materials.iter().any(|m| {
+                !matches!(m.bsdf, crate::scene::Bsdf::Lambert { .. }) || m.ambient != Vec3::ZERO
+            });
         if !general {
             drop_flat_normals(&mut scene);
         }
@@ -231,6 +234,8 @@ impl Engine {
             indirect: settings.max_depth > 0,
             general,
             whitted: effects.integrator == Integrator::Whitted,
+            textures,
+            one_sided,
         });
         let albedo = scene.materials.iter().map(|m| m.bsdf.albedo()).collect();
         Engine {
@@ -434,6 +439,51 @@ impl Engine {
             prim: hit.prim,
             bary: (u, v),
         }
+    }
+
+    /// Texture coordinates at surface `s`: the triangle's uvs interpolated with the hit's
+    /// barycentrics, or, in a scene without uvs, the barycentrics `(u, v)` themselves (as
+    /// Mitsuba's meshes without texture coordinates).
+    #[inline]
+    pub(crate) fn uv_at(&self, s: &Surface) -> glam::Vec2 {
+        let (u, v) = s.bary;
+        match self.scene.uvs.get(s.prim as usize) {
+            Some(t) => t[0] * (1.0 - u - v) + t[1] * u + t[2] * v,
+            None => glam::Vec2::new(u, v),
+        }
+    }
+
+    /// Whether the viewer looking along `d` sees surface `s` from the back of its shading
+    /// normal (the interpolated vertex normal, else the face normal, unflipped): Mitsuba's
+    /// side test, `cos_theta(si.wi) < 0` in the shading frame.
+    #[inline]
+    pub(crate) fn shading_back_facing(&self, d: Vec3, s: &Surface) -> bool {
+        let prim = s.prim as usize;
+        let n = match self.scene.normals.get(prim) {
+            Some(n) => {
+                let (u, v) = s.bary;
+                n[0] * (1.0 - u - v) + n[1] * u + n[2] * v
+            }
+            None => crate::scene::face_normal(&self.scene.triangles[prim]),
+        };
+        n.dot(d) > 0.0
+    }
+
+    /// Whether the kernels flip the shading frame at `s` (normal `-s.normal`): for a BSDF with
+    /// an inside seen from the triangle's back, and (with `EXT`) for a one-sided material seen
+    /// from the back of its shading normal, whose `wo.z < 0` then makes a reflecting BSDF
+    /// black as in Mitsuba.
+    #[inline(always)]
+    pub(crate) fn flip_frame<const EXT: bool>(
+        &self,
+        material: &crate::scene::Material,
+        d: Vec3,
+        s: &Surface,
+    ) -> bool {
+        if material.bsdf.has_inside() {
+            return !s.front_face;
+        }
+        EXT && !material.two_sided && self.shading_back_facing(d, s)
     }
 
     /// The origin of a shadow ray towards a light below the triangle's plane but above the

@@ -15,7 +15,7 @@ use tessera_sdk::warp;
 
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit, Surface};
-use crate::scene::{Bsdf, Material};
+use crate::scene::Material;
 
 /// Random-number dimensions used per path vertex.
 pub(super) const DIMS_PER_BOUNCE: u32 = 8;
@@ -40,6 +40,20 @@ pub struct KernelFlags {
     /// RenderGin's ray tracer ([`super::whitted`]) instead of the path tracer; `indirect` is
     /// then ignored (specular chains follow `max_depth`).
     pub whitted: bool,
+    /// Some material has textures (evaluated per hit: [`crate::scene::Material::at`]).
+    /// Implies `general`.
+    pub textures: bool,
+    /// Some material is one-sided ([`crate::scene::Material::two_sided`] false). Implies
+    /// `general`.
+    pub one_sided: bool,
+}
+
+impl KernelFlags {
+    /// Whether the kernel needs the per-material extras (textures, one-sided surfaces): the
+    /// `EXT` parameter of the kernels, compiled out of every other variant.
+    pub fn ext(&self) -> bool {
+        self.general && (self.textures || self.one_sided)
+    }
 }
 
 impl KernelFlags {
@@ -51,13 +65,23 @@ impl KernelFlags {
         indirect: true,
         general: true,
         whitted: false,
+        textures: true,
+        one_sided: true,
     };
 }
 
 macro_rules! select_kernel {
     ($f:expr; $($s:literal $e:literal $a:literal $i:literal $g:literal),* $(,)?) => {
         match ($f.shadows, $f.env, $f.area, $f.indirect, $f.general) {
-            $(($s, $e, $a, $i, $g) => radiance::<$s, $e, $a, $i, $g> as KernelFn,)*
+            $(($s, $e, $a, $i, $g) => radiance::<$s, $e, $a, $i, $g, false> as KernelFn,)*
+        }
+    };
+}
+
+macro_rules! select_ext_kernel {
+    ($f:expr; $($s:literal $e:literal $a:literal $i:literal),* $(,)?) => {
+        match ($f.shadows, $f.env, $f.area, $f.indirect) {
+            $(($s, $e, $a, $i) => radiance::<$s, $e, $a, $i, true, true> as KernelFn,)*
         }
     };
 }
@@ -66,6 +90,18 @@ macro_rules! select_kernel {
 pub fn select(flags: KernelFlags) -> KernelFn {
     if flags.whitted {
         return super::whitted::select(flags);
+    }
+    if flags.ext() {
+        return select_ext_kernel!(flags;
+            false false false false, false false false true,
+            false false true false, false false true true,
+            false true false false, false true false true,
+            false true true false, false true true true,
+            true false false false, true false false true,
+            true false true false, true false true true,
+            true true false false, true true false true,
+            true true true false, true true true true,
+        );
     }
     select_kernel!(flags;
         false false false false false, false false false false true,
@@ -112,6 +148,7 @@ pub fn radiance<
     const AREA: bool,
     const INDIRECT: bool,
     const GENERAL: bool,
+    const EXT: bool,
 >(
     engine: &Engine,
     pixel: u32,
@@ -155,6 +192,13 @@ pub fn radiance<
         };
         let s = engine.surface_at_unit(dir, &h);
         let material = &scene.materials[s.material as usize];
+        let textured;
+        let material = if EXT && !material.textures.is_empty() {
+            textured = material.at(engine.uv_at(&s));
+            &textured
+        } else {
+            material
+        };
         // One-sided emitters: light leaves only the front face (as in pbrt), so a light quad
         // just below a ceiling does not flood the thin gap above it (fireflies).
         if material.emission != Vec3::ZERO && s.front_face {
@@ -171,8 +215,9 @@ pub fn radiance<
         }
 
         // The shading frame: normal facing the incoming ray, except for dielectrics, which
-        // need to know the outside (wo.z < 0 inside).
-        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+        // need to know the outside (wo.z < 0 inside), and one-sided surfaces seen from their
+        // back (wo.z < 0: black unless the BSDF transmits).
+        let n = if GENERAL && engine.flip_frame::<EXT>(material, dir, &s) {
             -s.normal
         } else {
             s.normal

@@ -21,18 +21,31 @@ use tessera_sdk::sampler::DIM_PATH_BASE;
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::path::{KernelFlags, KernelFn, DIMS_PER_BOUNCE};
 use super::{offset_ray_origin, Engine, Hit};
-use crate::scene::Bsdf;
 
 macro_rules! select_whitted {
     ($f:expr; $($s:literal $e:literal $a:literal $g:literal),* $(,)?) => {
         match ($f.shadows, $f.env, $f.area, $f.general) {
-            $(($s, $e, $a, $g) => radiance::<$s, $e, $a, $g> as KernelFn,)*
+            $(($s, $e, $a, $g) => radiance::<$s, $e, $a, $g, false> as KernelFn,)*
+        }
+    };
+}
+
+macro_rules! select_whitted_ext {
+    ($f:expr; $($s:literal $e:literal $a:literal),* $(,)?) => {
+        match ($f.shadows, $f.env, $f.area) {
+            $(($s, $e, $a) => radiance::<$s, $e, $a, true, true> as KernelFn,)*
         }
     };
 }
 
 /// The ray-tracer variant for `flags` (`flags.indirect` is ignored).
 pub fn select(flags: KernelFlags) -> KernelFn {
+    if flags.ext() {
+        return select_whitted_ext!(flags;
+            false false false, false false true, false true false, false true true,
+            true false false, true false true, true true false, true true true,
+        );
+    }
     select_whitted!(flags;
         false false false false, false false false true,
         false false true false, false false true true,
@@ -47,7 +60,13 @@ pub fn select(flags: KernelFlags) -> KernelFn {
 
 /// Radiance arriving against the primary ray direction `d` whose closest hit is `first`, and
 /// the number of secondary rays traced. Finite for finite input.
-pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GENERAL: bool>(
+pub fn radiance<
+    const SHADOWS: bool,
+    const ENV: bool,
+    const AREA: bool,
+    const GENERAL: bool,
+    const EXT: bool,
+>(
     engine: &Engine,
     pixel: u32,
     frame: u32,
@@ -85,6 +104,13 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
         };
         let s = engine.surface_at_unit(dir, &h);
         let material = &scene.materials[s.material as usize];
+        let textured;
+        let material = if EXT && !material.textures.is_empty() {
+            textured = material.at(engine.uv_at(&s));
+            &textured
+        } else {
+            material
+        };
         // One-sided emitters, seen directly or through a specular chain (no MIS: nothing else
         // could have found them along a delta path).
         if material.emission != Vec3::ZERO && s.front_face {
@@ -94,7 +120,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             // Phong's ambient term is part of the local model, so mirrors show it too.
             radiance += beta * material.ambient;
         }
-        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+        let n = if GENERAL && engine.flip_frame::<EXT>(material, dir, &s) {
             -s.normal
         } else {
             s.normal
@@ -123,7 +149,10 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             radiance += beta * l;
             rays += n_rays;
         }
-        if !(GENERAL && (delta_only || gather || material.bsdf.transmits())) {
+        // Delta lobes (mirror-like or pass-through) go on as a chain; plastic's coating too.
+        if !(GENERAL
+            && (delta_only || gather || material.bsdf.transmits() || material.bsdf.has_delta()))
+        {
             break;
         }
         let u = numbers.sample_2d(dim + 3);
@@ -302,6 +331,8 @@ mod tests {
             },
             emission: Vec3::ZERO,
             ambient: Vec3::ZERO,
+            two_sided: true,
+            textures: Vec::new(),
         };
         let scene = sphere_in_env(mirror);
         let engine = Engine::new(scene.clone(), settings(Integrator::Whitted, 4));
@@ -329,6 +360,8 @@ mod tests {
                 bsdf: crate::scene::presets::preset(preset).unwrap(),
                 emission: Vec3::ZERO,
                 ambient: Vec3::ZERO,
+                two_sided: true,
+                textures: Vec::new(),
             };
             let scene = sphere_in_env(material);
             let whitted = Engine::new(scene.clone(), settings(Integrator::Whitted, 5));

@@ -8,9 +8,10 @@ use std::path::{Path, PathBuf};
 use glam::{Mat3, Vec3};
 use toml::Value;
 
-use super::bsdf::Bsdf;
+use super::bsdf::{named, Bsdf};
 use super::envmap::EnvMap;
 use super::presets;
+use super::texture::{Slot, Texture, TextureRef};
 use super::{
     builtin, frame_automatically, CameraDesc, EffectOverrides, Light, Material, MeshData, Scene,
     SceneError,
@@ -25,6 +26,8 @@ fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError>
     let preset = t.str("preset")?;
     let emission = t.vec3_or("emission", Vec3::ZERO)?;
     let ambient = t.vec3_or("ambient", Vec3::ZERO)?;
+    let two_sided = t.bool("two_sided")?.unwrap_or(true);
+    let mut textures = Vec::new();
     let bsdf = match (kind, preset) {
         (Some(_), Some(_)) => return Err(t.err("preset", "give either `type` or `preset`")),
         (None, Some(p)) => presets::preset(p).ok_or_else(|| {
@@ -37,69 +40,276 @@ fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError>
             )
         })?,
         (None, None) => return Err(t.err("type", "missing (or give `preset`)")),
-        (Some(k), None) => match k {
-            "lambert" | "diffuse" => Bsdf::Lambert {
-                albedo: t.vec3_or("color", Vec3::splat(0.8))?,
-            },
-            "phong" => {
-                let kd = t.vec3_or("diffuse", Vec3::new(0.5, 0.2, 0.7))?;
-                let ks = t.vec3_or("specular", Vec3::ONE)?;
-                let shininess = t.f32_or("shininess", 64.0)?;
-                let transparency = t.f32_or("transparency", 0.0)?;
-                // Checked before the constructor normalises and clamps.
-                let raw = Bsdf::Phong {
-                    kd,
-                    ks,
-                    shininess,
-                    transparency,
-                };
-                if let Some(e) = raw.validate() {
-                    return Err(t.err("type", e));
-                }
-                Bsdf::phong(kd, ks, shininess, transparency)
-            }
-            "fresnel" | "dielectric" | "glass" => Bsdf::Dielectric {
-                eta: t.f32_or("ior", 1.4)?,
-            },
-            "torrance-sparrow" | "conductor" => Bsdf::Conductor {
-                specular: t.vec3_or("specular", Vec3::splat(0.8))?,
-                eta: t.vec3_or("eta", Vec3::new(0.16, 0.4, 1.6))?,
-                k: t.vec3_or("k", Vec3::new(4.4, 2.5, 1.9))?,
-                exponent: t.f32_or("exponent", 500.0)?,
-            },
-            "oren-nayar" => Bsdf::OrenNayar {
-                albedo: t.vec3_or("color", Vec3::new(0.8, 0.4, 0.4))?,
-                sigma: t.f32_or("sigma", 80.0)?.to_radians(),
-            },
-            "mirror" => Bsdf::Mirror {
-                reflectance: t.vec3_or("reflectance", Vec3::ONE)?,
-            },
-            "emissive" => Bsdf::Lambert {
-                albedo: t.vec3_or("color", Vec3::ZERO)?,
-            },
-            other => {
-                return Err(t.err(
-                    "type",
-                    format!(
-                        "unknown material type `{other}` (known: lambert, phong, fresnel, \
-                         torrance-sparrow, oren-nayar, mirror, emissive)"
-                    ),
-                ))
-            }
-        },
+        (Some(k), None) => parse_bsdf(t, k, &mut textures)?,
     };
-    if let Some(e) = bsdf.validate() {
-        return Err(t.err("type", e));
-    }
     if emission.min_element() < 0.0 {
         return Err(t.err("emission", "must not be negative"));
     }
-    Ok(Material {
+    let mut m = Material {
         name: name.to_string(),
         bsdf,
         emission,
         ambient,
-    })
+        two_sided,
+        textures: Vec::new(),
+    };
+    for (key, slot, tex) in textures {
+        m.bind_texture(slot, tex).map_err(|e| t.err(key, e))?;
+    }
+    Ok(m)
+}
+
+/// The material types `parse_bsdf` knows.
+const MATERIAL_TYPES: &str = "lambert, phong, fresnel, torrance-sparrow, oren-nayar, mirror, \
+                              emissive, conductor, dielectric, thindielectric, plastic, null, mask";
+
+/// The BSDF of a material table of type `kind`; textured colours are added to `textures`
+/// with their key.
+fn parse_bsdf(
+    t: &mut Table<'_>,
+    kind: &str,
+    textures: &mut Vec<(&'static str, Slot, TextureRef)>,
+) -> Result<Bsdf, SceneError> {
+    use Slot::{DiffuseReflectance as Diffuse, SpecularReflectance as Specular};
+    let bsdf = match kind {
+        "lambert" | "diffuse" => Bsdf::Lambert {
+            albedo: colour(t, "color", Vec3::splat(0.8), Diffuse, textures)?,
+        },
+        "phong" => {
+            let kd = colour(t, "diffuse", Vec3::new(0.5, 0.2, 0.7), Diffuse, textures)?;
+            let ks = colour(t, "specular", Vec3::ONE, Specular, textures)?;
+            let shininess = t.f32_or("shininess", 64.0)?;
+            let transparency = t.f32_or("transparency", 0.0)?;
+            // Checked before the constructor normalises and clamps.
+            let raw = Bsdf::Phong {
+                kd,
+                ks,
+                shininess,
+                transparency,
+            };
+            if let Some(e) = raw.validate() {
+                return Err(t.err("type", e));
+            }
+            Bsdf::phong(kd, ks, shininess, transparency)
+        }
+        "fresnel" | "dielectric" | "glass" => {
+            let eta = match t.f32("ior")? {
+                Some(eta) => {
+                    if t.table.contains_key("int_ior") || t.table.contains_key("ext_ior") {
+                        return Err(t.err("ior", "give either `ior` or `int_ior`/`ext_ior`"));
+                    }
+                    eta
+                }
+                None if t.table.contains_key("int_ior") || t.table.contains_key("ext_ior") => {
+                    relative_ior(t, "bk7")?
+                }
+                None => 1.4,
+            };
+            let r = colour(t, "specular_reflectance", Vec3::ONE, Specular, textures)?;
+            let tr = colour(
+                t,
+                "specular_transmittance",
+                Vec3::ONE,
+                Slot::SpecularTransmittance,
+                textures,
+            )?;
+            Bsdf::dielectric(eta, r, tr)
+        }
+        "thindielectric" => Bsdf::ThinDielectric {
+            eta: relative_ior(t, "bk7")?,
+            reflectance: colour(t, "specular_reflectance", Vec3::ONE, Specular, textures)?,
+            transmittance: colour(
+                t,
+                "specular_transmittance",
+                Vec3::ONE,
+                Slot::SpecularTransmittance,
+                textures,
+            )?,
+        },
+        "plastic" => {
+            let eta = relative_ior(t, "polypropylene")?;
+            let d = colour(
+                t,
+                "diffuse_reflectance",
+                Vec3::splat(0.5),
+                Diffuse,
+                textures,
+            )?;
+            let sp = colour(t, "specular_reflectance", Vec3::ONE, Specular, textures)?;
+            let nonlinear = t.bool("nonlinear")?.unwrap_or(false);
+            Bsdf::plastic(d, sp, eta, nonlinear)
+        }
+        "conductor" => {
+            if t.table.contains_key("exponent") {
+                return Err(t.err(
+                    "exponent",
+                    "`conductor` is Mitsuba's smooth conductor; the thesis's rough one is \
+                     `torrance-sparrow`",
+                ));
+            }
+            let named = t.str("material")?;
+            let eta = t.vec3("eta")?;
+            let k = t.vec3("k")?;
+            let (eta, k) = match (named, eta, k) {
+                (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                    return Err(t.err("material", "give either `material` or `eta`/`k`"))
+                }
+                (Some(n), None, None) => named::conductor(n).ok_or_else(|| {
+                    t.err(
+                        "material",
+                        format!(
+                            "unknown conductor `{n}` (known: {})",
+                            named::conductor_names()
+                        ),
+                    )
+                })?,
+                // Mitsuba's defaults without a material: eta 0, k 1 (a perfect mirror).
+                (None, eta, k) => (eta.unwrap_or(Vec3::ZERO), k.unwrap_or(Vec3::ONE)),
+            };
+            Bsdf::SmoothConductor {
+                specular: colour(t, "specular_reflectance", Vec3::ONE, Specular, textures)?,
+                eta,
+                k,
+            }
+        }
+        "null" => Bsdf::Null,
+        "mask" => {
+            let opacity = colour(t, "opacity", Vec3::splat(0.5), Slot::Opacity, textures)?.x;
+            let Some(mut sub) = t.sub("nested")? else {
+                return Err(t.err("nested", "missing: the BSDF met with probability `opacity`"));
+            };
+            let Some(k) = sub.str("type")? else {
+                return Err(sub.err("type", "missing"));
+            };
+            if k == "mask" {
+                return Err(sub.err("type", "a mask inside a mask is not supported"));
+            }
+            let nested = parse_bsdf(&mut sub, k, textures)?;
+            sub.finish()?;
+            Bsdf::Mask {
+                opacity,
+                nested: Box::new(nested),
+            }
+        }
+        "torrance-sparrow" => Bsdf::Conductor {
+            specular: colour(t, "specular", Vec3::splat(0.8), Specular, textures)?,
+            eta: t.vec3_or("eta", Vec3::new(0.16, 0.4, 1.6))?,
+            k: t.vec3_or("k", Vec3::new(4.4, 2.5, 1.9))?,
+            exponent: t.f32_or("exponent", 500.0)?,
+        },
+        "oren-nayar" => Bsdf::OrenNayar {
+            albedo: colour(t, "color", Vec3::new(0.8, 0.4, 0.4), Diffuse, textures)?,
+            sigma: t.f32_or("sigma", 80.0)?.to_radians(),
+        },
+        "mirror" => Bsdf::Mirror {
+            reflectance: colour(t, "reflectance", Vec3::ONE, Specular, textures)?,
+        },
+        "emissive" => Bsdf::Lambert {
+            albedo: t.vec3_or("color", Vec3::ZERO)?,
+        },
+        other => {
+            return Err(t.err(
+                "type",
+                format!("unknown material type `{other}` (known: {MATERIAL_TYPES})"),
+            ))
+        }
+    };
+    if let Some(e) = bsdf.validate() {
+        return Err(t.err("type", e));
+    }
+    Ok(bsdf)
+}
+
+/// `int_ior / ext_ior` of a table, each a number or one of Mitsuba's names
+/// ([`named::DIELECTRICS`]); `int_ior` defaults to `int_default`, `ext_ior` to `air`.
+fn relative_ior(t: &mut Table<'_>, int_default: &str) -> Result<f32, SceneError> {
+    let mut side = |k: &'static str, d: &str| -> Result<f32, SceneError> {
+        let v = match t.get(k) {
+            None => d.to_string(),
+            Some(Value::String(s)) => s.clone(),
+            Some(Value::Float(f)) => f.to_string(),
+            Some(Value::Integer(i)) => i.to_string(),
+            Some(_) => return Err(t.err(k, "expected a number or an IOR name")),
+        };
+        named::parse_ior(&v).map_err(|e| t.err(k, e))
+    };
+    let int = side("int_ior", int_default)?;
+    let ext = side("ext_ior", "air")?;
+    Ok(int / ext)
+}
+
+/// A colour key: a number, `[r, g, b]`, or a texture table (`{ type = "checkerboard", ... }`),
+/// whose binding to `slot` is added to `textures` (the constant returned is then its mean).
+fn colour(
+    t: &mut Table<'_>,
+    k: &'static str,
+    d: Vec3,
+    slot: Slot,
+    textures: &mut Vec<(&'static str, Slot, TextureRef)>,
+) -> Result<Vec3, SceneError> {
+    if !matches!(t.table.get(k), Some(Value::Table(_))) {
+        return t.vec3_or(k, d);
+    }
+    let Some(mut sub) = t.sub(k)? else {
+        return Ok(d);
+    };
+    let tex = parse_texture(&mut sub)?;
+    sub.finish()?;
+    let mean = tex.mean();
+    textures.push((k, slot, std::sync::Arc::new(tex)));
+    Ok(Vec3::splat(mean))
+}
+
+/// A texture table: `type = "checkerboard"` with `color0` (0.4), `color1` (0.2) and `to_uv`
+/// (`{ scale = [su, sv], offset = [ou, ov] }`: uv' = uv * scale + offset).
+fn parse_texture(t: &mut Table<'_>) -> Result<Texture, SceneError> {
+    match t.str("type")? {
+        Some("checkerboard") => {
+            let c0 = t.vec3_or("color0", Vec3::splat(0.4))?;
+            let c1 = t.vec3_or("color1", Vec3::splat(0.2))?;
+            let mut to_uv = glam::Affine2::IDENTITY;
+            if let Some(mut m) = t.sub("to_uv")? {
+                let pair = |m: &mut Table<'_>,
+                            k: &'static str,
+                            d: f32|
+                 -> Result<glam::Vec2, SceneError> {
+                    match m.get(k) {
+                        None => Ok(glam::Vec2::splat(d)),
+                        Some(Value::Array(a)) if a.len() == 2 => {
+                            let f = |v: &Value| match v {
+                                Value::Float(f) if f.is_finite() => Some(*f as f32),
+                                Value::Integer(i) => Some(*i as f32),
+                                _ => None,
+                            };
+                            match (f(&a[0]), f(&a[1])) {
+                                (Some(x), Some(y)) => Ok(glam::Vec2::new(x, y)),
+                                _ => Err(m.err(k, "expected two finite numbers")),
+                            }
+                        }
+                        Some(_) => Err(m.err(k, "expected [u, v]")),
+                    }
+                };
+                let scale = pair(&mut m, "scale", 1.0)?;
+                let offset = pair(&mut m, "offset", 0.0)?;
+                m.finish()?;
+                to_uv = glam::Affine2::from_scale_angle_translation(scale, 0.0, offset);
+            }
+            let tex = Texture::Checkerboard {
+                color0: std::sync::Arc::new(Texture::Constant(c0)),
+                color1: std::sync::Arc::new(Texture::Constant(c1)),
+                to_uv,
+            };
+            if let Some(e) = tex.validate() {
+                return Err(t.err("type", e));
+            }
+            Ok(tex)
+        }
+        Some(other) => Err(t.err(
+            "type",
+            format!("unknown texture type `{other}` (known: checkerboard)"),
+        )),
+        None => Err(t.err("type", "missing (known: checkerboard)")),
+    }
 }
 
 /// The index of the scene material `name`, or of a new material made from the preset `name`.
@@ -113,6 +323,8 @@ fn find_material(scene: &mut Scene, names: &[String], name: &str) -> Option<u32>
             bsdf: b,
             emission: Vec3::ZERO,
             ambient: Vec3::ZERO,
+            two_sided: true,
+            textures: Vec::new(),
         })
     })
 }

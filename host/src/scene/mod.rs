@@ -13,6 +13,7 @@ pub mod obj;
 pub mod off;
 pub mod ply;
 pub mod presets;
+pub mod texture;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -52,6 +53,14 @@ pub struct Material {
     pub emission: Vec3,
     /// Phong's ambient colour: constant radiance added where a camera ray hits the surface.
     pub ambient: Vec3,
+    /// Whether the back of the surface scatters like its front (tessera's thesis scenes and
+    /// TOML files: true). False is Mitsuba's one-sided surface: where the viewer is below the
+    /// shading normal (Mitsuba's `cos_theta(si.wi) < 0` in the shading frame) a reflecting
+    /// BSDF is black; transmitting ones (dielectrics, null, mask's pass-through) work on both
+    /// sides anyway. Mitsuba's `twosided` wrapper is `true`.
+    pub two_sided: bool,
+    /// Textures driving parameters of `bsdf` (see [`texture`]); empty for constant materials.
+    pub textures: Vec<texture::TextureBinding>,
 }
 
 impl Material {
@@ -62,13 +71,24 @@ impl Material {
 
     /// A Lambert material.
     pub fn lambert(name: &str, albedo: Vec3) -> Self {
-        Material {
-            name: name.to_string(),
-            bsdf: Bsdf::Lambert {
+        Material::new(
+            name,
+            Bsdf::Lambert {
                 albedo: albedo.clamp(Vec3::ZERO, Vec3::ONE),
             },
+        )
+    }
+
+    /// A two-sided material of BSDF `bsdf` that emits nothing, without ambient term or
+    /// textures.
+    pub fn new(name: &str, bsdf: Bsdf) -> Self {
+        Material {
+            name: name.to_string(),
+            bsdf,
             emission: Vec3::ZERO,
             ambient: Vec3::ZERO,
+            two_sided: true,
+            textures: Vec::new(),
         }
     }
 

@@ -110,6 +110,8 @@ pub fn material_from_mtl(m: &tobj::Material) -> Material {
             .unwrap_or(Vec3::ZERO)
             .max(Vec3::ZERO),
         ambient: Vec3::ZERO,
+        two_sided: true,
+        textures: Vec::new(),
     }
 }
 

@@ -6,8 +6,16 @@ use glam::Vec3;
 use super::sanitize::{finite_clamp01, safe_normalize, COS_EPSILON};
 use super::{make_sample, reflect_z, BsdfSample};
 
-/// Smooth dielectric sampling; `eta` already sanitised.
-pub(super) fn sample_dielectric(eta: f32, wo: Vec3, uc: f32) -> Option<BsdfSample> {
+/// Smooth dielectric sampling; `eta` already sanitised. The reflected weight is multiplied by
+/// `reflectance`, the refracted one by `transmittance` (Mitsuba's `specular_reflectance` and
+/// `specular_transmittance`; white for the thesis glass, where the product is exact).
+pub(super) fn sample_dielectric(
+    eta: f32,
+    wo: Vec3,
+    uc: f32,
+    reflectance: Vec3,
+    transmittance: Vec3,
+) -> Option<BsdfSample> {
     if wo.z.abs() <= COS_EPSILON {
         return None;
     }
@@ -16,17 +24,17 @@ pub(super) fn sample_dielectric(eta: f32, wo: Vec3, uc: f32) -> Option<BsdfSampl
     let eta_rel = if entering { eta } else { 1.0 / eta };
     let cos_o = wo.z.abs();
     match fresnel_dielectric(cos_o, eta_rel) {
-        None => make_sample(reflect_z(wo), Vec3::ONE, 1.0, true),
+        None => make_sample(reflect_z(wo), reflectance, 1.0, true),
         Some((fresnel, cos_t)) => {
             if uc < fresnel {
-                make_sample(reflect_z(wo), Vec3::ONE, fresnel, true)
+                make_sample(reflect_z(wo), reflectance, fresnel, true)
             } else {
                 let normal = Vec3::new(0.0, 0.0, wo.z.signum());
                 let wi = -wo / eta_rel + normal * (cos_o / eta_rel - cos_t);
                 let wi = safe_normalize(wi)?;
                 // (1-F)/(1-F) times the radiance scaling (eta_o/eta_i)².
                 let scale = 1.0 / (eta_rel * eta_rel);
-                make_sample(wi, Vec3::splat(scale), 1.0 - fresnel, true).map(|s| BsdfSample {
+                make_sample(wi, transmittance * scale, 1.0 - fresnel, true).map(|s| BsdfSample {
                     radiance_scale: scale,
                     ..s
                 })

@@ -45,9 +45,11 @@ use tessera_sdk::warp;
 
 mod conductor;
 mod dielectric;
+pub mod named;
 mod oren_nayar;
 mod phong;
 mod sanitize;
+mod smooth;
 #[cfg(test)]
 mod tests;
 
@@ -59,6 +61,7 @@ use sanitize::{
     colour, exponent_param, ior, is_unit, random_unit, safe_normalize, unit_interval, COS_EPSILON,
     ONE_MINUS_EPSILON,
 };
+pub(crate) use smooth::{mean as colour_mean, plastic_specular_weight};
 
 /// `1 / (2 pi)`.
 const INV_TWO_PI: f32 = 0.5 * FRAC_1_PI;
@@ -130,6 +133,72 @@ pub enum Bsdf {
         /// Blinn exponent `e`.
         exponent: f32,
     },
+    // ---- Mitsuba 3's smooth BSDFs (issue 35, `smooth.rs`); keep this block together ----
+    /// Mitsuba's smooth `conductor`: a delta reflection of weight
+    /// `specular * F_conductor(cos_o, eta + i k)`, front side only. Named metals:
+    /// [`named::conductor`]; `eta = 0, k = 1` is a perfect mirror (Mitsuba's `none`).
+    SmoothConductor {
+        /// Per-channel scale (`specular_reflectance`).
+        specular: Vec3,
+        /// Real part of the complex IOR relative to the outside, per channel.
+        eta: Vec3,
+        /// Extinction coefficient, per channel.
+        k: Vec3,
+    },
+    /// Mitsuba's `dielectric` with `specular_reflectance` / `specular_transmittance` tints:
+    /// [`Bsdf::Dielectric`]'s sampling (reflection with probability F), the reflected
+    /// weight times `reflectance`, the refracted one times `transmittance`.
+    /// [`Bsdf::dielectric`] builds a plain `Dielectric` when both tints are white.
+    TintedDielectric {
+        /// Relative IOR, inside over outside (`int_ior / ext_ior`).
+        eta: f32,
+        /// Tint of the reflection.
+        reflectance: Vec3,
+        /// Tint of the refraction.
+        transmittance: Vec3,
+    },
+    /// Mitsuba's `thindielectric`: a thin slab, reflection with probability
+    /// `R = 2F/(1+F)` (F of `|cos_o|`, `eta`), else straight transmission `wi = -wo`;
+    /// weights `reflectance` and `transmittance`. Both sides alike.
+    ThinDielectric {
+        /// Relative IOR of the slab (`int_ior / ext_ior`).
+        eta: f32,
+        /// Tint of the reflection.
+        reflectance: Vec3,
+        /// Tint of the transmission.
+        transmittance: Vec3,
+    },
+    /// Mitsuba's smooth `plastic`: a delta Fresnel reflection (times `specular`) over a
+    /// diffuse base with Mitsuba's internal scattering,
+    /// `f = diffuse / (1 - Fdr) * (1 - F(cos_o)) (1 - F(cos_i)) / (eta² pi)` with
+    /// `Fdr = fresnel_diffuse_reflectance(1/eta)` (times `diffuse` when `nonlinear`). The
+    /// specular lobe is chosen with probability `F sw / (F sw + (1-F)(1-sw))`. Front side
+    /// only. Build it with [`Bsdf::plastic`], which computes `specular_weight`.
+    Plastic {
+        /// `diffuse_reflectance`.
+        diffuse: Vec3,
+        /// `specular_reflectance` (white by default).
+        specular: Vec3,
+        /// Relative IOR `int_ior / ext_ior`.
+        eta: f32,
+        /// Mitsuba's `nonlinear`: account for the diffuse colour in internal scattering.
+        nonlinear: bool,
+        /// `sw = mean(specular) / (mean(diffuse) + mean(specular))`, over the textures'
+        /// means where a texture is bound (as Mitsuba's `m_specular_sampling_weight`).
+        specular_weight: f32,
+    },
+    /// Mitsuba's `null`: light passes straight through (`wi = -wo`, weight 1, a delta
+    /// lobe of probability 1); the path tracer counts it as a bounce, as Mitsuba's `path`.
+    Null,
+    /// Mitsuba's `mask`: with probability `1 - opacity` light passes straight through
+    /// (weight 1), else it meets `nested`; `eval`/`pdf` are `opacity` times the nested ones.
+    Mask {
+        /// Opacity in `[0, 1]`.
+        opacity: f32,
+        /// The BSDF met with probability `opacity`.
+        nested: Box<Bsdf>,
+    },
+    // ---- end of Mitsuba 3's smooth BSDFs ----
 }
 
 /// One direction drawn by [`Bsdf::sample`].
@@ -238,7 +307,13 @@ impl Bsdf {
                 }
                 make_sample(reflect_z(wo), colour(reflectance), 1.0, true)
             }
-            Bsdf::Dielectric { eta } => sample_dielectric(ior(eta), wo, uc),
+            Bsdf::Dielectric { eta } => sample_dielectric(ior(eta), wo, uc, Vec3::ONE, Vec3::ONE),
+            Bsdf::SmoothConductor { .. }
+            | Bsdf::TintedDielectric { .. }
+            | Bsdf::ThinDielectric { .. }
+            | Bsdf::Plastic { .. }
+            | Bsdf::Null
+            | Bsdf::Mask { .. } => self.sample_smooth(wo, u, uc),
             Bsdf::Conductor { exponent, .. } => {
                 if wo.z <= COS_EPSILON {
                     return None;
@@ -259,6 +334,12 @@ impl Bsdf {
     pub fn is_pure_delta(&self) -> bool {
         match *self {
             Bsdf::Mirror { .. } | Bsdf::Dielectric { .. } => true,
+            Bsdf::SmoothConductor { .. }
+            | Bsdf::TintedDielectric { .. }
+            | Bsdf::ThinDielectric { .. }
+            | Bsdf::Null => true,
+            Bsdf::Plastic { .. } => false,
+            Bsdf::Mask { ref nested, .. } => nested.is_pure_delta(),
             Bsdf::Phong {
                 kd,
                 ks,
@@ -280,14 +361,20 @@ impl Bsdf {
                 ks, transparency, ..
             } => colour(ks).max_element() > 0.0 && unit_interval(transparency) < 1.0,
             Bsdf::Conductor { .. } => true,
+            Bsdf::Mask { ref nested, .. } => nested.is_glossy(),
             _ => false,
         }
     }
 
-    /// True if it can transmit (Dielectric, Phong with transparency > 0).
+    /// True if it can transmit (Dielectric, Phong with transparency > 0, the tinted and thin
+    /// dielectrics, null and mask).
     pub fn transmits(&self) -> bool {
         match *self {
             Bsdf::Dielectric { .. } => true,
+            Bsdf::TintedDielectric { .. }
+            | Bsdf::ThinDielectric { .. }
+            | Bsdf::Null
+            | Bsdf::Mask { .. } => true,
             Bsdf::Phong { transparency, .. } => unit_interval(transparency) > 0.0,
             _ => false,
         }
@@ -314,6 +401,44 @@ impl Bsdf {
             Bsdf::Conductor {
                 specular, eta, k, ..
             } => colour(specular) * fresnel_conductor_rgb(1.0, eta, k),
+            Bsdf::SmoothConductor { specular, eta, k } => {
+                colour(specular) * fresnel_conductor_rgb(1.0, eta, k)
+            }
+            Bsdf::TintedDielectric { .. } | Bsdf::ThinDielectric { .. } | Bsdf::Null => Vec3::ONE,
+            Bsdf::Plastic { diffuse, .. } => colour(diffuse),
+            Bsdf::Mask { ref nested, .. } => nested.albedo(),
+        }
+    }
+
+    /// True if it has a delta reflection that the `mirror` effect switches: a mirror,
+    /// Mitsuba's smooth conductor and plastic's coating.
+    pub fn reflects_specularly(&self) -> bool {
+        match self {
+            Bsdf::Mirror { .. } | Bsdf::SmoothConductor { .. } | Bsdf::Plastic { .. } => true,
+            Bsdf::Mask { nested, .. } => nested.reflects_specularly(),
+            _ => false,
+        }
+    }
+
+    /// True if the BSDF tells the inside from the outside (a refracting interface): the
+    /// kernels then give it a frame whose `+Z` is the outside (the triangle's front), with
+    /// `wo.z < 0` inside, instead of one facing the viewer.
+    pub fn has_inside(&self) -> bool {
+        match self {
+            Bsdf::Dielectric { .. } | Bsdf::TintedDielectric { .. } => true,
+            Bsdf::Mask { nested, .. } => nested.has_inside(),
+            _ => false,
+        }
+    }
+
+    /// True if some lobe is a delta (mirror-like or pass-through) lobe: the ray tracer follows
+    /// it as a chain.
+    pub fn has_delta(&self) -> bool {
+        match self {
+            Bsdf::Plastic { .. } => true,
+            Bsdf::Mask { .. } => true,
+            Bsdf::Phong { .. } => self.transmits(),
+            _ => self.is_pure_delta(),
         }
     }
 
@@ -341,6 +466,11 @@ impl Bsdf {
                 exponent,
             } => conductor_eval_pdf(colour(specular), eta, k, exponent_param(exponent), wo, wi),
             Bsdf::Mirror { .. } | Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
+            Bsdf::SmoothConductor { .. }
+            | Bsdf::TintedDielectric { .. }
+            | Bsdf::ThinDielectric { .. }
+            | Bsdf::Null => (Vec3::ZERO, 0.0),
+            Bsdf::Plastic { .. } | Bsdf::Mask { .. } => self.eval_pdf_smooth(wo, wi),
         }
     }
 

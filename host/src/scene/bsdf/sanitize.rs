@@ -66,8 +66,46 @@ impl Bsdf {
                     (!(*exponent >= 0.0 && *exponent <= 1e6))
                         .then(|| "`exponent` must be in 0..=1e6".to_string())
                 }),
+            Bsdf::SmoothConductor { specular, eta, k } => colour("specular_reflectance", *specular)
+                .or_else(|| colour("eta", *eta))
+                .or_else(|| colour("k", *k)),
+            Bsdf::TintedDielectric {
+                eta,
+                reflectance,
+                transmittance,
+            }
+            | Bsdf::ThinDielectric {
+                eta,
+                reflectance,
+                transmittance,
+            } => relative_ior(*eta)
+                .or_else(|| colour("specular_reflectance", *reflectance))
+                .or_else(|| colour("specular_transmittance", *transmittance)),
+            Bsdf::Plastic {
+                diffuse,
+                specular,
+                eta,
+                specular_weight,
+                ..
+            } => relative_ior(*eta)
+                .or_else(|| colour("diffuse_reflectance", *diffuse))
+                .or_else(|| colour("specular_reflectance", *specular))
+                .or_else(|| {
+                    (!(0.0..=1.0).contains(specular_weight))
+                        .then(|| "the specular sampling weight must be in 0..=1".to_string())
+                }),
+            Bsdf::Null => None,
+            Bsdf::Mask { opacity, nested } => (!(0.0..=1.0).contains(opacity))
+                .then(|| "`opacity` must be in 0..=1".to_string())
+                .or_else(|| nested.validate()),
         }
     }
+}
+
+/// Why a relative IOR (`int_ior / ext_ior`) is unusable, if it is.
+fn relative_ior(eta: f32) -> Option<String> {
+    (!(eta > 0.0 && eta <= 100.0))
+        .then(|| "the relative IOR `int_ior / ext_ior` must be in (0, 100]".to_string())
 }
 
 /// Finite and unit length within [`UNIT_TOLERANCE`].
