@@ -18,6 +18,8 @@ pub mod bvh;
 pub mod effects;
 pub mod keys;
 mod light;
+#[cfg(test)]
+mod material_tests;
 pub mod path;
 mod simd;
 pub mod whitted;

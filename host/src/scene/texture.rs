@@ -299,3 +299,130 @@ impl Material {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn c(v: [f32; 3]) -> TextureRef {
+        Arc::new(Texture::Constant(Vec3::from(v)))
+    }
+
+    /// The checkerboard against Mitsuba 3.9.1 (exact): `eval` at uvs in all four squares,
+    /// beyond [0, 1) and negative, `eval_1`'s opposite parity, Mitsuba's defaults under a
+    /// `to_uv` scale of (4, 2), and the mean. From `mi.load_dict({'type': 'checkerboard',
+    /// 'color0': {'type': 'rgb', 'value': [0.9, 0.1, 0.1]}, 'color1': ...}).eval(si)` with
+    /// `si.uv` set (`/work/mi-venv/bin/python`, `scalar_rgb`).
+    #[test]
+    fn checkerboard_matches_mitsuba() {
+        let (red, blue) = ([0.9, 0.1, 0.1], [0.1, 0.1, 0.9]);
+        let t = Texture::Checkerboard {
+            color0: c(red),
+            color1: c(blue),
+            to_uv: Affine2::IDENTITY,
+        };
+        for (uv, want) in [
+            ((0.25, 0.25), red),
+            ((0.75, 0.25), blue),
+            ((0.25, 0.75), blue),
+            ((0.75, 0.75), red),
+            ((1.3, 0.1), red),
+            ((-0.2, 0.4), blue),
+        ] {
+            assert_eq!(t.eval(Vec2::new(uv.0, uv.1)), Vec3::from(want), "{uv:?}");
+        }
+        // eval_1 of scalar colours 0.9 / 0.1: Mitsuba gives 0.1 at (0.25, 0.25), 0.9 at
+        // (0.75, 0.25).
+        let s = Texture::Checkerboard {
+            color0: c([0.9; 3]),
+            color1: c([0.1; 3]),
+            to_uv: Affine2::IDENTITY,
+        };
+        assert!((s.eval_1(Vec2::new(0.25, 0.25)) - 0.1).abs() < 1e-7);
+        assert!((s.eval_1(Vec2::new(0.75, 0.25)) - 0.9).abs() < 1e-7);
+        let Texture::Checkerboard { color0, color1, .. } = Texture::checkerboard_default() else {
+            unreachable!()
+        };
+        let d = Texture::Checkerboard {
+            color0,
+            color1,
+            to_uv: Affine2::from_scale(Vec2::new(4.0, 2.0)),
+        };
+        for (uv, want) in [((0.1, 0.1), 0.4), ((0.2, 0.1), 0.2), ((0.1, 0.3), 0.2)] {
+            assert_eq!(d.eval(Vec2::new(uv.0, uv.1)), Vec3::splat(want), "{uv:?}");
+        }
+        assert!((d.mean() - 0.3).abs() < 1e-7);
+        assert!((t.mean() - (1.1 / 3.0)).abs() < 1e-6);
+    }
+
+    /// A bound texture drives its parameter at each uv (one shared `Arc` for two materials),
+    /// a binding to a parameter the BSDF lacks is an error naming it, plastic's sampling
+    /// weight follows the texture's mean, and a glass given a tint becomes the tinted one.
+    #[test]
+    fn bound_textures_drive_their_parameters() {
+        let checker: TextureRef = Arc::new(Texture::checkerboard_default());
+        let mut a = Material::lambert("a", Vec3::splat(0.8));
+        let mut b = Material::new("b", Bsdf::plastic(Vec3::splat(0.5), Vec3::ONE, 1.5, false));
+        a.bind_texture(Slot::DiffuseReflectance, checker.clone())
+            .unwrap();
+        b.bind_texture(Slot::DiffuseReflectance, checker.clone())
+            .unwrap();
+        assert_eq!(Arc::strong_count(&checker), 3);
+        let at = |m: &Material, u: f32, v: f32| m.at(Vec2::new(u, v)).bsdf;
+        assert_eq!(
+            at(&a, 0.25, 0.25),
+            Bsdf::Lambert {
+                albedo: Vec3::splat(0.4)
+            }
+        );
+        assert_eq!(
+            at(&a, 0.75, 0.25),
+            Bsdf::Lambert {
+                albedo: Vec3::splat(0.2)
+            }
+        );
+        let Bsdf::Plastic {
+            specular_weight, ..
+        } = b.bsdf
+        else {
+            unreachable!()
+        };
+        // mean(diffuse) = 0.3 now: sw = 1 / 1.3.
+        assert!((specular_weight - 1.0 / 1.3).abs() < 1e-6);
+        let e = a.bind_texture(Slot::Opacity, checker.clone()).unwrap_err();
+        assert!(e.contains("`a`") && e.contains("`opacity`"), "{e}");
+        let mut glass = Material::new("g", Bsdf::Dielectric { eta: 1.5 });
+        glass
+            .bind_texture(Slot::SpecularTransmittance, checker.clone())
+            .unwrap();
+        assert_eq!(
+            at(&glass, 0.25, 0.25),
+            Bsdf::TintedDielectric {
+                eta: 1.5,
+                reflectance: Vec3::ONE,
+                transmittance: Vec3::splat(0.4)
+            }
+        );
+        let mut mask = Material::new(
+            "m",
+            Bsdf::Mask {
+                opacity: 1.0,
+                nested: Box::new(Bsdf::Lambert { albedo: Vec3::ONE }),
+            },
+        );
+        mask.bind_texture(Slot::Opacity, checker.clone()).unwrap();
+        mask.bind_texture(Slot::DiffuseReflectance, checker)
+            .unwrap();
+        let Bsdf::Mask { opacity, nested } = at(&mask, 0.25, 0.25) else {
+            unreachable!()
+        };
+        // eval_1's parity: color1 (0.2) at (0.25, 0.25); eval's: color0 (0.4).
+        assert!((opacity - 0.2).abs() < 1e-7);
+        assert_eq!(
+            *nested,
+            Bsdf::Lambert {
+                albedo: Vec3::splat(0.4)
+            }
+        );
+    }
+}

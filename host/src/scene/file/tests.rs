@@ -624,3 +624,89 @@ fn non_finite_environment_texels_are_zeroed_and_reported() {
         }
     }
 }
+
+/// Mitsuba's materials by name in a TOML scene: plastic, the smooth conductor by `material`,
+/// the thin dielectric with named IORs, a dielectric with `int_ior`/`ext_ior`, null, a mask,
+/// `two_sided = false`, and a checkerboard texture table for a colour; bad names and keys are
+/// one-line errors naming the key.
+#[test]
+fn mitsuba_materials_and_checkerboard_load_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{CUBE}material = \"p\"\n\
+         [[material]]\nname = \"p\"\ntype = \"plastic\"\nnonlinear = true\nint_ior = 1.6\n\
+         two_sided = false\n\
+         diffuse_reflectance = {{ type = \"checkerboard\", color0 = [0.9, 0.1, 0.1], \
+         to_uv = {{ scale = [4, 4] }} }}\n\
+         [[material]]\nname = \"au\"\ntype = \"conductor\"\nmaterial = \"Au\"\n\
+         [[material]]\nname = \"thin\"\ntype = \"thindielectric\"\nint_ior = \"water\"\n\
+         ext_ior = \"vacuum\"\n\
+         [[material]]\nname = \"glass\"\ntype = \"dielectric\"\nint_ior = \"diamond\"\n\
+         specular_transmittance = [0.5, 0.5, 1.0]\n\
+         [[material]]\nname = \"nothing\"\ntype = \"null\"\n\
+         [[material]]\nname = \"leaf\"\ntype = \"mask\"\nopacity = 0.25\n\
+         nested = {{ type = \"lambert\", color = 0.3 }}\n"
+    );
+    let p = write(dir.path(), "m.toml", &text);
+    let scene = load(&p).unwrap();
+    let m = |n: &str| scene.materials.iter().find(|m| m.name == n).unwrap();
+    let p = m("p");
+    assert!(!p.two_sided);
+    assert!(
+        matches!(p.bsdf, Bsdf::Plastic { nonlinear: true, eta, .. } if (eta - 1.6 / 1.000277).abs() < 1e-6)
+    );
+    assert_eq!(p.textures.len(), 1);
+    let at = p.at(glam::Vec2::new(0.05, 0.05)).bsdf;
+    assert!(matches!(at, Bsdf::Plastic { diffuse, .. } if diffuse == Vec3::new(0.9, 0.1, 0.1)));
+    let at = p.at(glam::Vec2::new(0.2, 0.05)).bsdf;
+    assert!(matches!(at, Bsdf::Plastic { diffuse, .. } if diffuse == Vec3::splat(0.2)));
+    let (eta, k) = crate::scene::bsdf::named::conductor("Au").unwrap();
+    assert_eq!(
+        m("au").bsdf,
+        Bsdf::SmoothConductor {
+            specular: Vec3::ONE,
+            eta,
+            k
+        }
+    );
+    assert!(m("au").two_sided);
+    assert!(matches!(m("thin").bsdf, Bsdf::ThinDielectric { eta, .. } if eta == 1.333));
+    assert!(
+        matches!(m("glass").bsdf, Bsdf::TintedDielectric { eta, transmittance, .. }
+            if (eta - 2.419 / 1.000277).abs() < 1e-6 && transmittance == Vec3::new(0.5, 0.5, 1.0))
+    );
+    assert_eq!(m("nothing").bsdf, Bsdf::Null);
+    assert!(matches!(&m("leaf").bsdf, Bsdf::Mask { opacity, nested }
+        if *opacity == 0.25 && **nested == Bsdf::Lambert { albedo: Vec3::splat(0.3) }));
+    for (body, want) in [
+        (
+            "type = \"conductor\"\nmaterial = \"Xx\"",
+            "unknown conductor `Xx`",
+        ),
+        ("type = \"conductor\"\nexponent = 10", "torrance-sparrow"),
+        (
+            "type = \"plastic\"\nint_ior = \"unobtainium\"",
+            "unknown IOR",
+        ),
+        (
+            "type = \"plastic\"\ndiffuse_reflectance = { type = \"wood\" }",
+            "unknown texture type",
+        ),
+        (
+            "type = \"lambert\"\ncolor = { type = \"checkerboard\", colour0 = 1 }",
+            "unknown key `material[0].color.colour0`",
+        ),
+        ("type = \"mask\"", "`material[0].nested`"),
+        (
+            "type = \"dielectric\"\nior = 1.5\nint_ior = 1.4",
+            "either `ior`",
+        ),
+        (
+            "type = \"lambert\"\ntwo_sided = 1",
+            "`material[0].two_sided`",
+        ),
+    ] {
+        let e = error_of(&format!("{CUBE}[[material]]\nname = \"x\"\n{body}\n"));
+        assert!(e.contains(want), "{body}: {e}");
+    }
+}
