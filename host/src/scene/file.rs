@@ -739,7 +739,12 @@ fn builtin_shape(m: &mut Table<'_>, shape: &str) -> Result<MeshData, SceneError>
         }
         "cube" => builtin::cuboid(Vec3::splat(-0.5), Vec3::splat(0.5), 0.0),
         "sphere" => builtin::icosphere(Vec3::ZERO, 1.0, 4, true),
-        "quad" => builtin::quad([-0.5, 0.0, -0.5], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]),
+        "quad" => {
+            let mut q = builtin::quad([-0.5, 0.0, -0.5], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]);
+            // Texture coordinates as Mitsuba's rectangle: u along +X, v along +Z.
+            q.uvs = Some(vec![[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]);
+            q
+        }
         other => {
             return Err(m.err(
                 "shape",

@@ -633,7 +633,7 @@ fn non_finite_environment_texels_are_zeroed_and_reported() {
 fn mitsuba_materials_and_checkerboard_load_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let text = format!(
-        "{CUBE}material = \"p\"\n\
+        "{CUBE}material = \"p\"\n[[mesh]]\nshape = \"quad\"\nmaterial = \"p\"\n\
          [[material]]\nname = \"p\"\ntype = \"plastic\"\nnonlinear = true\nint_ior = 1.6\n\
          two_sided = false\n\
          diffuse_reflectance = {{ type = \"checkerboard\", color0 = [0.9, 0.1, 0.1], \
@@ -650,6 +650,12 @@ fn mitsuba_materials_and_checkerboard_load_by_name() {
     let p = write(dir.path(), "m.toml", &text);
     let scene = load(&p).unwrap();
     let m = |n: &str| scene.materials.iter().find(|m| m.name == n).unwrap();
+    // The quad shape has Mitsuba's rectangle uvs (the cube none: (0, 0)).
+    assert_eq!(scene.uvs.len(), scene.triangles.len());
+    let uv = |u, v| glam::Vec2::new(u, v);
+    let n = scene.uvs.len();
+    assert_eq!(scene.uvs[n - 2], [uv(0.0, 0.0), uv(0.0, 1.0), uv(1.0, 1.0)]);
+    assert_eq!(scene.triangles[n - 2][1], Vec3::new(-0.5, 0.0, 0.5));
     let p = m("p");
     assert!(!p.two_sided);
     assert!(
