@@ -236,3 +236,35 @@ fn null_passes_light_through_and_counts_as_a_bounce() {
         );
     }
 }
+
+/// The surface facts the stages read give a textured material's albedo at the hit (the
+/// checkerboard's colour there), a constant material's as before.
+#[test]
+fn surface_info_albedo_follows_the_texture() {
+    let tex = Arc::new(Texture::checkerboard_default());
+    let mut m = Material::lambert("checker", Vec3::splat(0.5));
+    m.bind_texture(Slot::DiffuseReflectance, tex.clone())
+        .unwrap();
+    let engine = Engine::new(quad_scene(m, 1.0), settings(Integrator::Path, 0));
+    let mut rays = tessera_sdk::abi::RayPack::NULL;
+    let mut seen = Vec::new();
+    for (i, (x, y)) in [(-0.5f32, -0.5f32), (0.5, -0.5), (0.3, 0.7), (-0.7, 0.2)]
+        .iter()
+        .enumerate()
+    {
+        let o = Vec3::new(*x, *y, 3.0);
+        rays.set(0, o, -Vec3::Z);
+        let mut hits = tessera_sdk::abi::HitPack::default();
+        engine.trace_pack(&rays, &mut hits, 1);
+        let info = engine.surface_info(&rays, &hits, 0).expect("the quad");
+        let uv = Vec2::new((x + 1.0) / 2.0, (y + 1.0) / 2.0);
+        let want = tex.eval(uv);
+        assert!(
+            (Vec3::from(info.albedo) - want).abs().max_element() < 1e-6,
+            "{i}: {:?} vs {want}",
+            info.albedo
+        );
+        seen.push(want.x);
+    }
+    assert!(seen.contains(&0.4) && seen.contains(&0.2), "{seen:?}");
+}

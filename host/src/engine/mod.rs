@@ -531,11 +531,18 @@ impl Engine {
             v: hits.v[lane],
         };
         let s = self.surface_at(rays.direction(lane), &hit);
+        let material = &self.scene.materials[s.material as usize];
+        // A textured material's albedo is the one at the hit.
+        let albedo = if material.textures.is_empty() {
+            material.albedo()
+        } else {
+            material.at(self.uv_at(&s)).albedo()
+        };
         Some(SurfaceInfo {
             position: s.position.into(),
             normal: s.normal.into(),
             geometric_normal: s.geometric_normal.into(),
-            albedo: self.scene.materials[s.material as usize].albedo().into(),
+            albedo: albedo.into(),
             material: s.material,
             prim,
         })
