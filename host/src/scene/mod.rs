@@ -57,7 +57,10 @@ pub struct Material {
     /// TOML files: true). False is Mitsuba's one-sided surface: where the viewer is below the
     /// shading normal (Mitsuba's `cos_theta(si.wi) < 0` in the shading frame) a reflecting
     /// BSDF is black; transmitting ones (dielectrics, null, mask's pass-through) work on both
-    /// sides anyway. Mitsuba's `twosided` wrapper is `true`.
+    /// sides anyway. Mitsuba's `twosided` wrapper is `true`, also where it sits inside a
+    /// `mask` (`mask(twosided(diffuse))` is `two_sided` with `Bsdf::Mask { nested: Lambert }`:
+    /// the pass-through works from both sides either way). A `twosided` with two different
+    /// BSDFs for the two sides has no equivalent.
     pub two_sided: bool,
     /// Textures driving parameters of `bsdf` (see [`texture`]); empty for constant materials.
     pub textures: Vec<texture::TextureBinding>,
