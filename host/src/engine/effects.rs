@@ -152,7 +152,10 @@ pub fn parse_override(key: &str, value: &str, o: &mut EffectOverrides) -> Result
 /// Rewrites `scene` so that only `effects` remain: materials fall back to what the remaining
 /// effects can show (glossy -> its diffuse part or its normal-incidence colour, mirror ->
 /// Lambert of its reflectance, refraction -> opaque: Phong without transparency, glass -> a
-/// mirror of its normal-incidence reflectance or Lambert), a switched-off environment becomes
+/// mirror of its normal-incidence reflectance or Lambert; Mitsuba's smooth conductor and
+/// plastic without `mirror` -> Lambert of their colour, its thin and tinted dielectrics as
+/// glass, a mask without `refraction` -> its nested BSDF, `null` unchanged; textures stay on
+/// the parameters the fallback still has), a switched-off environment becomes
 /// a constant background of its mean radiance, switched-off area lights are not sampled.
 pub fn reduce_scene(scene: &mut Scene, effects: &Effects) {
     for m in &mut scene.materials {
