@@ -268,3 +268,85 @@ fn surface_info_albedo_follows_the_texture() {
     }
     assert!(seen.contains(&0.4) && seen.contains(&0.2), "{seen:?}");
 }
+
+/// Switching `mirror` and `refraction` off gives Mitsuba's BSDFs the documented fallbacks, and
+/// a texture stays bound only where the fallback has its parameter; with both on nothing
+/// changes. The scene calls for `mirror` (conductor, plastic) and `refraction` (thin slab,
+/// mask).
+#[test]
+fn switched_off_effects_reduce_the_smooth_bsdfs() {
+    use crate::engine::effects::{reduce_scene, Effects};
+    let mut scene = quad_scene(Material::lambert("grey", Vec3::splat(0.5)), 1.0);
+    let (eta, k) = crate::scene::bsdf::named::conductor("Cu").unwrap();
+    let cu = Bsdf::SmoothConductor {
+        specular: Vec3::ONE,
+        eta,
+        k,
+    };
+    let mut plastic = Material::new("p", Bsdf::plastic(Vec3::splat(0.3), Vec3::ONE, 1.5, false));
+    let tex = Arc::new(Texture::checkerboard_default());
+    plastic
+        .bind_texture(Slot::DiffuseReflectance, tex.clone())
+        .unwrap();
+    plastic
+        .bind_texture(Slot::SpecularReflectance, tex)
+        .unwrap();
+    scene.materials.push(Material::new("cu", cu.clone()));
+    scene.materials.push(plastic);
+    let thin = Bsdf::ThinDielectric {
+        eta: 1.5,
+        reflectance: Vec3::ONE,
+        transmittance: Vec3::ONE,
+    };
+    scene.materials.push(Material::new("thin", thin));
+    let leaf = Bsdf::Mask {
+        opacity: 0.5,
+        nested: Box::new(Bsdf::Lambert {
+            albedo: Vec3::splat(0.2),
+        }),
+    };
+    scene.materials.push(Material::new("leaf", leaf));
+    scene.materials.push(Material::new("null", Bsdf::Null));
+    let on = Effects::derive(&scene);
+    assert!(on.mirror && on.refraction);
+    let mut same = scene.clone();
+    reduce_scene(&mut same, &on);
+    assert_eq!(same.materials, scene.materials);
+    let off = Effects {
+        mirror: false,
+        refraction: false,
+        ..on
+    };
+    reduce_scene(&mut scene, &off);
+    let bsdf = |i: usize| scene.materials[i].bsdf.clone();
+    assert_eq!(
+        bsdf(1),
+        Bsdf::Lambert {
+            albedo: cu.albedo()
+        }
+    );
+    assert_eq!(
+        bsdf(2),
+        Bsdf::Lambert {
+            albedo: Vec3::splat(0.3)
+        }
+    );
+    assert_eq!(scene.materials[2].textures.len(), 1);
+    assert_eq!(
+        scene.materials[2].textures[0].slot,
+        Slot::DiffuseReflectance
+    );
+    assert_eq!(
+        bsdf(3),
+        Bsdf::Lambert {
+            albedo: Vec3::splat(0.8)
+        }
+    );
+    assert_eq!(
+        bsdf(4),
+        Bsdf::Lambert {
+            albedo: Vec3::splat(0.2)
+        }
+    );
+    assert_eq!(bsdf(5), Bsdf::Null);
+}
