@@ -350,3 +350,69 @@ fn switched_off_effects_reduce_the_smooth_bsdfs() {
     );
     assert_eq!(bsdf(5), Bsdf::Null);
 }
+
+/// Side by side with Mitsuba 3.9.1: a sphere filling the view in a white furnace (escaping
+/// rays see radiance 1), rendered by the path tracer, has the image mean of Mitsuba's render
+/// within 1% per channel for plastic (linear and nonlinear) and gold; tessera's sphere is an
+/// icosphere (level 4, smooth normals), Mitsuba's analytic. Mitsuba's means from
+///
+/// ```text
+/// mi.render(mi.load_dict({'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 5},
+///   'sensor': {'type': 'perspective', 'fov': 20, 'to_world': look_at([0, 0, 2.5], [0, 0, 0],
+///     [0, 1, 0]), 'film': {'type': 'hdrfilm', 'width': 32, 'height': 32,
+///     'rfilter': {'type': 'box'}}, 'sampler': {'type': 'independent', 'sample_count': 256}},
+///   'env': {'type': 'constant'}, 'sphere': {'type': 'sphere', 'bsdf': BSDF}})).mean
+/// ```
+/// with BSDF `{'type': 'plastic', 'diffuse_reflectance': rgb [0.8, 0.3, 0.1]}`, `{'type':
+/// 'plastic', 'nonlinear': True, 'int_ior': 1.9, 'diffuse_reflectance': rgb [0.2, 0.6, 0.9]}`
+/// and `{'type': 'conductor', 'material': 'Au'}` (`/work/mi-venv/bin/python`, `scalar_rgb`).
+#[test]
+fn white_furnace_spheres_match_mitsuba_renders() {
+    let air = crate::scene::bsdf::named::dielectric_ior("air").unwrap();
+    let poly = crate::scene::bsdf::named::dielectric_ior("polypropylene").unwrap();
+    let (eta, k) = crate::scene::bsdf::named::conductor("Au").unwrap();
+    let cases = [
+        (
+            Bsdf::plastic(Vec3::new(0.8, 0.3, 0.1), Vec3::ONE, poly / air, false),
+            Vec3::new(0.808_943, 0.327_940_1, 0.135_539),
+        ),
+        (
+            Bsdf::plastic(Vec3::new(0.2, 0.6, 0.9), Vec3::ONE, 1.9 / air, true),
+            Vec3::new(0.147_665_04, 0.333_574_12, 0.711_256_8),
+        ),
+        (
+            Bsdf::SmoothConductor {
+                specular: Vec3::ONE,
+                eta,
+                k,
+            },
+            Vec3::new(0.966_590_9, 0.801_874_9, 0.324_810_95),
+        ),
+    ];
+    for (bsdf, want) in cases {
+        let mut scene = Scene::empty("furnace");
+        let mut m = Material::new("m", bsdf.clone());
+        m.two_sided = false;
+        let id = scene.add_material(m);
+        scene
+            .add_mesh_grouped(&builtin::icosphere(Vec3::ZERO, 1.0, 4, true), id)
+            .unwrap();
+        scene.headlight = false;
+        scene.background = Vec3::ONE;
+        scene.camera = CameraDesc {
+            position: Vec3::new(0.0, 0.0, 2.5),
+            look_at: Vec3::ZERO,
+            up: Vec3::Y,
+            fov_deg: 20.0,
+        };
+        scene.finish_lights();
+        let engine = Engine::new(scene, settings(Integrator::Path, 4));
+        let frames = 128;
+        let img = render_with(&engine, engine.kernel, 32, 32, frames);
+        let mean = img.iter().fold(Vec3::ZERO, |a, l| a + *l) / (img.len() as f32 * frames as f32);
+        assert!(
+            ((mean - want) / want).abs().max_element() < 0.01,
+            "{bsdf:?}: {mean} vs Mitsuba's {want}"
+        );
+    }
+}
