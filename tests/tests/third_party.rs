@@ -347,7 +347,8 @@ fn the_workspace_build_contains_no_test_fixture() {
         "fixtures in the root workspace: {leaked:?}"
     );
     let fixtures = workspace_packages(&repo_root().join("tests/fixtures"));
-    assert_eq!(fixtures.len(), 6, "{fixtures:?}");
+    // Seven since nan-shade (NaN or no samples, for the stage-fault tests) joined.
+    assert_eq!(fixtures.len(), 7, "{fixtures:?}");
     assert!(
         fixtures.iter().all(|p| p.starts_with("fixture-")),
         "{fixtures:?}"
