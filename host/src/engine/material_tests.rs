@@ -57,6 +57,7 @@ fn quad_scene(m: Material, side: f32) -> Scene {
         look_at: Vec3::ZERO,
         up: Vec3::Y,
         fov_deg: 30.0,
+        sensor: None,
     };
     scene.finish_lights();
     scene
@@ -404,6 +405,7 @@ fn white_furnace_spheres_match_mitsuba_renders() {
             look_at: Vec3::ZERO,
             up: Vec3::Y,
             fov_deg: 20.0,
+            sensor: None,
         };
         scene.finish_lights();
         let engine = Engine::new(scene, settings(Integrator::Path, 4));
