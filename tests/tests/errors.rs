@@ -64,11 +64,12 @@ fn plugin_with_another_abi_version() {
     let mut a = small();
     a.extend(["--raygen", lib.to_str().unwrap()]);
     let o = run_in(d.path(), &a);
-    assert_one_line_error(
-        &o,
-        2,
-        &[lib.to_str().unwrap(), "ABI version 999", "ABI version 1"],
+    // The host's own version, whatever it is now (sdk 0.2.0 speaks ABI version 2).
+    let host = format!(
+        "this host speaks ABI version {}",
+        tessera_sdk::abi::ABI_VERSION
     );
+    assert_one_line_error(&o, 2, &[lib.to_str().unwrap(), "ABI version 999", &host]);
 }
 
 #[test]
