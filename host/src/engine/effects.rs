@@ -198,6 +198,14 @@ fn reduce_bsdf(b: &Bsdf, e: &Effects) -> Bsdf {
                 }
             }
         }
+        // The rough lobes are glossy: without `glossy` they show their colour diffusely; a
+        // rough dielectric without `refraction` is opaque, as smooth glass is.
+        Bsdf::RoughConductor { .. } | Bsdf::RoughPlastic(_) if !e.glossy => Bsdf::Lambert {
+            albedo: b.albedo(),
+        },
+        Bsdf::RoughDielectric { eta, .. } if !e.glossy || !e.refraction => {
+            reduce_bsdf(&Bsdf::Dielectric { eta: *eta }, e)
+        }
         other => other.clone(),
     }
 }

@@ -172,7 +172,10 @@ pub fn radiance<
 
         // The shading frame: normal facing the incoming ray, except for dielectrics, which
         // need to know the outside (wo.z < 0 inside).
-        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+        let n = if GENERAL && matches!(
+                material.bsdf,
+                Bsdf::Dielectric { .. } | Bsdf::RoughDielectric { .. }
+            ) && !s.front_face {
             -s.normal
         } else {
             s.normal
@@ -300,7 +303,8 @@ struct Vertex<'a> {
 }
 
 /// The bounce from `v` for the numbers `u` (and `dim + 5` for a BSDF's lobe choice):
-/// world direction (unit), weight, pdf and whether it was a delta lobe; `None` where the
+/// world direction (unit), weight, pdf and whether it was a delta lobe (or a refraction the
+/// light sample cannot produce, which MIS treats alike); `None` where the
 /// path ends. Multiplies `radiance_scale` by a refraction's radiance scaling.
 #[inline(always)]
 fn sample_bounce<const GENERAL: bool>(
@@ -316,7 +320,11 @@ fn sample_bounce<const GENERAL: bool>(
         let uc = numbers.sample_1d(dim + 5);
         let bs = v.material.bsdf.sample(v.wo, u, uc)?;
         *radiance_scale *= bs.radiance_scale;
-        (v.frame.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
+        // A rough refraction below the shading hemisphere counts as delta for MIS: the
+        // light sample covers only the upper hemisphere (light::direct_lights), so the
+        // BSDF sample alone finds the light behind a rough dielectric, with weight 1.
+        let unmatched = bs.delta || bs.wi.z <= 0.0;
+        (v.frame.to_world(bs.wi), bs.weight, bs.pdf, unmatched)
     } else {
         // The same warp and frame as the Lambert lobe of the general kernel, so both
         // kernels follow the same directions for the same random numbers (up to the

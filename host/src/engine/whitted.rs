@@ -94,7 +94,10 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             // Phong's ambient term is part of the local model, so mirrors show it too.
             radiance += beta * material.ambient;
         }
-        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+        let n = if GENERAL && matches!(
+                material.bsdf,
+                Bsdf::Dielectric { .. } | Bsdf::RoughDielectric { .. }
+            ) && !s.front_face {
             -s.normal
         } else {
             s.normal
@@ -160,13 +163,21 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             depth += 1;
             continue;
         }
-        // A glossy sample: emitted light only, weighted against the light sample.
+        // A glossy sample: emitted light only, weighted against the light sample, which
+        // covers only the upper hemisphere (a rough refraction below has weight 1).
+        let mis = |light_pdf: f32| {
+            if bs.wi.z > 0.0 {
+                power_heuristic(bs.pdf, light_pdf)
+            } else {
+                1.0
+            }
+        };
         let emitted = match next {
             None if ENV => {
                 count!(engine, env);
                 match (&scene.environment, engine.env_light) {
                     (Some(env), Some(_)) => {
-                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) * select)
+                        env.radiance_nearest(wi) * mis(env.pdf(wi) * select)
                     }
                     (Some(env), None) => env.radiance_nearest(wi),
                     _ => Vec3::ZERO,
@@ -179,7 +190,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
                     m2.emission
-                        * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
+                        * mis(area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }

@@ -14,8 +14,9 @@
 //!   `pdf` and `sample` need `wo.z > 0` and `wi.z > 0` (cosines at or below
 //!   `1e-9` count as grazing and scatter nothing). Callers wanting two-sided
 //!   opaque surfaces flip the frame so that `wo.z > 0`. Only
-//!   [`Bsdf::Dielectric`] and the delta transmission of a transparent
-//!   [`Bsdf::Phong`] accept `wo.z < 0`.
+//!   [`Bsdf::Dielectric`], [`Bsdf::RoughDielectric`] (whose `wi` may also lie
+//!   below) and the delta transmission of a transparent [`Bsdf::Phong`]
+//!   accept `wo.z < 0`.
 //! * **Invalid input.** Directions that are not finite or not unit length
 //!   (`|len² − 1| > 1e-3`) give zero from `eval`/`pdf` and `None` from
 //!   `sample`. Random numbers are clamped to `[0, 1)`; NaN counts as 0.
@@ -35,7 +36,9 @@
 //! # Layout
 //!
 //! This module holds the [`Bsdf`] type and its dispatch; each lobe lives in
-//! its own file (`phong`, `oren_nayar`, `conductor`, `dielectric`),
+//! its own file (`phong`, `oren_nayar`, `conductor`, `dielectric`; the rough
+//! lobes of Mitsuba in `rough` on the distribution of [`microfacet`], tested
+//! with the chi-square harness `chi2`),
 //! the input sanitising and scene-file validation in `sanitize`, and the
 //! warps come from [`tessera_sdk::warp`].
 
@@ -43,8 +46,14 @@ use glam::Vec3;
 use std::f32::consts::FRAC_1_PI;
 use tessera_sdk::warp;
 
+#[cfg(test)]
+mod chi2;
 mod conductor;
 mod dielectric;
+pub mod microfacet;
+mod rough;
+#[cfg(test)]
+mod rough_tests;
 mod oren_nayar;
 mod phong;
 mod sanitize;
@@ -52,6 +61,8 @@ mod sanitize;
 mod tests;
 
 use conductor::{conductor_eval_pdf, fresnel_conductor_rgb};
+pub use microfacet::{MicrofacetDistribution, MicrofacetType};
+pub use rough::RoughPlastic;
 use dielectric::sample_dielectric;
 use oren_nayar::oren_nayar;
 use phong::{sample_power_cosine, PhongLobes};
@@ -130,6 +141,37 @@ pub enum Bsdf {
         /// Blinn exponent `e`.
         exponent: f32,
     },
+    // --- Rough microfacet BSDFs of Mitsuba 3 (file `rough`, distribution `microfacet`) ---
+    /// Mitsuba's `roughconductor`:
+    /// `f = specular_reflectance * F(wo·h) D(h) G(wo, wi, h) / (4 cos_o cos_i)` with the
+    /// conductor Fresnel of the complex IOR `eta + i k` (per channel; Mitsuba's
+    /// defaults eta 0, k 1 reflect everything), Smith's G; one-sided.
+    RoughConductor {
+        /// Microfacet distribution (Mitsuba: Beckmann, alpha 0.1, sample_visible).
+        distribution: MicrofacetDistribution,
+        /// Real part of the complex IOR, per channel.
+        eta: Vec3,
+        /// Imaginary part (extinction coefficient), per channel.
+        k: Vec3,
+        /// Per-channel scale of the reflection.
+        specular_reflectance: Vec3,
+    },
+    /// Mitsuba's `roughdielectric` (Walter et al. 2007): rough reflection and
+    /// refraction, `eta = int_ior / ext_ior`; `wo.z < 0` is inside. Refracted
+    /// radiance carries `(eta_o / eta_i)²` (radiance transport).
+    RoughDielectric {
+        /// Microfacet distribution (Mitsuba: Beckmann, alpha 0.1, sample_visible).
+        distribution: MicrofacetDistribution,
+        /// Relative IOR, inside over outside (Mitsuba: bk7 1.5046 / air 1.000277).
+        eta: f32,
+        /// Per-channel scale of the reflection.
+        specular_reflectance: Vec3,
+        /// Per-channel scale of the transmission.
+        specular_transmittance: Vec3,
+    },
+    /// Mitsuba's `roughplastic`: a diffuse base under a rough dielectric coating,
+    /// with Mitsuba's precomputed transmittance tables (boxed: the tables are 264 bytes).
+    RoughPlastic(Box<RoughPlastic>),
 }
 
 /// One direction drawn by [`Bsdf::sample`].
@@ -195,6 +237,9 @@ impl Bsdf {
         let u = [random_unit(u[0]), random_unit(u[1])];
         let uc = random_unit(uc);
         match *self {
+            Bsdf::RoughConductor { .. } | Bsdf::RoughDielectric { .. } | Bsdf::RoughPlastic(_) => {
+                self.sample_rough(wo, u, uc)
+            }
             Bsdf::Lambert { .. } | Bsdf::OrenNayar { .. } => {
                 if wo.z <= COS_EPSILON {
                     return None;
@@ -269,13 +314,19 @@ impl Bsdf {
                 !lobes.reflective && lobes.t > 0.0
             }
             Bsdf::Lambert { .. } | Bsdf::OrenNayar { .. } | Bsdf::Conductor { .. } => false,
+            Bsdf::RoughConductor { .. } | Bsdf::RoughDielectric { .. } | Bsdf::RoughPlastic(_) => {
+                false
+            }
         }
     }
 
     /// True if the material has a glossy (non-diffuse, non-delta) lobe:
-    /// Phong with ks>0 (and transparency < 1), Conductor.
+    /// Phong with ks>0 (and transparency < 1), Conductor and the rough lobes.
     pub fn is_glossy(&self) -> bool {
         match *self {
+            Bsdf::RoughConductor { .. } | Bsdf::RoughDielectric { .. } | Bsdf::RoughPlastic(_) => {
+                true
+            }
             Bsdf::Phong {
                 ks, transparency, ..
             } => colour(ks).max_element() > 0.0 && unit_interval(transparency) < 1.0,
@@ -284,10 +335,10 @@ impl Bsdf {
         }
     }
 
-    /// True if it can transmit (Dielectric, Phong with transparency > 0).
+    /// True if it can transmit (Dielectric, RoughDielectric, Phong with transparency > 0).
     pub fn transmits(&self) -> bool {
         match *self {
-            Bsdf::Dielectric { .. } => true,
+            Bsdf::Dielectric { .. } | Bsdf::RoughDielectric { .. } => true,
             Bsdf::Phong { transparency, .. } => unit_interval(transparency) > 0.0,
             _ => false,
         }
@@ -314,11 +365,36 @@ impl Bsdf {
             Bsdf::Conductor {
                 specular, eta, k, ..
             } => colour(specular) * fresnel_conductor_rgb(1.0, eta, k),
+            Bsdf::RoughConductor {
+                specular_reflectance,
+                eta,
+                k,
+                ..
+            } => colour(specular_reflectance) * fresnel_conductor_rgb(1.0, eta, k),
+            Bsdf::RoughDielectric { .. } => Vec3::ONE,
+            Bsdf::RoughPlastic(ref p) => p.albedo(),
         }
     }
 
     /// `(f, pdf)` of the non-delta lobes for unit `wo`, `wi`.
     fn eval_pdf(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+        if let Bsdf::RoughDielectric {
+            ref distribution,
+            eta,
+            specular_reflectance,
+            specular_transmittance,
+        } = *self
+        {
+            // The one two-sided non-delta lobe.
+            return rough::dielectric_eval_pdf(
+                distribution,
+                eta,
+                specular_reflectance,
+                specular_transmittance,
+                wo,
+                wi,
+            );
+        }
         if wo.z <= COS_EPSILON || wi.z <= COS_EPSILON {
             return (Vec3::ZERO, 0.0);
         }
@@ -341,6 +417,14 @@ impl Bsdf {
                 exponent,
             } => conductor_eval_pdf(colour(specular), eta, k, exponent_param(exponent), wo, wi),
             Bsdf::Mirror { .. } | Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
+            Bsdf::RoughConductor {
+                ref distribution,
+                eta,
+                k,
+                specular_reflectance,
+            } => rough::conductor_eval_pdf(distribution, eta, k, specular_reflectance, wo, wi),
+            Bsdf::RoughPlastic(ref p) => p.eval_pdf(wo, wi),
+            Bsdf::RoughDielectric { .. } => (Vec3::ZERO, 0.0),
         }
     }
 

@@ -66,8 +66,42 @@ impl Bsdf {
                     (!(*exponent >= 0.0 && *exponent <= 1e6))
                         .then(|| "`exponent` must be in 0..=1e6".to_string())
                 }),
+            Bsdf::RoughConductor {
+                distribution,
+                eta,
+                k,
+                specular_reflectance,
+            } => alpha_check(distribution)
+                .or_else(|| colour("eta", *eta))
+                .or_else(|| colour("k", *k))
+                .or_else(|| colour("specular_reflectance", *specular_reflectance)),
+            Bsdf::RoughDielectric {
+                distribution,
+                eta,
+                specular_reflectance,
+                specular_transmittance,
+            } => alpha_check(distribution)
+                .or_else(|| {
+                    (!(*eta > 0.0 && *eta <= 100.0 && *eta != 1.0)).then(|| {
+                        "`int_ior / ext_ior` must be in (0, 100] and not 1 (the indices must differ)"
+                            .to_string()
+                    })
+                })
+                .or_else(|| colour("specular_reflectance", *specular_reflectance))
+                .or_else(|| colour("specular_transmittance", *specular_transmittance)),
+            Bsdf::RoughPlastic(p) => alpha_check(&p.distribution)
+                .or_else(|| colour("diffuse_reflectance", p.diffuse_reflectance))
+                .or_else(|| colour("specular_reflectance", p.specular_reflectance)),
         }
     }
+}
+
+/// Why a microfacet roughness is unusable (not finite or not positive), if it is.
+fn alpha_check(d: &super::MicrofacetDistribution) -> Option<String> {
+    [d.alpha_u, d.alpha_v]
+        .iter()
+        .any(|a| !(a.is_finite() && *a > 0.0))
+        .then(|| "`alpha` (`alpha_u`, `alpha_v`) must be finite and positive".to_string())
 }
 
 /// Finite and unit length within [`UNIT_TOLERANCE`].
