@@ -299,7 +299,9 @@ pub(super) fn dielectric_sample_direction(
     }
     let sample_distr = dielectric_sampling(distr, cos_o);
     let (m, pdf) = sample_distr.sample(wo * cos_o.signum(), u);
-    if !(pdf > 0.0) {
+    // A normal facing away from wo (possible when all normals are sampled) scatters nothing
+    // (Mitsuba's G1(wo, m) = 0): the pdf leaves it out.
+    if !(pdf > 0.0 && wo.dot(m) * cos_o > 0.0) {
         return None;
     }
     let (f, cos_t, eta_ti) = fresnel_signed(wo.dot(m), eta);
