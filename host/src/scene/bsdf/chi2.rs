@@ -93,9 +93,11 @@ pub(super) fn histogram(
 
 /// The integral of `pdf` (solid-angle density) over every cell: composite Simpson in
 /// `(theta, phi)` with the Jacobian `sin theta`, starting from `sub x sub` intervals and
-/// doubling them (up to 512) until two estimates agree to 1e-5 relative (1e-9 absolute), so
-/// narrow lobes (alpha 0.05 at grazing angles) are resolved where they are.
-pub(super) fn integrate(grid: &Grid, pdf: impl Fn(Vec3) -> f64) -> Vec<f64> {
+/// doubling them (up to 256) until two estimates of the expected count of `n` samples
+/// agree to a twentieth of its standard deviation, so narrow lobes (alpha 0.05 at grazing
+/// angles) are resolved where they are and nowhere else.
+pub(super) fn integrate(grid: &Grid, n: usize, pdf: impl Fn(Vec3) -> f64) -> Vec<f64> {
+    let n = n as f64;
     let dt = PI / grid.theta_bins as f64;
     let dp = 2.0 * PI / grid.phi_bins as f64;
     let mut out = vec![0.0; grid.theta_bins * grid.phi_bins];
@@ -107,7 +109,8 @@ pub(super) fn integrate(grid: &Grid, pdf: impl Fn(Vec3) -> f64) -> Vec<f64> {
             loop {
                 let fine = cell(2 * sub);
                 sub *= 2;
-                if (fine - coarse).abs() <= 1e-5 * fine + 1e-9 || sub >= 512 {
+                let tolerance = 0.05 * (fine * n).max(1.0).sqrt() / n;
+                if (fine - coarse).abs() <= tolerance || sub >= 256 {
                     out[i * grid.phi_bins + j] = fine;
                     break;
                 }
@@ -186,7 +189,7 @@ pub(super) fn run(
     pdf: impl Fn(Vec3) -> f64,
 ) -> Outcome {
     let (observed, hits) = histogram(grid, n, sample);
-    let integrals = integrate(grid, pdf);
+    let integrals = integrate(grid, n, pdf);
     let expected: Vec<f64> = integrals.iter().map(|p| p * n as f64).collect();
     let impossible = observed
         .iter()

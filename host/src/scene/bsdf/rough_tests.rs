@@ -136,7 +136,8 @@ fn chi2_sampling_matches_pdf_for_every_rough_lobe() {
 
 /// The harness can fail: GGX sampling tested against the Beckmann pdf (alpha 0.3), visible
 /// normals against the all-normals pdf, and a dielectric of eta 1.5 against eta 1.33 are
-/// rejected at the plain 1 % level.
+/// rejected at the plain 1 % level, while each sampler against its own pdf is accepted
+/// (1 % Šidák-corrected over the six tests here).
 #[test]
 fn chi2_rejects_a_wrong_pdf() {
     let wo = dir(50.0, 40.0);
@@ -160,7 +161,7 @@ fn chi2_rejects_a_wrong_pdf() {
         let o = chi2_of(&sampler, &target, wo, 7, &DEFAULT_GRID);
         assert!(!o.accepted(0.01, 1), "{label} was accepted: {o:?}");
         let right = chi2_of(&sampler, &sampler, wo, 7, &DEFAULT_GRID);
-        assert!(right.accepted(0.01, 1), "{label}: the right pdf was rejected: {right:?}");
+        assert!(right.accepted(0.01, 6), "{label}: the right pdf was rejected: {right:?}");
     }
 }
 
@@ -358,7 +359,8 @@ fn white_furnace_albedo_at_most_one() {
 }
 
 /// Reciprocity: `f(wo, wi) = f(wi, wo)` for roughconductor and roughplastic (1e-3
-/// relative, the f32 rounding of the half vector at grazing angles); for roughdielectric's reflection too, and its transmission in radiance form
+/// relative + 1e-6 absolute: the f32 rounding of the half vector at grazing angles and of
+/// Beckmann's far tail); for roughdielectric's reflection too, and its transmission in radiance form
 /// obeys `f(wo, wi) / eta_o² = f(wi, wo) / eta_i²` (eta on each direction's side).
 #[test]
 fn reciprocity() {
@@ -376,8 +378,10 @@ fn reciprocity() {
                 _ => (f1, f2),
             };
             assert!(
-                (f1 - f2).abs().max_element() <= 1e-3 * f1.max_element().max(f2.max_element()),
-                "{b:?} wo={wo:?} wi={wi:?}: {f1:?} vs {f2:?}"
+                (f1 - f2).abs().max_element()
+                    <= 1e-3 * f1.max_element().max(f2.max_element()) + 1e-6,
+                "{:?} wo={wo:?} wi={wi:?}: {f1:?} vs {f2:?}",
+                std::mem::discriminant(&b)
             );
         }
     }
