@@ -17,6 +17,7 @@ use super::{
 };
 use table::Table;
 
+mod rough;
 mod table;
 
 /// One `[[material]]` table named `name`: a `preset`, or a `type` with its parameters.
@@ -77,15 +78,19 @@ fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError>
             "emissive" => Bsdf::Lambert {
                 albedo: t.vec3_or("color", Vec3::ZERO)?,
             },
-            other => {
-                return Err(t.err(
-                    "type",
-                    format!(
-                        "unknown material type `{other}` (known: lambert, phong, fresnel, \
-                         torrance-sparrow, oren-nayar, mirror, emissive)"
-                    ),
-                ))
-            }
+            other => match rough::parse(t, other)? {
+                Some(b) => b,
+                None => {
+                    return Err(t.err(
+                        "type",
+                        format!(
+                            "unknown material type `{other}` (known: lambert, phong, fresnel, \
+                             torrance-sparrow, oren-nayar, mirror, emissive, {})",
+                            rough::TYPES
+                        ),
+                    ))
+                }
+            },
         },
     };
     if let Some(e) = bsdf.validate() {
