@@ -200,9 +200,9 @@ fn reduce_bsdf(b: &Bsdf, e: &Effects) -> Bsdf {
         }
         // The rough lobes are glossy: without `glossy` they show their colour diffusely; a
         // rough dielectric without `refraction` is opaque, as smooth glass is.
-        Bsdf::RoughConductor { .. } | Bsdf::RoughPlastic(_) if !e.glossy => Bsdf::Lambert {
-            albedo: b.albedo(),
-        },
+        Bsdf::RoughConductor { .. } | Bsdf::RoughPlastic(_) if !e.glossy => {
+            Bsdf::Lambert { albedo: b.albedo() }
+        }
         Bsdf::RoughDielectric { eta, .. } if !e.glossy || !e.refraction => {
             reduce_bsdf(&Bsdf::Dielectric { eta: *eta }, e)
         }
@@ -416,5 +416,58 @@ mod tests {
         assert!(mis.counters.area.load(Relaxed) > 0);
         assert_eq!(pt.counters.area.load(Relaxed), 0);
         assert!((a - b).abs() / b < 0.03, "MIS {a} vs path tracing {b}");
+    }
+
+    /// The rough lobes are glossy (roughdielectric refracts too): the default scene with them
+    /// renders finite and lit through the general kernel with both integrators, and without
+    /// `glossy` they fall back to Lambert (conductor, plastic) and smooth glass (dielectric).
+    #[test]
+    fn rough_materials_render_and_fall_back_without_glossy() {
+        use crate::scene::bsdf::{MicrofacetDistribution, MicrofacetType, RoughPlastic};
+        let d = MicrofacetDistribution::new(MicrofacetType::Ggx, 0.2, 0.4, true);
+        let mut scene = builtin::default_scene();
+        scene.materials[2].bsdf = Bsdf::RoughConductor {
+            distribution: d,
+            eta: Vec3::new(0.2, 0.4, 1.4),
+            k: Vec3::new(3.5, 2.4, 1.8),
+            specular_reflectance: Vec3::ONE,
+        };
+        scene.materials[3].bsdf = Bsdf::RoughDielectric {
+            distribution: d,
+            eta: 1.5,
+            specular_reflectance: Vec3::ONE,
+            specular_transmittance: Vec3::ONE,
+        };
+        scene.materials[4].bsdf = Bsdf::RoughPlastic(Box::new(RoughPlastic::new(
+            MicrofacetType::Beckmann,
+            0.1,
+            true,
+            1.49,
+            Vec3::new(0.85, 0.6, 0.15),
+            Vec3::ONE,
+            false,
+        )));
+        for integrator in [Integrator::Path, Integrator::Whitted] {
+            let engine = Engine::new(
+                scene.clone(),
+                EngineSettings {
+                    integrator,
+                    ..settings(4)
+                },
+            );
+            assert!(engine.effects.glossy && engine.effects.refraction);
+            let img = render(&engine, 24, 16, 2);
+            assert!(img.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+            let mean = img.iter().map(|p| p.element_sum()).sum::<f32>() / img.len() as f32;
+            assert!(mean > 0.01, "{integrator:?}: mean {mean}");
+            assert!(engine.counters.general.load(Relaxed) > 0);
+        }
+        scene.effect_overrides.glossy = Some(false);
+        let off = Engine::new(scene, settings(4));
+        assert!(!off.effects.glossy);
+        let m = &off.scene.materials;
+        assert!(matches!(m[2].bsdf, Bsdf::Lambert { .. }), "{:?}", m[2].bsdf);
+        assert!(matches!(m[3].bsdf, Bsdf::Dielectric { eta } if eta == 1.5));
+        assert!(matches!(m[4].bsdf, Bsdf::Lambert { albedo } if albedo.x == 0.85));
     }
 }

@@ -172,10 +172,13 @@ pub fn radiance<
 
         // The shading frame: normal facing the incoming ray, except for dielectrics, which
         // need to know the outside (wo.z < 0 inside).
-        let n = if GENERAL && matches!(
+        let n = if GENERAL
+            && matches!(
                 material.bsdf,
                 Bsdf::Dielectric { .. } | Bsdf::RoughDielectric { .. }
-            ) && !s.front_face {
+            )
+            && !s.front_face
+        {
             -s.normal
         } else {
             s.normal

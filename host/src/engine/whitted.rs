@@ -94,10 +94,13 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             // Phong's ambient term is part of the local model, so mirrors show it too.
             radiance += beta * material.ambient;
         }
-        let n = if GENERAL && matches!(
+        let n = if GENERAL
+            && matches!(
                 material.bsdf,
                 Bsdf::Dielectric { .. } | Bsdf::RoughDielectric { .. }
-            ) && !s.front_face {
+            )
+            && !s.front_face
+        {
             -s.normal
         } else {
             s.normal
@@ -176,9 +179,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             None if ENV => {
                 count!(engine, env);
                 match (&scene.environment, engine.env_light) {
-                    (Some(env), Some(_)) => {
-                        env.radiance_nearest(wi) * mis(env.pdf(wi) * select)
-                    }
+                    (Some(env), Some(_)) => env.radiance_nearest(wi) * mis(env.pdf(wi) * select),
                     (Some(env), None) => env.radiance_nearest(wi),
                     _ => Vec3::ZERO,
                 }
@@ -189,8 +190,7 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
                     crate::scene::face_normal(&scene.triangles[h2.prim as usize]).dot(wi) < 0.0;
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
-                    m2.emission
-                        * mis(area_pdf(engine, origin, h2.prim, wi, h2.t))
+                    m2.emission * mis(area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }

@@ -236,8 +236,7 @@ impl MicrofacetDistribution {
                         + inv_sqrt_pi * tan_theta_i * (-cot_theta_i * cot_theta_i).exp());
                 for _ in 0..3 {
                     let slope = erfinv(x);
-                    let value =
-                        1.0 + x + inv_sqrt_pi * tan_theta_i * (-slope * slope).exp() - ux;
+                    let value = 1.0 + x + inv_sqrt_pi * tan_theta_i * (-slope * slope).exp() - ux;
                     let derivative = 1.0 - slope * tan_theta_i;
                     x -= value / derivative;
                 }
@@ -274,7 +273,8 @@ pub(super) fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
     let poly = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let y = 1.0 - poly * (-x * x).exp();
     (y.copysign(x)) as f32
 }
@@ -453,7 +453,8 @@ mod tests {
                         let theta = t * t * std::f64::consts::FRAC_PI_2;
                         let dtheta = 2.0 * t / n as f64 * std::f64::consts::FRAC_PI_2;
                         for j in 0..(2 * n) {
-                            let phi = (j as f64 + 0.5) / (2 * n) as f64 * 2.0 * std::f64::consts::PI;
+                            let phi =
+                                (j as f64 + 0.5) / (2 * n) as f64 * 2.0 * std::f64::consts::PI;
                             let dphi = std::f64::consts::PI / n as f64;
                             let m = Vec3::new(
                                 (theta.sin() * phi.cos()) as f32,
@@ -467,7 +468,10 @@ mod tests {
                     }
                     let tol_vis = if visible { 1e-2 } else { 1e-3 };
                     assert!((proj - 1.0).abs() < 1e-3, "{kind:?} {au} {av}: {proj}");
-                    assert!((vis - 1.0).abs() < tol_vis, "{kind:?} {au} {av} {visible}: {vis}");
+                    assert!(
+                        (vis - 1.0).abs() < tol_vis,
+                        "{kind:?} {au} {av} {visible}: {vis}"
+                    );
                 }
             }
         }

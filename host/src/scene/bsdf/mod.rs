@@ -51,21 +51,21 @@ mod chi2;
 mod conductor;
 mod dielectric;
 pub mod microfacet;
+mod oren_nayar;
+mod phong;
 mod rough;
 #[cfg(test)]
 mod rough_tests;
-mod oren_nayar;
-mod phong;
 mod sanitize;
 #[cfg(test)]
 mod tests;
 
 use conductor::{conductor_eval_pdf, fresnel_conductor_rgb};
-pub use microfacet::{MicrofacetDistribution, MicrofacetType};
-pub use rough::RoughPlastic;
 use dielectric::sample_dielectric;
+pub use microfacet::{MicrofacetDistribution, MicrofacetType};
 use oren_nayar::oren_nayar;
 use phong::{sample_power_cosine, PhongLobes};
+pub use rough::RoughPlastic;
 use sanitize::{
     colour, exponent_param, ior, is_unit, random_unit, safe_normalize, unit_interval, COS_EPSILON,
     ONE_MINUS_EPSILON,

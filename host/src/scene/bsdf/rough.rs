@@ -21,8 +21,8 @@ use std::f32::consts::FRAC_1_PI;
 
 use super::conductor::fresnel_conductor_rgb;
 use super::microfacet::{
-    eval_reflectance, eval_transmittance, fresnel_signed, reflect, refract,
-    MicrofacetDistribution, MicrofacetType,
+    eval_reflectance, eval_transmittance, fresnel_signed, reflect, refract, MicrofacetDistribution,
+    MicrofacetType,
 };
 use super::sanitize::{colour, ior, COS_EPSILON};
 use super::{Bsdf, BsdfSample};
@@ -96,9 +96,10 @@ impl RoughPlastic {
             })
             .collect();
         let mut external_transmittance = [0.0; ROUGH_TRANSMITTANCE_RES];
-        for (t, v) in external_transmittance
-            .iter_mut()
-            .zip(eval_transmittance(&table_distr, &wi, eta))
+        for (t, v) in
+            external_transmittance
+                .iter_mut()
+                .zip(eval_transmittance(&table_distr, &wi, eta))
         {
             *t = v.clamp(0.0, 1.0);
         }

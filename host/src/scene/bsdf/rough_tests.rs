@@ -32,7 +32,15 @@ fn dielectric(kind: MicrofacetType, au: f32, av: f32, visible: bool, eta: f32) -
 }
 
 fn plastic(kind: MicrofacetType, alpha: f32, visible: bool) -> RoughPlastic {
-    RoughPlastic::new(kind, alpha, visible, 1.5, Vec3::splat(0.5), Vec3::ONE, false)
+    RoughPlastic::new(
+        kind,
+        alpha,
+        visible,
+        1.5,
+        Vec3::splat(0.5),
+        Vec3::ONE,
+        false,
+    )
 }
 
 /// The same plastic (tables depend only on kind, alpha and eta) with `sample_visible` set.
@@ -43,7 +51,13 @@ fn with_visible(p: &RoughPlastic, visible: bool) -> Bsdf {
 }
 
 /// Roughnesses of the chi-square grid: very smooth, medium, very rough, anisotropic both ways.
-const ALPHAS: [(f32, f32); 5] = [(0.05, 0.05), (0.3, 0.3), (1.0, 1.0), (0.1, 0.5), (0.6, 0.15)];
+const ALPHAS: [(f32, f32); 5] = [
+    (0.05, 0.05),
+    (0.3, 0.3),
+    (1.0, 1.0),
+    (0.1, 0.5),
+    (0.6, 0.15),
+];
 
 /// Every configuration of the chi-square suite: (label, bsdf, wo).
 fn chi2_cases() -> Vec<(String, Bsdf, Vec3)> {
@@ -131,7 +145,12 @@ fn chi2_sampling_matches_pdf_for_every_rough_lobe() {
         f.extend(h.join().expect("chi2 thread"));
         f
     });
-    assert!(failures.is_empty(), "{} of {count} rejected:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {count} rejected:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }
 
 /// The harness can fail: GGX sampling tested against the Beckmann pdf (alpha 0.3), visible
@@ -161,7 +180,10 @@ fn chi2_rejects_a_wrong_pdf() {
         let o = chi2_of(&sampler, &target, wo, 7, &DEFAULT_GRID);
         assert!(!o.accepted(0.01, 1), "{label} was accepted: {o:?}");
         let right = chi2_of(&sampler, &sampler, wo, 7, &DEFAULT_GRID);
-        assert!(right.accepted(0.01, 6), "{label}: the right pdf was rejected: {right:?}");
+        assert!(
+            right.accepted(0.01, 6),
+            "{label}: the right pdf was rejected: {right:?}"
+        );
     }
 }
 
@@ -345,14 +367,20 @@ fn white_furnace_albedo_at_most_one() {
     }
     let rough = conductor(Ggx, 1.0, 1.0, true);
     let (a, se) = albedo(&rough, dir(80.0, 0.0), n, &mut rng);
-    assert!(a.max_element() < 0.8 + 4.0 * se, "Smith loses energy: {a:?}");
+    assert!(
+        a.max_element() < 0.8 + 4.0 * se,
+        "Smith loses energy: {a:?}"
+    );
     for kind in [Beckmann, Ggx] {
         for alpha in [0.05, 0.3, 1.0] {
             let p = RoughPlastic::new(kind, alpha, true, 1.5, Vec3::ONE, Vec3::ONE, false);
             let b = Bsdf::RoughPlastic(Box::new(p));
             for theta in [0.0, 45.0, 80.0] {
                 let (a, se) = albedo(&b, dir(theta, 0.0), n, &mut rng);
-                assert!(a.max_element() <= 1.0 + 1e-3 + 4.0 * se, "{b:?} {theta}: {a:?}");
+                assert!(
+                    a.max_element() <= 1.0 + 1e-3 + 4.0 * se,
+                    "{b:?} {theta}: {a:?}"
+                );
             }
         }
     }
@@ -394,7 +422,14 @@ fn reciprocity() {
 fn finite_at_grazing_tiny_alpha_and_back_facing() {
     let mut mats = Vec::new();
     for kind in [Beckmann, Ggx] {
-        for (au, av) in [(1e-4, 1e-4), (0.0, 0.0), (1e-4, 0.5), (f32::NAN, 0.3), (1e4, 1e4), (0.05, 0.05)] {
+        for (au, av) in [
+            (1e-4, 1e-4),
+            (0.0, 0.0),
+            (1e-4, 0.5),
+            (f32::NAN, 0.3),
+            (1e4, 1e4),
+            (0.05, 0.05),
+        ] {
             for visible in [true, false] {
                 mats.push(conductor(kind, au, av, visible));
                 mats.push(dielectric(kind, au, av, visible, 1.5));
@@ -428,15 +463,29 @@ fn finite_at_grazing_tiny_alpha_and_back_facing() {
     ]
     .iter()
     .flat_map(|&t| [0.0, 45.0, 90.0, 200.0].map(|p| dir(t, p)))
-    .chain([Vec3::new(1.0, 0.0, 1e-8), Vec3::new(0.0, 1.0, -1e-8), Vec3::X])
+    .chain([
+        Vec3::new(1.0, 0.0, 1e-8),
+        Vec3::new(0.0, 1.0, -1e-8),
+        Vec3::X,
+    ])
     .collect();
-    let us = [[0.0, 0.0], [1.0, 1.0], [0.5, 0.5], [0.999_999, 1e-7], [f32::NAN, 0.3], [0.25, 0.75]];
+    let us = [
+        [0.0, 0.0],
+        [1.0, 1.0],
+        [0.5, 0.5],
+        [0.999_999, 1e-7],
+        [f32::NAN, 0.3],
+        [0.25, 0.75],
+    ];
     let mut rng = Rng::new(41);
     for b in &mats {
         for &wo in &dirs {
             for &wi in &dirs {
                 let (f, p) = (b.eval(wo, wi), b.pdf(wo, wi));
-                assert!(finite_non_negative(f) && p.is_finite() && p >= 0.0, "{b:?} {wo:?} {wi:?}");
+                assert!(
+                    finite_non_negative(f) && p.is_finite() && p >= 0.0,
+                    "{b:?} {wo:?} {wi:?}"
+                );
             }
             let random = (0..50).map(|_| (rng.u2(), rng.f32()));
             for (u, uc) in us.iter().map(|&u| (u, 0.5)).chain(random) {
@@ -444,7 +493,10 @@ fn finite_at_grazing_tiny_alpha_and_back_facing() {
                     let ctx = format!("{b:?} wo={wo:?} {s:?}");
                     assert!(finite_non_negative(s.weight), "{ctx}");
                     assert!(s.pdf.is_finite() && s.pdf > 0.0 && is_unit(s.wi), "{ctx}");
-                    assert!(s.radiance_scale.is_finite() && s.radiance_scale > 0.0, "{ctx}");
+                    assert!(
+                        s.radiance_scale.is_finite() && s.radiance_scale > 0.0,
+                        "{ctx}"
+                    );
                     if !matches!(b, Bsdf::RoughDielectric { .. }) {
                         assert!(s.wi.z > 0.0 && wo.z > 0.0, "{ctx}");
                     }

@@ -34,7 +34,10 @@ pub(super) fn parse(t: &mut Table<'_>, kind: &str) -> Result<Option<Bsdf>, Scene
             let diffuse = t.vec3_or("diffuse_reflectance", Vec3::splat(0.5))?;
             let specular = t.vec3_or("specular_reflectance", Vec3::ONE)?;
             let nonlinear = t.bool("nonlinear")?.unwrap_or(false);
-            for (key, c) in [("diffuse_reflectance", diffuse), ("specular_reflectance", specular)] {
+            for (key, c) in [
+                ("diffuse_reflectance", diffuse),
+                ("specular_reflectance", specular),
+            ] {
                 if c.min_element() < 0.0 {
                     return Err(t.err(key, "must be non-negative"));
                 }
@@ -90,7 +93,10 @@ fn distribution(
     };
     for (key, a) in [("alpha", au), ("alpha", av)] {
         if !(a > 0.0) {
-            return Err(t.err(key, "must be positive (use the smooth material for a mirror)"));
+            return Err(t.err(
+                key,
+                "must be positive (use the smooth material for a mirror)",
+            ));
         }
     }
     let visible = t.bool("sample_visible")?.unwrap_or(true);
@@ -132,7 +138,11 @@ mod tests {
     fn material(body: &str) -> Bsdf {
         let scene = load_text(&format!("{CUBE}[[material]]\nname = \"m\"\n{body}"))
             .unwrap_or_else(|e| panic!("{body}: {e}"));
-        let m = scene.materials.iter().find(|m| m.name == "m").expect("material m");
+        let m = scene
+            .materials
+            .iter()
+            .find(|m| m.name == "m")
+            .expect("material m");
         m.bsdf.clone()
     }
 
@@ -148,16 +158,30 @@ mod tests {
         else {
             panic!("not a roughconductor")
         };
-        assert_eq!((d.kind, d.alpha_u, d.alpha_v), (MicrofacetType::Beckmann, 0.1, 0.1));
+        assert_eq!(
+            (d.kind, d.alpha_u, d.alpha_v),
+            (MicrofacetType::Beckmann, 0.1, 0.1)
+        );
         assert!(d.sample_visible);
-        assert_eq!((eta, k, specular_reflectance), (Vec3::ZERO, Vec3::ONE, Vec3::ONE));
-        let Bsdf::RoughConductor { distribution: d, eta, .. } = material(
+        assert_eq!(
+            (eta, k, specular_reflectance),
+            (Vec3::ZERO, Vec3::ONE, Vec3::ONE)
+        );
+        let Bsdf::RoughConductor {
+            distribution: d,
+            eta,
+            ..
+        } = material(
             "type = \"roughconductor\"\ndistribution = \"GGX\"\nalpha_u = 0.1\nalpha_v = 0.4\n\
              sample_visible = false\neta = [0.2, 0.4, 1.4]\n",
-        ) else {
+        )
+        else {
             panic!("not a roughconductor")
         };
-        assert_eq!((d.kind, d.alpha_u, d.alpha_v), (MicrofacetType::Ggx, 0.1, 0.4));
+        assert_eq!(
+            (d.kind, d.alpha_u, d.alpha_v),
+            (MicrofacetType::Ggx, 0.1, 0.4)
+        );
         assert!(!d.sample_visible);
         assert_eq!(eta, Vec3::new(0.2, 0.4, 1.4));
         let Bsdf::RoughDielectric {
@@ -186,15 +210,30 @@ mod tests {
     #[test]
     fn bad_rough_parameters_are_errors_naming_the_key() {
         for (body, key) in [
-            ("type = \"roughconductor\"\ndistribution = \"phong\"\n", "distribution"),
-            ("type = \"roughconductor\"\nalpha = 0.1\nalpha_u = 0.2\n", "alpha"),
+            (
+                "type = \"roughconductor\"\ndistribution = \"phong\"\n",
+                "distribution",
+            ),
+            (
+                "type = \"roughconductor\"\nalpha = 0.1\nalpha_u = 0.2\n",
+                "alpha",
+            ),
             ("type = \"roughconductor\"\nalpha_u = 0.2\n", "alpha_u"),
             ("type = \"roughconductor\"\nalpha = 0\n", "alpha"),
             ("type = \"roughconductor\"\nmaterial = \"Au\"\n", "material"),
-            ("type = \"roughdielectric\"\nint_ior = 1.0\next_ior = 1.0\n", "int_ior"),
+            (
+                "type = \"roughdielectric\"\nint_ior = 1.0\next_ior = 1.0\n",
+                "int_ior",
+            ),
             ("type = \"roughdielectric\"\next_ior = -1\n", "ext_ior"),
-            ("type = \"roughplastic\"\nalpha_u = 0.1\nalpha_v = 0.2\n", "alpha_u"),
-            ("type = \"roughplastic\"\ndiffuse_reflectance = -1\n", "diffuse_reflectance"),
+            (
+                "type = \"roughplastic\"\nalpha_u = 0.1\nalpha_v = 0.2\n",
+                "alpha_u",
+            ),
+            (
+                "type = \"roughplastic\"\ndiffuse_reflectance = -1\n",
+                "diffuse_reflectance",
+            ),
             ("type = \"roughconductor\"\nk = -1\n", "type"),
         ] {
             let e = load_text(&format!("{CUBE}[[material]]\nname = \"m\"\n{body}"))
