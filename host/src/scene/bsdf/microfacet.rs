@@ -211,7 +211,8 @@ impl MicrofacetDistribution {
         if xy_alpha_2 == 0.0 {
             result = 1.0;
         }
-        if !(v.dot(m) * v.z > 0.0) || !result.is_finite() {
+        let side = v.dot(m) * v.z;
+        if side.is_nan() || side <= 0.0 || !result.is_finite() {
             result = 0.0;
         }
         result

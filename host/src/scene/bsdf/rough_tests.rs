@@ -506,11 +506,15 @@ fn finite_at_grazing_tiny_alpha_and_back_facing() {
     }
 }
 
+/// One reference value: (case, wo, wi, Mitsuba's eval * |cos wi|, Mitsuba's pdf).
+type Reference = (&'static str, [f32; 3], [f32; 3], [f32; 3], f32);
+
 /// eval and pdf of Mitsuba 3.9.1 (`scripts/mitsuba_rough_reference.py`, scalar_rgb) at five
 /// direction pairs per BSDF (plus transmission and inside pairs for roughdielectric): (case,
 /// Mitsuba's si.wi = our wo, Mitsuba's wo = our wi, Mitsuba's eval = f * |cos wi|, pdf).
 #[rustfmt::skip]
-const MITSUBA_REFERENCE: &[(&str, [f32; 3], [f32; 3], [f32; 3], f32)] = &[
+#[allow(clippy::excessive_precision)] // Mitsuba's values as printed, to the last digit.
+const MITSUBA_REFERENCE: &[Reference] = &[
     ("conductor_beckmann", [5.000000000e-01, 0.000000000e+00, 8.660253882e-01], [-6.427876353e-01, 7.871878196e-17, 7.660444379e-01], [8.062142134e-01, 6.033547521e-01, 2.537503242e-01], 9.521480203e-01),
     ("conductor_beckmann", [8.137976527e-01, 2.961981297e-01, 5.000000000e-01], [-6.634139419e-01, -3.830222189e-01, 6.427876353e-01], [1.207997322e+00, 9.079515934e-01, 4.017574787e-01], 1.432147980e+00),
     ("conductor_beckmann", [1.063288400e-17, 1.736481786e-01, 9.848077297e-01], [-5.939117447e-02, -3.368240893e-01, 9.396926165e-01], [7.063707113e-01, 5.286406875e-01, 2.204891443e-01], 8.335893750e-01),

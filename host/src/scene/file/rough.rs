@@ -92,7 +92,7 @@ fn distribution(
         }
     };
     for (key, a) in [("alpha", au), ("alpha", av)] {
-        if !(a > 0.0) {
+        if a.is_nan() || a <= 0.0 {
             return Err(t.err(
                 key,
                 "must be positive (use the smooth material for a mirror)",
@@ -108,10 +108,10 @@ fn distribution(
 fn relative_ior(t: &mut Table<'_>, int_default: f32) -> Result<f32, SceneError> {
     let int_ior = t.f32_or("int_ior", int_default)?;
     let ext_ior = t.f32_or("ext_ior", 1.000_277)?;
-    if !(int_ior > 0.0) {
+    if int_ior.is_nan() || int_ior <= 0.0 {
         return Err(t.err("int_ior", "must be positive"));
     }
-    if !(ext_ior > 0.0) {
+    if ext_ior.is_nan() || ext_ior <= 0.0 {
         return Err(t.err("ext_ior", "must be positive"));
     }
     if int_ior == ext_ior {
