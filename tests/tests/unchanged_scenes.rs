@@ -47,10 +47,25 @@ fn render_hash(scene: &str) -> u64 {
     hash(&read_exr(&dir.path().join("r.exr")).unwrap())
 }
 
-/// The hashes of main's renders at b2a6d9b, before the rough materials (the shipped scenes
-/// and the default scene cover Lambert, Phong, Oren-Nayar, mirror, glass, Torrance-Sparrow
+/// The hashes of main's renders at b2a6d9b, before the rough materials, made with main's
+/// binary and the command line of `render_hash` (`tessera render SCENE --resolution 48x36
+/// --frames 4 --threads 2 --out r.exr`, hashed as here). The shipped scenes and the default
+/// scene cover Lambert, Phong, Oren-Nayar, mirror, glass, Torrance-Sparrow
 /// gold, environment maps and area lights, with both integrators).
-const MAIN_HASHES: &[(&str, u64)] = &[];
+const MAIN_HASHES: &[(&str, u64)] = &[
+    ("armadillo-gold-env", 0x180c396ef665a70f),
+    ("armadillo-phong-white", 0x2add60672af2ff3f),
+    ("bunny-diffuse-env", 0x1fe139d89e0a73a5),
+    ("bunny-shadow", 0xedae14124d6b5066),
+    ("cornell-spheres", 0xa0dd055f0fe560fe),
+    ("cornell", 0xf42eedc8a9c8108c),
+    ("default", 0x6c0ef0ace1e4e805),
+    ("dragon-env", 0xf263937b0d4b86e0),
+    ("dragon-phong-env", 0x576a1e9e6e6d0fd7),
+    ("dragon-white", 0xe356208d5694a51d),
+    ("materials", 0x438fc326a24cf7ca),
+    ("menger", 0x571c5150f9c6cc61),
+];
 
 /// Every shipped scene and the default scene render bit-identically to main.
 #[test]
@@ -63,20 +78,4 @@ fn scenes_without_rough_materials_render_as_on_main() {
         }
     }
     assert!(differ.is_empty(), "changed renders:\n{}", differ.join("\n"));
-}
-
-/// Prints the hashes of EXR files in `$TESSERA_HASH_DIR` (how MAIN_HASHES was made from
-/// main's renders with the same command line).
-#[test]
-#[ignore]
-fn print_hashes() {
-    let Ok(dir) = std::env::var("TESSERA_HASH_DIR") else {
-        return;
-    };
-    let mut files: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().map(|e| e.path()).collect();
-    files.sort();
-    for p in files.iter().filter(|p| p.extension().is_some_and(|e| e == "exr")) {
-        let img = read_exr(p).unwrap();
-        println!("    (\"{}\", {:#018x}),", p.file_stem().unwrap().to_string_lossy(), hash(&img));
-    }
 }
