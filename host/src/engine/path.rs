@@ -323,10 +323,10 @@ fn sample_bounce<const GENERAL: bool>(
         let uc = numbers.sample_1d(dim + 5);
         let bs = v.material.bsdf.sample(v.wo, u, uc)?;
         *radiance_scale *= bs.radiance_scale;
-        // A rough refraction below the shading hemisphere counts as delta for MIS: the
-        // light sample covers only the upper hemisphere (light::direct_lights), so the
-        // BSDF sample alone finds the light behind a rough dielectric, with weight 1.
-        let unmatched = bs.delta || bs.wi.z <= 0.0;
+        // A rough refraction, or any bounce from inside a rough dielectric, counts as delta
+        // for MIS: the light sample covers reflection on the outside only
+        // (light::direct_lights), so the BSDF sample alone finds that light, with weight 1.
+        let unmatched = bs.delta || bs.wi.z <= 0.0 || v.wo.z <= 0.0;
         (v.frame.to_world(bs.wi), bs.weight, bs.pdf, unmatched)
     } else {
         // The same warp and frame as the Lambert lobe of the general kernel, so both

@@ -167,9 +167,10 @@ pub fn radiance<const SHADOWS: bool, const ENV: bool, const AREA: bool, const GE
             continue;
         }
         // A glossy sample: emitted light only, weighted against the light sample, which
-        // covers only the upper hemisphere (a rough refraction below has weight 1).
+        // covers reflection on the outside only (a rough refraction, or a bounce inside a
+        // rough dielectric, has weight 1).
         let mis = |light_pdf: f32| {
-            if bs.wi.z > 0.0 {
+            if bs.wi.z > 0.0 && wo.z > 0.0 {
                 power_heuristic(bs.pdf, light_pdf)
             } else {
                 1.0

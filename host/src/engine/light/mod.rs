@@ -172,8 +172,10 @@ pub(super) fn direct_light<
         return (Vec3::ZERO, 0);
     };
     let wi_l = q.frame.to_local(ls.wi);
-    // Every non-delta lobe reflects: a light below the shading hemisphere adds nothing.
-    if wi_l.z <= 0.0 {
+    // The light sample covers reflection on the outside only: a light below the shading
+    // hemisphere, or a vertex inside a rough dielectric (wo.z < 0), adds nothing here; the
+    // BSDF sample finds that light alone (MIS weight 1, path::sample_bounce).
+    if wi_l.z <= 0.0 || q.wo.z <= 0.0 {
         return (Vec3::ZERO, 0);
     }
     let (f, pdf_b) = if GENERAL {
