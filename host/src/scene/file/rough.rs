@@ -23,14 +23,14 @@ pub(super) fn parse(t: &mut Table<'_>, kind: &str) -> Result<Option<Bsdf>, Scene
         "roughdielectric" => Bsdf::RoughDielectric {
             distribution: distribution(t, true)?,
             // Mitsuba's defaults: bk7 inside, air outside.
-            eta: relative_ior(t, 1.5046)?,
+            eta: relative_ior(t, "bk7")?,
             specular_reflectance: t.vec3_or("specular_reflectance", Vec3::ONE)?,
             specular_transmittance: t.vec3_or("specular_transmittance", Vec3::ONE)?,
         },
         "roughplastic" => {
             let d = distribution(t, false)?;
             // Mitsuba's defaults: polypropylene inside, air outside.
-            let eta = relative_ior(t, 1.49)?;
+            let eta = relative_ior(t, "polypropylene")?;
             let diffuse = t.vec3_or("diffuse_reflectance", Vec3::splat(0.5))?;
             let specular = t.vec3_or("specular_reflectance", Vec3::ONE)?;
             let nonlinear = t.bool("nonlinear")?.unwrap_or(false);
@@ -103,21 +103,14 @@ fn distribution(
     Ok(MicrofacetDistribution::new(kind, au, av, visible))
 }
 
-/// `int_ior / ext_ior` (defaults `int_default` and air, 1.000277), both positive and
-/// different, as Mitsuba requires.
-fn relative_ior(t: &mut Table<'_>, int_default: f32) -> Result<f32, SceneError> {
-    let int_ior = t.f32_or("int_ior", int_default)?;
-    let ext_ior = t.f32_or("ext_ior", 1.000_277)?;
-    if int_ior.is_nan() || int_ior <= 0.0 {
-        return Err(t.err("int_ior", "must be positive"));
-    }
-    if ext_ior.is_nan() || ext_ior <= 0.0 {
-        return Err(t.err("ext_ior", "must be positive"));
-    }
-    if int_ior == ext_ior {
+/// `int_ior / ext_ior` (a number or one of Mitsuba's names, defaults `int_default` and
+/// air), which must not be 1: Mitsuba requires the indices to differ.
+fn relative_ior(t: &mut Table<'_>, int_default: &str) -> Result<f32, SceneError> {
+    let eta = super::relative_ior(t, int_default)?;
+    if eta == 1.0 {
         return Err(t.err("int_ior", "must differ from `ext_ior`"));
     }
-    Ok(int_ior / ext_ior)
+    Ok(eta)
 }
 
 #[cfg(test)]
