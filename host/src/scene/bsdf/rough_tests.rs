@@ -178,8 +178,12 @@ fn chi2_rejects_a_wrong_pdf() {
         ),
     ] {
         let o = chi2_of(&sampler, &target, wo, 7, &DEFAULT_GRID);
-        assert!(!o.accepted(0.01, 1), "{label} was accepted: {o:?}");
         let right = chi2_of(&sampler, &sampler, wo, 7, &DEFAULT_GRID);
+        eprintln!(
+            "{label}: wrong pdf chi2 {:.1} (dof {}, p {:.3e}); right pdf chi2 {:.1} (dof {}, p {:.3})",
+            o.chi2, o.dof, o.p_value, right.chi2, right.dof, right.p_value
+        );
+        assert!(!o.accepted(0.01, 1), "{label} was accepted: {o:?}");
         assert!(
             right.accepted(0.01, 6),
             "{label}: the right pdf was rejected: {right:?}"
