@@ -384,7 +384,8 @@ pub(super) struct Vertex<'a> {
 }
 
 /// The bounce from `v` for the numbers `u` (and `dim + 5` for a BSDF's lobe choice):
-/// world direction (unit), weight, pdf and whether it was a delta lobe; `None` where the
+/// world direction (unit), weight, pdf and whether it was a delta lobe (or a refraction the
+/// light sample cannot produce, which MIS treats alike); `None` where the
 /// path ends. Multiplies `radiance_scale` by a refraction's radiance scaling.
 #[inline(always)]
 pub(super) fn sample_bounce<const GENERAL: bool>(
@@ -400,7 +401,11 @@ pub(super) fn sample_bounce<const GENERAL: bool>(
         let uc = numbers.sample_1d(dim + 5);
         let bs = v.material.bsdf.sample(v.wo, u, uc)?;
         *radiance_scale *= bs.radiance_scale;
-        (v.frame.to_world(bs.wi), bs.weight, bs.pdf, bs.delta)
+        // A rough refraction, or any bounce from inside a rough dielectric, counts as delta
+        // for MIS: the light sample covers reflection on the outside only
+        // (light::direct_lights), so the BSDF sample alone finds that light, with weight 1.
+        let unmatched = bs.delta || bs.wi.z <= 0.0 || v.wo.z <= 0.0;
+        (v.frame.to_world(bs.wi), bs.weight, bs.pdf, unmatched)
     } else {
         // The same warp and frame as the Lambert lobe of the general kernel, so both
         // kernels follow the same directions for the same random numbers (up to the

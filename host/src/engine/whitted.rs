@@ -190,14 +190,21 @@ pub fn radiance<
             depth += 1;
             continue;
         }
-        // A glossy sample: emitted light only, weighted against the light sample.
+        // A glossy sample: emitted light only, weighted against the light sample, which
+        // covers reflection on the outside only (a rough refraction, or a bounce inside a
+        // rough dielectric, has weight 1).
+        let mis = |light_pdf: f32| {
+            if bs.wi.z > 0.0 && wo.z > 0.0 {
+                power_heuristic(bs.pdf, light_pdf)
+            } else {
+                1.0
+            }
+        };
         let emitted = match next {
             None if ENV => {
                 count!(engine, env);
                 match (&scene.environment, engine.env_light) {
-                    (Some(env), Some(_)) => {
-                        env.radiance_nearest(wi) * power_heuristic(bs.pdf, env.pdf(wi) * select)
-                    }
+                    (Some(env), Some(_)) => env.radiance_nearest(wi) * mis(env.pdf(wi) * select),
                     (Some(env), None) => env.radiance_nearest(wi),
                     _ => Vec3::ZERO,
                 }
@@ -208,8 +215,7 @@ pub fn radiance<
                     crate::scene::face_normal(&scene.triangles[h2.prim as usize]).dot(wi) < 0.0;
                 if m2.emission != Vec3::ZERO && front {
                     count!(engine, area);
-                    m2.emission
-                        * power_heuristic(bs.pdf, area_pdf(engine, origin, h2.prim, wi, h2.t))
+                    m2.emission * mis(area_pdf(engine, origin, h2.prim, wi, h2.t))
                 } else {
                     Vec3::ZERO
                 }

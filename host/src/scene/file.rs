@@ -18,6 +18,7 @@ use super::{
 };
 use table::Table;
 
+mod rough;
 mod table;
 
 /// One `[[material]]` table named `name`: a `preset`, or a `type` with its parameters.
@@ -207,12 +208,18 @@ fn parse_bsdf(
         "emissive" => Bsdf::Lambert {
             albedo: t.vec3_or("color", Vec3::ZERO)?,
         },
-        other => {
-            return Err(t.err(
-                "type",
-                format!("unknown material type `{other}` (known: {MATERIAL_TYPES})"),
-            ))
-        }
+        other => match rough::parse(t, other)? {
+            Some(b) => b,
+            None => {
+                return Err(t.err(
+                    "type",
+                    format!(
+                        "unknown material type `{other}` (known: {MATERIAL_TYPES}, {})",
+                        rough::TYPES
+                    ),
+                ))
+            }
+        },
     };
     if let Some(e) = bsdf.validate() {
         return Err(t.err("type", e));
