@@ -9,10 +9,13 @@ pub mod file;
 mod input;
 pub mod mesh;
 mod mesh_io;
+pub mod mitsuba;
 pub mod obj;
 pub mod off;
 pub mod ply;
 pub mod presets;
+pub mod serialized;
+pub mod shapes;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -398,6 +401,21 @@ pub fn face_normal(v: &[Vec3; 3]) -> Vec3 {
 /// .ply.gz, .off); a mesh file is framed automatically and lit by the headlight. A path that
 /// does not exist, a directory, or a device or FIFO is refused before anything is opened.
 pub fn load(spec: &str) -> Result<Scene, SceneError> {
+    load_with(spec, &[])
+}
+
+/// [`load`], with the `-D name=value` definitions of a Mitsuba scene (`.xml`,
+/// docs/mitsuba-scenes.md); other scenes given definitions are an error.
+pub fn load_with(spec: &str, defines: &[(String, String)]) -> Result<Scene, SceneError> {
+    let is_xml = Path::new(spec)
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("xml"));
+    if let (Some((name, _)), false) = (defines.first(), is_xml) {
+        return Err(SceneError::Invalid(format!(
+            "{spec}: -D {name}=... defines a parameter of a Mitsuba scene (.xml); this scene \
+             has none"
+        )));
+    }
     if let Some(scene) = builtin::by_name(spec) {
         return Ok(scene);
     }
@@ -426,13 +444,14 @@ pub fn load(spec: &str) -> Result<Scene, SceneError> {
         .unwrap_or_default();
     match ext.as_str() {
         "toml" => file::load(path),
+        "xml" => mitsuba::load(path, defines),
         "obj" => obj::load_scene(path),
         _ if lower.ends_with(".ply") || lower.ends_with(".ply.gz") => {
             mesh_scene(path, ply::load_ply(path)?)
         }
         "off" => mesh_scene(path, off::load_off(path)?),
         _ => Err(SceneError::Invalid(format!(
-            "{spec}: unsupported scene format `.{ext}` (supported: .toml, .obj, .ply, .ply.gz, .off)"
+            "{spec}: unsupported scene format `.{ext}` (supported: .toml, .xml, .obj, .ply, .ply.gz, .off)"
         ))),
     }
 }
@@ -447,9 +466,11 @@ pub fn read_mesh(path: &Path) -> Result<MeshData, SceneError> {
     } else if lower.ends_with(".obj") {
         let (meshes, _) = obj::read(path)?;
         let mut all = MeshData::default();
-        // The file's `vn` are kept when every part has them.
+        // The file's `vn` and `vt` are kept when every part has them.
         let all_normals = meshes.iter().all(|(m, _)| m.normals.is_some());
+        let all_uvs = meshes.iter().all(|(m, _)| m.uvs.is_some());
         let mut normals = Vec::new();
+        let mut uvs = Vec::new();
         for (m, _) in meshes {
             let base = all.positions.len() as u32;
             all.positions.extend(&m.positions);
@@ -458,9 +479,15 @@ pub fn read_mesh(path: &Path) -> Result<MeshData, SceneError> {
             if let Some(n) = &m.normals {
                 normals.extend(n);
             }
+            if let Some(uv) = &m.uvs {
+                uvs.extend(uv);
+            }
         }
         if all_normals && normals.len() == all.positions.len() {
             all.normals = Some(normals);
+        }
+        if all_uvs && uvs.len() == all.positions.len() {
+            all.uvs = Some(uvs);
         }
         Ok(all)
     } else {

@@ -61,6 +61,14 @@ pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
                     .map(|c| [c[0], c[1], c[2]])
                     .collect()
             });
+            // `vt`, when every vertex of the part has one (v up, as the file has it).
+            let uvs = (!mesh.texcoords.is_empty() && mesh.texcoords.len() / 2 == positions.len())
+                .then(|| {
+                    mesh.texcoords
+                        .chunks_exact(2)
+                        .map(|c| [c[0], c[1]])
+                        .collect()
+                });
             let triangles = mesh
                 .indices
                 .chunks_exact(3)
@@ -71,7 +79,7 @@ pub fn read(path: &Path) -> Result<ObjContents, SceneError> {
                     positions,
                     normals,
                     triangles,
-                    uvs: None,
+                    uvs,
                 },
                 mesh.material_id,
             )
@@ -166,6 +174,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `vt` coordinates reach the mesh as the file has them, one per vertex; a part without
+    /// them has none.
+    #[test]
+    fn texture_coordinates_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.obj");
+        std::fs::write(
+            &p,
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0.25 0.5\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n\
+             o plain\nf 1 2 3\n",
+        )
+        .unwrap();
+        let (meshes, _) = read(&p).unwrap();
+        assert_eq!(
+            meshes[0].0.uvs,
+            Some(vec![[0.25, 0.5], [1.0, 0.0], [0.0, 1.0]])
+        );
+        assert_eq!(meshes[1].0.uvs, None);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Provides the decoding of a PLY body: a plan per element saying which
-//! property values to keep, then the vertices (positions, optional normals)
+//! property values to keep, then the vertices (positions, optional normals and texture
+//! coordinates)
 //! and the fan-triangulated faces, with every count and index checked.
 
 use super::header::{Element, Header, PropKind, Scalar};
@@ -15,7 +16,7 @@ enum Action {
         count: Scalar,
         item: Scalar,
     },
-    /// Store into slot 0..6 (x, y, z, nx, ny, nz).
+    /// Store into slot 0..8 (x, y, z, nx, ny, nz, u, v).
     Coord(usize, Scalar),
     Indices {
         count: Scalar,
@@ -30,7 +31,9 @@ fn skip_action(kind: PropKind) -> Action {
     }
 }
 
-fn vertex_plan(el: &Element) -> Result<(Vec<Action>, bool), String> {
+/// The plan for the vertex element: whether it has normals and texture coordinates (`u, v`,
+/// `s, t`, `texture_u, texture_v` or `texture_s, texture_t`, the names Mitsuba reads).
+fn vertex_plan(el: &Element) -> Result<(Vec<Action>, bool, bool), String> {
     let find = |name: &str| el.props.iter().position(|p| p.name == name);
     let mut plan: Vec<Action> = el.props.iter().map(|p| skip_action(p.kind)).collect();
     let mut set_slot = |idx: usize, slot: usize| -> Result<(), String> {
@@ -61,7 +64,21 @@ fn vertex_plan(el: &Element) -> Result<(Vec<Action>, bool), String> {
         }
         _ => false,
     };
-    Ok((plan, normals))
+    let mut uvs = false;
+    for (a, b) in [
+        ("u", "v"),
+        ("s", "t"),
+        ("texture_u", "texture_v"),
+        ("texture_s", "texture_t"),
+    ] {
+        if let (Some(a), Some(b)) = (find(a), find(b)) {
+            set_slot(a, 6)?;
+            set_slot(b, 7)?;
+            uvs = true;
+            break;
+        }
+    }
+    Ok((plan, normals, uvs))
 }
 
 fn face_plan(el: &Element) -> Result<Vec<Action>, String> {
@@ -188,6 +205,7 @@ fn read_vertices<S: Source>(
     el: &Element,
     plan: &[Action],
     normals: Option<&mut Vec<[f32; 3]>>,
+    uvs: Option<&mut Vec<[f32; 2]>>,
     positions: &mut Vec<[f32; 3]>,
 ) -> Result<(), String> {
     check_fixed_fits(src, el)?;
@@ -197,8 +215,12 @@ fn read_vertices<S: Source>(
     if let Some(n) = normals.as_deref_mut() {
         n.reserve(cap);
     }
+    let mut uvs = uvs;
+    if let Some(n) = uvs.as_deref_mut() {
+        n.reserve(cap);
+    }
     for i in 0..el.count {
-        let mut v = [0f32; 6];
+        let mut v = [0f32; 8];
         for (p, &action) in el.props.iter().zip(plan) {
             let r = match action {
                 Action::Coord(slot, t) => src.read_f32(t).map(|x| {
@@ -213,6 +235,9 @@ fn read_vertices<S: Source>(
         positions.push([v[0], v[1], v[2]]);
         if let Some(n) = normals.as_deref_mut() {
             n.push([v[3], v[4], v[5]]);
+        }
+        if let Some(n) = uvs.as_deref_mut() {
+            n.push([v[6], v[7]]);
         }
     }
     Ok(())
@@ -277,7 +302,7 @@ pub(super) fn parse_body<S: Source>(src: &mut S, header: &Header) -> Result<Mesh
             u32::MAX
         ));
     }
-    let (vplan, has_normals) = vertex_plan(vertex)?;
+    let (vplan, has_normals, has_uvs) = vertex_plan(vertex)?;
     let fplan = match face_el.and_then(|i| header.elements.get(i)) {
         Some(el) => face_plan(el)?,
         None => Vec::new(),
@@ -285,9 +310,17 @@ pub(super) fn parse_body<S: Source>(src: &mut S, header: &Header) -> Result<Mesh
 
     let mut mesh = MeshData::default();
     let mut normals = has_normals.then(Vec::new);
+    let mut uvs = has_uvs.then(Vec::new);
     for (i, el) in header.elements.iter().enumerate() {
         if i == vertex_idx {
-            read_vertices(src, el, &vplan, normals.as_mut(), &mut mesh.positions)?;
+            read_vertices(
+                src,
+                el,
+                &vplan,
+                normals.as_mut(),
+                uvs.as_mut(),
+                &mut mesh.positions,
+            )?;
         } else if Some(i) == face_el {
             read_faces(src, el, &fplan, vertex.count, &mut mesh.triangles)?;
         } else {
@@ -295,6 +328,7 @@ pub(super) fn parse_body<S: Source>(src: &mut S, header: &Header) -> Result<Mesh
         }
     }
     mesh.normals = normals;
+    mesh.uvs = uvs;
     Ok(mesh)
 }
 
@@ -302,6 +336,24 @@ pub(super) fn parse_body<S: Source>(src: &mut S, header: &Header) -> Result<Mesh
 mod tests {
     use crate::scene::ply::parse_ply;
     use crate::scene::ply::tests::{err_msg, HEAD3};
+
+    #[test]
+    fn texture_coordinates_are_read_under_each_name() {
+        for (u, v) in [("u", "v"), ("s", "t"), ("texture_u", "texture_v")] {
+            let src = format!(
+                "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                 property float z\nproperty float {u}\nproperty float {v}\nelement face 1\n\
+                 property list uchar int vertex_indices\nend_header\n\
+                 0 0 0 0.25 0.5\n1 0 0 1 0\n0 1 0 0 1\n3 0 1 2\n"
+            );
+            let m = crate::scene::ply::parse_ply(src.as_bytes(), "t.ply").unwrap();
+            assert_eq!(
+                m.uvs,
+                Some(vec![[0.25, 0.5], [1.0, 0.0], [0.0, 1.0]]),
+                "{u}, {v}"
+            );
+        }
+    }
 
     #[test]
     fn partial_normals_are_ignored() {

@@ -1,0 +1,785 @@
+//! Provides the Mitsuba 3 scene XML loader: `tessera render scene.xml` reads a Mitsuba scene
+//! (format versions 2.x and 3.x) into a [`Scene`]. The supported subset, and what each refused
+//! element needs, is the table of docs/mitsuba-scenes.md.
+//!
+//! The XML front end (`xml`) builds a tree of objects whose properties remember whether they
+//! were read; the translation here reads what it supports and then calls [`xml::Obj::finish`]
+//! on every object, so an unknown parameter or nested object is an error naming the plugin's
+//! accepted parameters, and an unsupported type is refused with the file, line and column.
+//! Nothing is silently ignored: what is accepted without effect is listed in the docs, and
+//! what is rendered differently from Mitsuba is a line in [`Scene::warnings`].
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::rc::Rc;
+
+use glam::{DMat3, DMat4, DVec3, Vec3};
+
+use super::bsdf::Bsdf;
+use super::serialized::load_serialized;
+use super::{obj, ply, shapes, CameraDesc, Light, Material, MeshData, Scene, SceneError};
+use xml::{err_at, Document, Obj};
+
+mod spectrum;
+mod xml;
+
+pub use xml::look_at;
+
+/// Loads the Mitsuba scene file `path`, with the `-D name=value` definitions `defines`
+/// (overriding the file's `<default>`s).
+pub fn load(path: &Path, defines: &[(String, String)]) -> Result<Scene, SceneError> {
+    let doc = xml::parse_file(path, defines)?;
+    let name = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("scene")
+        .to_string();
+    let mut b = Builder {
+        doc: &doc,
+        scene: Scene::empty(&name),
+        materials: HashMap::new(),
+        warned: Vec::new(),
+    };
+    b.scene.headlight = false;
+    b.scene.background = Vec3::ZERO;
+    b.build()?;
+    let mut scene = b.scene;
+    scene.finish_lights();
+    Ok(scene)
+}
+
+/// The translation's state.
+struct Builder<'a> {
+    doc: &'a Document,
+    scene: Scene,
+    /// Scene material of each (bsdf object, emission) pair seen, by the object's address.
+    materials: HashMap<(usize, [u32; 3]), u32>,
+    /// Warnings given once per scene.
+    warned: Vec<&'static str>,
+}
+
+impl Builder<'_> {
+    fn warn_once(&mut self, key: &'static str, line: String) {
+        if !self.warned.contains(&key) {
+            self.warned.push(key);
+            self.scene.warnings.push(line);
+        }
+    }
+
+    fn build(&mut self) -> Result<(), SceneError> {
+        let root = self.doc.root.clone();
+        let sensors = root.children("sensor");
+        match sensors.len() {
+            0 => return Err(root.err("the scene has no <sensor>")),
+            1 => self.sensor(&sensors[0])?,
+            _ => {
+                return Err(err_at(
+                    &sensors[1].loc,
+                    "more than one <sensor> (tessera renders one camera)",
+                ))
+            }
+        }
+        let integrators = root.children("integrator");
+        match integrators.len() {
+            // Mitsuba's default integrator is `path` with max_depth -1.
+            0 => self.scene.max_depth = super::MAX_DEPTH,
+            1 => self.integrator(&integrators[0])?,
+            _ => {
+                return Err(err_at(
+                    &integrators[1].loc,
+                    "more than one <integrator>",
+                ))
+            }
+        }
+        for s in root.children("shape") {
+            self.shape(&s, DMat4::IDENTITY)?;
+        }
+        for e in root.children("emitter") {
+            // An area emitter declared with an id is attached by the shapes referring to it.
+            if e.kind == "area" && e.id.is_some() {
+                continue;
+            }
+            self.emitter(&e)?;
+        }
+        // Declared, maybe unreferenced objects are checked as Mitsuba instantiates them.
+        for b in root.children("bsdf") {
+            self.bsdf(&b)?;
+        }
+        for t in root.children("texture") {
+            return Err(t.unsupported("textures are not supported yet"));
+        }
+        for tag in ["film", "rfilter", "sampler"] {
+            if let Some(o) = root.children(tag).first() {
+                return Err(o.err(format!("<{tag}> belongs inside a <sensor>")));
+            }
+        }
+        root.finish()
+    }
+
+    /// The `<sensor>`: camera, film (resolution) and sampler (frames).
+    fn sensor(&mut self, s: &Obj) -> Result<(), SceneError> {
+        let (w, h) = match s.child("film")? {
+            Some(f) => self.film(&f)?,
+            None => (768, 576),
+        };
+        self.scene.resolution = (w, h);
+        self.scene.frames = match s.child("sampler")? {
+            Some(smp) => self.sampler(&smp)?,
+            None => 4,
+        };
+        match s.kind.as_str() {
+            "perspective" => {}
+            "orthographic" | "thinlens" | "radiancemeter" | "irradiancemeter" => {
+                return Err(s.unsupported("tessera has a perspective camera only, for now"))
+            }
+            _ => return Err(s.unsupported("")),
+        }
+        let to_world = s.transform("to_world")?;
+        let aspect = f64::from(w) / f64::from(h);
+        let fov_axis = s.string("fov_axis")?.unwrap_or_else(|| "x".into());
+        let (fov, axis) = match (s.float("fov")?, s.string("focal_length")?) {
+            (Some(_), Some(_)) => {
+                return Err(s.err("perspective: give either `fov` or `focal_length`"))
+            }
+            (Some(f), None) => (f, fov_axis.as_str()),
+            (None, focal) => {
+                // A 35 mm film's diagonal (Mitsuba's `parse_fov`).
+                let text = focal.unwrap_or_else(|| "50mm".into());
+                let mm: f64 = text
+                    .trim()
+                    .trim_end_matches("mm")
+                    .parse()
+                    .ok()
+                    .filter(|v: &f64| *v > 0.0)
+                    .ok_or_else(|| {
+                        err_at(
+                            &s.loc_of("focal_length"),
+                            format!("focal_length `{text}` is not a length like `50mm`"),
+                        )
+                    })?;
+                let diagonal = (36f64 * 36.0 + 24.0 * 24.0).sqrt();
+                (2.0 * (diagonal / (2.0 * mm)).atan().to_degrees(), "diagonal")
+            }
+        };
+        if !(fov > 0.0 && fov < 180.0) {
+            return Err(err_at(
+                &s.loc_of("fov"),
+                format!("fov {fov} is outside (0, 180) degrees"),
+            ));
+        }
+        let half = (fov.to_radians() * 0.5).tan();
+        let tan_y = match axis {
+            "x" => half / aspect,
+            "y" => half,
+            "diagonal" => half / (1.0 + aspect * aspect).sqrt(),
+            "smaller" if aspect > 1.0 => half,
+            "smaller" => half / aspect,
+            "larger" if aspect > 1.0 => half / aspect,
+            "larger" => half,
+            other => {
+                return Err(err_at(
+                    &s.loc_of("fov_axis"),
+                    format!(
+                        "unknown fov_axis `{other}` (accepted: x, y, diagonal, smaller, larger)"
+                    ),
+                ))
+            }
+        };
+        for (key, default) in [
+            ("principal_point_offset_x", 0.0),
+            ("principal_point_offset_y", 0.0),
+        ] {
+            if s.float(key)?.is_some_and(|v| v != default) {
+                return Err(err_at(
+                    &s.loc_of(key),
+                    format!("`{key}` is not supported yet (only 0)"),
+                ));
+            }
+        }
+        let near = s.float("near_clip")?;
+        let far = s.float("far_clip")?;
+        if near.is_some() || far.is_some() {
+            self.scene.warnings.push(format!(
+                "near_clip and far_clip at {} are not applied (tessera does not clip camera \
+                 rays yet)",
+                s.loc
+            ));
+        }
+        // A pinhole camera has no focus; Mitsuba's perspective reads and ignores it too.
+        s.float("focus_distance")?;
+        self.scene.camera = camera_from(&to_world, tan_y).map_err(|m| err_at(&s.loc_of("to_world"), m))?;
+        s.finish()
+    }
+
+    /// `hdrfilm`: its size (and the pixel filter, for now only reported).
+    fn film(&mut self, f: &Obj) -> Result<(u32, u32), SceneError> {
+        if f.kind != "hdrfilm" {
+            return Err(f.unsupported(""));
+        }
+        let size = |key: &'static str, default: i64| -> Result<u32, SceneError> {
+            let v = f.int(key)?.unwrap_or(default);
+            if (1..=32768).contains(&v) {
+                Ok(v as u32)
+            } else {
+                Err(err_at(&f.loc_of(key), format!("`{key}` {v} is outside 1..=32768")))
+            }
+        };
+        let (w, h) = (size("width", 768)?, size("height", 576)?);
+        let crop = [
+            ("crop_offset_x", 0),
+            ("crop_offset_y", 0),
+            ("crop_width", i64::from(w)),
+            ("crop_height", i64::from(h)),
+        ];
+        for (key, full) in crop {
+            if f.int(key)?.is_some_and(|v| v != full) {
+                return Err(err_at(
+                    &f.loc_of(key),
+                    format!("`{key}`: a cropped film is not supported yet"),
+                ));
+            }
+        }
+        // Output formatting only; the image's values do not depend on them.
+        f.string("pixel_format")?;
+        f.string("component_format")?;
+        f.string("file_format")?;
+        f.bool_or("banner", false)?;
+        f.bool_or("sample_border", false)?;
+        match f.child("rfilter")? {
+            Some(r) => {
+                match r.kind.as_str() {
+                    "box" => {
+                        r.float("radius")?;
+                    }
+                    "gaussian" => {
+                        r.float("stddev")?;
+                        self.filter_warning(&r);
+                    }
+                    "tent" => {
+                        r.float("radius")?;
+                        self.filter_warning(&r);
+                    }
+                    _ => return Err(r.unsupported("")),
+                }
+                r.finish()?;
+            }
+            // Mitsuba's default filter is a Gaussian.
+            None => self.filter_warning(f),
+        }
+        f.finish()?;
+        Ok((w, h))
+    }
+
+    fn filter_warning(&mut self, at: &Obj) {
+        self.warn_once(
+            "filter",
+            format!(
+                "{}: rendered with a box pixel filter (tessera has no {} filter yet), as if \
+                 `<rfilter type=\"box\"/>`",
+                at.loc,
+                if at.tag == "rfilter" {
+                    at.kind.as_str()
+                } else {
+                    "gaussian (Mitsuba's default)"
+                }
+            ),
+        );
+    }
+
+    /// The sampler: its `sample_count` is the frame count (tessera's own sequence is used).
+    fn sampler(&mut self, s: &Obj) -> Result<u32, SceneError> {
+        match s.kind.as_str() {
+            "independent" | "stratified" | "multijitter" | "orthogonal" | "ldsampler" => {}
+            _ => return Err(s.unsupported("")),
+        }
+        let n = s.int("sample_count")?.unwrap_or(4);
+        if n < 1 || n > i64::from(u32::MAX) {
+            return Err(err_at(
+                &s.loc_of("sample_count"),
+                format!("sample_count {n} is outside 1..={}", u32::MAX),
+            ));
+        }
+        // The sequence's own parameters: tessera samples with its own (docs/mitsuba-scenes.md).
+        s.int("seed")?;
+        s.bool_or("jitter", true)?;
+        s.float("strength")?;
+        s.finish()?;
+        Ok(n as u32)
+    }
+
+    fn integrator(&mut self, i: &Obj) -> Result<(), SceneError> {
+        match i.kind.as_str() {
+            "moment" => {
+                let inner = i.children("integrator");
+                i.finish()?;
+                return match inner.as_slice() {
+                    [one] => self.integrator(one),
+                    _ => Err(i.err("moment needs exactly one nested <integrator>")),
+                };
+            }
+            "path" | "ptracer" | "volpath" => {
+                if i.kind != "path" {
+                    self.scene.warnings.push(format!(
+                        "integrator `{}` at {} is rendered by the path tracer (the same \
+                         expected image in a scene without media)",
+                        i.kind, i.loc
+                    ));
+                }
+                let md = i.int("max_depth")?.unwrap_or(-1);
+                self.scene.max_depth = match md {
+                    -1 => super::MAX_DEPTH,
+                    // Mitsuba counts the camera vertex and the primary hit.
+                    d if d >= 2 => (d - 2).min(i64::from(super::MAX_DEPTH)) as u32,
+                    d => {
+                        return Err(err_at(
+                            &i.loc_of("max_depth"),
+                            format!("max_depth {d} is not supported (only -1 or at least 2)"),
+                        ))
+                    }
+                };
+                if let Some(rr) = i.int("rr_depth")? {
+                    if rr < 1 {
+                        return Err(err_at(&i.loc_of("rr_depth"), "rr_depth must be at least 1"));
+                    }
+                    let rr = (rr - 1).min(i64::from(super::MAX_DEPTH));
+                    self.scene
+                        .render_set
+                        .push(("engine.rr_depth".into(), rr.to_string()));
+                }
+                if i.bool_or("hide_emitters", false)? {
+                    return Err(err_at(
+                        &i.loc_of("hide_emitters"),
+                        "hide_emitters is not supported yet",
+                    ));
+                }
+                if i.kind == "ptracer" {
+                    i.int("samples_per_pass")?;
+                }
+            }
+            "direct" => {
+                return Err(i.unsupported("not yet; `-D integrator=path` renders with the path tracer"))
+            }
+            _ => return Err(i.unsupported("")),
+        }
+        i.finish()
+    }
+
+    /// The material of a shape: its bsdf (default: Mitsuba's diffuse 0.5) and emission.
+    fn material(&mut self, bsdf: Option<Rc<Obj>>, emission: Vec3) -> Result<u32, SceneError> {
+        let key = (
+            bsdf.as_ref().map_or(0, |b| Rc::as_ptr(b) as usize),
+            emission.to_array().map(f32::to_bits),
+        );
+        if let Some(&m) = self.materials.get(&key) {
+            return Ok(m);
+        }
+        let (name, bsdf) = match &bsdf {
+            Some(b) => (
+                b.id.clone().unwrap_or_else(|| b.kind.clone()),
+                self.bsdf(b)?,
+            ),
+            None => {
+                self.one_sided_warning();
+                (
+                    "default".to_string(),
+                    Bsdf::Lambert {
+                        albedo: Vec3::splat(0.5),
+                    },
+                )
+            }
+        };
+        let m = self.scene.add_material(Material {
+            name,
+            bsdf,
+            emission,
+            ambient: Vec3::ZERO,
+        });
+        self.materials.insert(key, m);
+        Ok(m)
+    }
+
+    fn one_sided_warning(&mut self) {
+        self.warn_once(
+            "one-sided",
+            "Mitsuba's one-sided diffuse surfaces are shaded on both sides (tessera's Lambert \
+             is two-sided): back faces seen by the camera are lit where Mitsuba shows black"
+                .into(),
+        );
+    }
+
+    fn bsdf(&mut self, b: &Obj) -> Result<Bsdf, SceneError> {
+        let bsdf = match b.kind.as_str() {
+            "twosided" => {
+                let inner = b.children("bsdf");
+                let bsdf = match inner.as_slice() {
+                    [one] if one.kind == "diffuse" => self.diffuse(one)?,
+                    [one] => {
+                        return Err(err_at(
+                            &one.loc,
+                            format!("twosided around `{}` is not supported yet (only diffuse)", one.kind),
+                        ))
+                    }
+                    _ => {
+                        return Err(b.err(
+                            "twosided with two different sides is not supported (give one bsdf)",
+                        ))
+                    }
+                };
+                b.finish()?;
+                return Ok(bsdf);
+            }
+            "diffuse" => {
+                self.one_sided_warning();
+                return self.diffuse(b);
+            }
+            "dielectric" => {
+                let int = ior(b, "int_ior", 1.5046)?;
+                let ext = ior(b, "ext_ior", 1.000277)?;
+                for key in ["specular_reflectance", "specular_transmittance"] {
+                    if b.color(key, false)?.is_some_and(|c| c != DVec3::ONE) {
+                        return Err(err_at(&b.loc_of(key), format!("`{key}` other than 1 is not supported yet")));
+                    }
+                }
+                Bsdf::Dielectric {
+                    eta: (int / ext) as f32,
+                }
+            }
+            "conductor" => {
+                let material = b.string("material")?;
+                let has_eta = b.color("eta", false)?.is_some() || b.color("k", false)?.is_some();
+                if has_eta || material.as_deref().is_some_and(|m| m != "none") {
+                    return Err(b.err(
+                        "conductor with a named material or eta/k is not supported yet (only \
+                         material `none`, a perfect mirror)",
+                    ));
+                }
+                let r = b.color("specular_reflectance", false)?.unwrap_or(DVec3::ONE);
+                Bsdf::Mirror {
+                    reflectance: r.as_vec3(),
+                }
+            }
+            _ => return Err(b.unsupported("")),
+        };
+        b.finish()?;
+        Ok(bsdf)
+    }
+
+    fn diffuse(&mut self, b: &Obj) -> Result<Bsdf, SceneError> {
+        let r = b.color("reflectance", false)?.unwrap_or(DVec3::splat(0.5));
+        b.finish()?;
+        Ok(Bsdf::Lambert {
+            albedo: r.as_vec3().clamp(Vec3::ZERO, Vec3::ONE),
+        })
+    }
+
+    /// A scene-level emitter.
+    fn emitter(&mut self, e: &Obj) -> Result<(), SceneError> {
+        let light = match e.kind.as_str() {
+            "point" => {
+                let intensity = e.color("intensity", true)?.unwrap_or(DVec3::ONE);
+                let to_world = e.transform("to_world")?;
+                let position = match e.point("position")? {
+                    Some(p) => to_world.transform_point3(p),
+                    None => to_world.transform_point3(DVec3::ZERO),
+                };
+                Light::Point {
+                    position: position.as_vec3(),
+                    intensity: intensity.as_vec3(),
+                }
+            }
+            "directional" => {
+                let irradiance = e.color("irradiance", true)?.unwrap_or(DVec3::ONE);
+                let to_world = e.transform("to_world")?;
+                let d = to_world.transform_vector3(e.vector("direction")?.unwrap_or(DVec3::Z));
+                let direction = d.try_normalize().ok_or_else(|| {
+                    err_at(&e.loc_of("direction"), "directional: zero direction")
+                })?;
+                Light::Directional {
+                    direction: direction.as_vec3(),
+                    irradiance: irradiance.as_vec3(),
+                }
+            }
+            "constant" => {
+                // Seen by every escaping ray: tessera's background (not importance-sampled).
+                let r = e.color("radiance", true)?.unwrap_or(DVec3::ONE);
+                e.finish()?;
+                self.scene.background += r.as_vec3();
+                return Ok(());
+            }
+            "area" => return Err(e.err("an area emitter belongs inside a <shape>")),
+            "spot" | "envmap" => return Err(e.unsupported("not yet")),
+            _ => return Err(e.unsupported("")),
+        };
+        e.finish()?;
+        self.scene.lights.push(light);
+        Ok(())
+    }
+
+    /// A shape (or a shapegroup's member, placed by `outer`).
+    fn shape(&mut self, s: &Obj, outer: DMat4) -> Result<(), SceneError> {
+        match s.kind.as_str() {
+            "shapegroup" => {
+                // Instantiated by `instance` only; its members are checked there.
+                if s.id.is_none() {
+                    return Err(s.err("a shapegroup needs an id (instances refer to it)"));
+                }
+                return Ok(());
+            }
+            "instance" => {
+                let to_world = outer * s.transform("to_world")?;
+                let groups = s.children("shape");
+                let group = match groups.as_slice() {
+                    [g] if g.kind == "shapegroup" => g.clone(),
+                    _ => return Err(s.err("an instance needs one <ref> to a shapegroup")),
+                };
+                s.finish()?;
+                for member in group.children("shape") {
+                    if matches!(member.kind.as_str(), "shapegroup" | "instance") {
+                        return Err(member.err("nested shapegroups and instances are not supported"));
+                    }
+                    self.shape(&member, to_world)?;
+                }
+                return group.finish();
+            }
+            _ => {}
+        }
+        let to_world = outer * s.transform("to_world")?;
+        let flip = s.bool_or("flip_normals", false)?;
+        let mut mesh = match s.kind.as_str() {
+            "obj" => {
+                let path = self.file(s)?;
+                let (parts, _) = obj::read(&path)?;
+                let mut m = merge(parts.into_iter().map(|(m, _)| m).collect());
+                if !s.bool_or("flip_tex_coords", true)? {
+                    flip_v(&mut m);
+                }
+                m
+            }
+            "ply" => {
+                let path = self.file(s)?;
+                let mut m = ply::load_ply(&path)?;
+                if !s.bool_or("flip_tex_coords", false)? {
+                    flip_v(&mut m);
+                }
+                m
+            }
+            "serialized" => {
+                let path = self.file(s)?;
+                let index = s.int("shape_index")?.unwrap_or(0);
+                let index = u32::try_from(index).map_err(|_| {
+                    err_at(&s.loc_of("shape_index"), "shape_index must not be negative")
+                })?;
+                let mut m = load_serialized(&path, index)?;
+                flip_v(&mut m);
+                m
+            }
+            "rectangle" => with_flipped_v(shapes::rectangle()),
+            "cube" => with_flipped_v(shapes::cube()),
+            "disk" => with_flipped_v(shapes::disk()),
+            "sphere" => {
+                let c = s.point("center")?.unwrap_or(DVec3::ZERO);
+                let r = s.float_or("radius", 1.0)?;
+                if !(r > 0.0) {
+                    return Err(err_at(&s.loc_of("radius"), "sphere: radius must be positive"));
+                }
+                let mut m = with_flipped_v(shapes::sphere());
+                shapes::place(
+                    &mut m,
+                    DMat4::from_translation(c) * DMat4::from_scale(DVec3::splat(r)),
+                    false,
+                );
+                m
+            }
+            "cylinder" => {
+                let p0 = s.point("p0")?.unwrap_or(DVec3::ZERO);
+                let p1 = s.point("p1")?.unwrap_or(DVec3::Z);
+                let r = s.float_or("radius", 1.0)?;
+                let d = p1 - p0;
+                let len = d.length();
+                if !(r > 0.0 && len > 0.0) {
+                    return Err(s.err("cylinder: radius and length must be positive"));
+                }
+                let frame = shapes::frame(d / len);
+                let m4 = DMat4::from_translation(p0)
+                    * DMat4::from_mat3(frame)
+                    * DMat4::from_scale(DVec3::new(r, r, len));
+                let mut m = with_flipped_v(shapes::cylinder());
+                shapes::place(&mut m, m4, false);
+                m
+            }
+            "sdfgrid" => return Err(s.unsupported("signed-distance grids are not supported yet")),
+            _ => return Err(s.unsupported("")),
+        };
+        let face_normals = match s.kind.as_str() {
+            "obj" | "ply" | "serialized" => s.bool_or("face_normals", false)?,
+            _ => false,
+        };
+        if face_normals {
+            mesh.normals = None;
+        } else if mesh.normals.is_none() {
+            // Mitsuba computes smooth vertex normals for a mesh without them.
+            mesh.smooth_normals(180.0);
+        }
+        shapes::place(&mut mesh, to_world, flip);
+        let emission = match s.children("emitter").as_slice() {
+            [] => Vec3::ZERO,
+            [e] => {
+                if e.kind != "area" {
+                    return Err(err_at(
+                        &e.loc,
+                        format!("a shape's emitter must be `area`, not `{}`", e.kind),
+                    ));
+                }
+                let r = e.color("radiance", true)?.unwrap_or(DVec3::ONE);
+                e.finish()?;
+                r.as_vec3()
+            }
+            [_, second, ..] => return Err(err_at(&second.loc, "a shape takes one emitter")),
+        };
+        let bsdf = s.child("bsdf")?;
+        let mat = self.material(bsdf, emission)?;
+        s.finish()?;
+        self.scene
+            .add_mesh_grouped(&mesh, mat)
+            .map_err(|e| s.err(e))?;
+        Ok(())
+    }
+
+    /// The `filename` of a shape, resolved against the `<path>`s and the scene's directory.
+    fn file(&mut self, s: &Obj) -> Result<std::path::PathBuf, SceneError> {
+        let name = s
+            .string("filename")?
+            .ok_or_else(|| s.err(format!("{} needs a `filename`", s.what())))?;
+        let path = self.doc.resolve(&name);
+        if !path.exists() {
+            return Err(err_at(
+                &s.loc_of("filename"),
+                format!("mesh file `{}` does not exist", path.display()),
+            ));
+        }
+        Ok(path)
+    }
+}
+
+/// An index of refraction: a float, or a named material of Mitsuba's table
+/// (`include/mitsuba/render/ior.h`).
+fn ior(b: &Obj, key: &'static str, default: f64) -> Result<f64, SceneError> {
+    let v = match b.string(key) {
+        Ok(Some(name)) => named_ior(&name).ok_or_else(|| {
+            err_at(
+                &b.loc_of(key),
+                format!(
+                    "unknown IOR `{name}` (known: {})",
+                    IORS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })?,
+        Ok(None) => default,
+        Err(_) => b.float(key)?.unwrap_or(default),
+    };
+    if !(v > 0.0 && v.is_finite()) {
+        return Err(err_at(&b.loc_of(key), format!("`{key}` {v} must be positive")));
+    }
+    Ok(v)
+}
+
+/// Mitsuba's named indices of refraction.
+const IORS: &[(&str, f64)] = &[
+    ("vacuum", 1.0),
+    ("helium", 1.000036),
+    ("hydrogen", 1.000132),
+    ("air", 1.000277),
+    ("carbon dioxide", 1.00045),
+    ("water", 1.3330),
+    ("acetone", 1.36),
+    ("ethanol", 1.361),
+    ("carbon tetrachloride", 1.461),
+    ("glycerol", 1.4729),
+    ("benzene", 1.501),
+    ("silicone oil", 1.52045),
+    ("bromine", 1.661),
+    ("water ice", 1.31),
+    ("fused quartz", 1.458),
+    ("pyrex", 1.470),
+    ("acrylic glass", 1.49),
+    ("polypropylene", 1.49),
+    ("bk7", 1.5046),
+    ("sodium chloride", 1.544),
+    ("amber", 1.55),
+    ("pet", 1.5750),
+    ("diamond", 2.419),
+];
+
+fn named_ior(name: &str) -> Option<f64> {
+    IORS.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+}
+
+/// The parts of an OBJ file as one mesh (normals and uvs kept where every part has them).
+fn merge(parts: Vec<MeshData>) -> MeshData {
+    let all_normals = parts.iter().all(|m| m.normals.is_some());
+    let all_uvs = parts.iter().all(|m| m.uvs.is_some());
+    let mut out = MeshData {
+        normals: all_normals.then(Vec::new),
+        uvs: all_uvs.then(Vec::new),
+        ..Default::default()
+    };
+    for m in parts {
+        let base = out.positions.len() as u32;
+        out.positions.extend(&m.positions);
+        out.triangles
+            .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+        if let (Some(o), Some(n)) = (&mut out.normals, &m.normals) {
+            o.extend(n);
+        }
+        if let (Some(o), Some(n)) = (&mut out.uvs, &m.uvs) {
+            o.extend(n);
+        }
+    }
+    out
+}
+
+/// Mitsuba's uv (v down the image) to tessera's (v up, `MeshData::uvs`), or back.
+fn flip_v(m: &mut MeshData) {
+    if let Some(uvs) = &mut m.uvs {
+        for uv in uvs {
+            uv[1] = 1.0 - uv[1];
+        }
+    }
+}
+
+fn with_flipped_v(mut m: MeshData) -> MeshData {
+    flip_v(&mut m);
+    m
+}
+
+/// tessera's camera from a Mitsuba sensor's `to_world` and the tangent of half its vertical
+/// field of view. Mitsuba's camera looks along its local +z with +y up and +x to the left of
+/// the image; a transform that mirrors, scales unevenly or shears cannot be represented.
+fn camera_from(to_world: &DMat4, tan_y: f64) -> Result<CameraDesc, String> {
+    let m = DMat3::from_mat4(*to_world);
+    let (x, y, z) = (m.x_axis, m.y_axis, m.z_axis);
+    let len = z.length();
+    let rigid = len > 0.0
+        && (x.length() - len).abs() < 1e-4 * len
+        && (y.length() - len).abs() < 1e-4 * len
+        && x.dot(y).abs() < 1e-4 * len * len
+        && x.dot(z).abs() < 1e-4 * len * len
+        && y.dot(z).abs() < 1e-4 * len * len;
+    if !rigid {
+        return Err("a sensor's to_world that scales unevenly or shears is not supported".into());
+    }
+    if m.determinant() < 0.0 {
+        return Err("a sensor's to_world that mirrors the image is not supported yet".into());
+    }
+    let position = to_world.transform_point3(DVec3::ZERO);
+    let dir = z / len;
+    Ok(CameraDesc {
+        position: position.as_vec3(),
+        look_at: (position + dir).as_vec3(),
+        up: (y / len).as_vec3(),
+        fov_deg: (2.0 * tan_y.atan()).to_degrees() as f32,
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,2 @@
+//! Tests of the Mitsuba loader.
+use super::*;
