@@ -23,6 +23,9 @@ pub struct JobOptions {
     /// Where else to look for plugins (before `TESSERA_PLUGIN_PATH` and the executable's
     /// directory).
     pub plugin_dirs: Vec<PathBuf>,
+    /// `-D NAME=VALUE`: parameters of a Mitsuba scene (docs/mitsuba-scenes.md); an error for
+    /// other scenes.
+    pub defines: Vec<(String, String)>,
 }
 
 /// Why a job could not be prepared: one line naming the file or key and the cause (bad
@@ -88,7 +91,8 @@ impl RenderJob {
         options: &JobOptions,
     ) -> Result<RenderJob, JobError> {
         check_repeats(sets).map_err(|e| JobError(e.to_string()))?;
-        let mut scene = scene::load(source).map_err(|e| JobError(e.to_string()))?;
+        let mut scene =
+            scene::load_with(source, &options.defines).map_err(|e| JobError(e.to_string()))?;
         let mut warnings = Vec::new();
         if scene.dropped_triangles > 0 {
             warnings.push(format!(

@@ -31,6 +31,10 @@ pub struct BenchArgs {
         default_value = "assets/meshes/dragon_vrip.ply.gz"
     )]
     pub scene: String,
+    /// Define a parameter of a Mitsuba scene (.xml): `$NAME` in the file reads VALUE,
+    /// overriding its `<default>` (Mitsuba's own `-D`; repeatable).
+    #[arg(short = 'D', value_name = "NAME=VALUE", value_parser = crate::cli::parse_set)]
+    pub define: Vec<(String, String)>,
     /// Image size.
     #[arg(long, value_name = "WxH", value_parser = parse_resolution, default_value = "512x512")]
     pub resolution: (u32, u32),
@@ -87,6 +91,7 @@ fn prepare(args: &BenchArgs) -> Result<RenderJob, CliError> {
     let options = JobOptions {
         resolution: Some(args.resolution),
         plugin_dirs: args.dirs.plugin_dir.clone(),
+        defines: args.define.clone(),
         ..JobOptions::default()
     };
     super::prepare_job(&args.scene, &args.set, None, &options, false)

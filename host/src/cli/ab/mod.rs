@@ -31,6 +31,10 @@ pub struct AbArgs {
     /// Scene (built-in name, scene file or mesh).
     #[arg(value_name = "SCENE")]
     pub scene: String,
+    /// Define a parameter of a Mitsuba scene (.xml): `$NAME` in the file reads VALUE,
+    /// overriding its `<default>` (Mitsuba's own `-D`; repeatable).
+    #[arg(short = 'D', value_name = "NAME=VALUE", value_parser = crate::cli::parse_set)]
+    pub define: Vec<(String, String)>,
     /// Chain A: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
     /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml.
     #[arg(
@@ -367,6 +371,7 @@ pub fn run(mut args: AbArgs) -> Result<(), CliError> {
         seed: args.seed,
         threads: None,
         plugin_dirs: args.dirs.plugin_dir.clone(),
+        defines: args.define.clone(),
     };
     let job = super::prepare_job(&args.scene, &args.set, None, &options, false)?;
     let (width, height) = job.size;

@@ -32,6 +32,10 @@ pub struct RenderArgs {
     /// Built-in scene name or scene file (.obj). Defaults to the built-in `default` scene.
     #[arg(value_name = "SCENE", default_value = "default")]
     pub scene: String,
+    /// Define a parameter of a Mitsuba scene (.xml): `$NAME` in the file reads VALUE,
+    /// overriding its `<default>` (Mitsuba's own `-D`; repeatable).
+    #[arg(short = 'D', value_name = "NAME=VALUE", value_parser = crate::cli::parse_set)]
+    pub define: Vec<(String, String)>,
     /// The chain: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
     /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml ([chain] raygen = ..).
     #[arg(long, value_name = "CHAIN", default_value = "stock")]
@@ -171,6 +175,7 @@ pub fn job_options(args: &RenderArgs) -> JobOptions {
         seed: args.seed,
         threads: args.threads.map(|t| t as usize),
         plugin_dirs: args.dirs.plugin_dir.clone(),
+        defines: args.define.clone(),
     }
 }
 

@@ -46,6 +46,10 @@ pub struct ViewArgs {
     /// Scene: `default`, a TOML scene file, or a mesh file.
     #[arg(default_value = "default")]
     pub scene: String,
+    /// Define a parameter of a Mitsuba scene (.xml): `$NAME` in the file reads VALUE,
+    /// overriding its `<default>` (Mitsuba's own `-D`; repeatable).
+    #[arg(short = 'D', value_name = "NAME=VALUE", value_parser = crate::cli::parse_set)]
+    pub define: Vec<(String, String)>,
     /// Side A's chain: a preset (stock, adaptive, variance), RAYGEN/TRACE/SHADE plugin names,
     /// raygen=LIB,trace=LIB,shade=LIB, or a chain file FILE.toml.
     #[arg(long, value_name = "CHAIN", default_value = "stock")]
@@ -109,6 +113,7 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
         seed: args.seed,
         threads: args.threads.map(|t| t as usize),
         plugin_dirs: args.dirs.plugin_dir.clone(),
+        defines: args.define.clone(),
     };
     // The chains are built by the session (A now, B and every switch later).
     let job = super::prepare_job(&args.scene, &args.set, None, &options, false)?;
