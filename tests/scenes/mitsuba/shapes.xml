@@ -1,5 +1,5 @@
 <!-- Every shape, transform and emitter the loader supports, in one scene
-     (tests/tests/mitsuba_scenes.rs checks what each becomes). -->
+     (host/src/scene/mitsuba/tests.rs checks what each becomes). -->
 <scene version="2.1.0">
     <default name="spp" value="4"/>
     <default name="res" value="32"/>

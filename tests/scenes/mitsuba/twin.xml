@@ -1,4 +1,4 @@
-<!-- The twin of twin.toml in Mitsuba 3's format (tests/tests/mitsuba_scenes.rs). -->
+<!-- The twin of twin.toml in Mitsuba 3's format (host/src/scene/mitsuba/tests.rs). -->
 <scene version="3.0.0">
     <default name="spp" value="8"/>
     <integrator type="path">
