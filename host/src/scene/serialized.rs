@@ -32,14 +32,20 @@ pub fn load_serialized(path: &Path, shape_index: u32) -> Result<MeshData, MeshEr
 }
 
 /// Parses mesh `shape_index` of a serialized file's bytes; `shown` names it in errors.
-pub fn parse_serialized(bytes: &[u8], shape_index: u32, shown: &str) -> Result<MeshData, MeshError> {
+pub fn parse_serialized(
+    bytes: &[u8],
+    shape_index: u32,
+    shown: &str,
+) -> Result<MeshData, MeshError> {
     let bad = |m: String| MeshError::parse(shown, m);
     let u16_at = |at: usize| -> Option<u16> {
         Some(u16::from_le_bytes(bytes.get(at..at + 2)?.try_into().ok()?))
     };
     let (magic, version) = (u16_at(0), u16_at(2));
     if magic != Some(MAGIC) {
-        return Err(bad("not a Mitsuba serialized mesh (bad format identifier)".into()));
+        return Err(bad(
+            "not a Mitsuba serialized mesh (bad format identifier)".into()
+        ));
     }
     let version = version.unwrap_or(0);
     if version != 3 && version != 4 {
@@ -83,10 +89,7 @@ pub fn parse_serialized(bytes: &[u8], shape_index: u32, shown: &str) -> Result<M
         return Err(bad(format!("mesh {shape_index} has a bad header")));
     }
     let mut z = flate2::read::ZlibDecoder::new(&bytes[start + 4..]);
-    let mut r = Reader {
-        z: &mut z,
-        shown,
-    };
+    let mut r = Reader { z: &mut z, shown };
     let flags = r.u32()?;
     if version == 4 {
         // The shape's name, NUL-terminated.
@@ -156,7 +159,10 @@ impl<R: Read> Reader<'_, R> {
     fn bytes<const N: usize>(&mut self) -> Result<[u8; N], MeshError> {
         let mut b = [0u8; N];
         self.z.read_exact(&mut b).map_err(|e| {
-            MeshError::parse(self.shown, format!("compressed data truncated or corrupt ({e})"))
+            MeshError::parse(
+                self.shown,
+                format!("compressed data truncated or corrupt ({e})"),
+            )
         })?;
         Ok(b)
     }
@@ -179,7 +185,11 @@ impl<R: Read> Reader<'_, R> {
     fn vec3s(&mut self, n: usize, double: bool) -> Result<Vec<[f32; 3]>, MeshError> {
         let mut v = Vec::with_capacity(n);
         for _ in 0..n {
-            v.push([self.float(double)?, self.float(double)?, self.float(double)?]);
+            v.push([
+                self.float(double)?,
+                self.float(double)?,
+                self.float(double)?,
+            ]);
         }
         Ok(v)
     }
@@ -206,7 +216,8 @@ pub(crate) mod tests {
             body.extend(b"mesh\0");
             body.extend((m.positions.len() as u64).to_le_bytes());
             body.extend((m.triangles.len() as u64).to_le_bytes());
-            let f = |body: &mut Vec<u8>, v: &[f32]| v.iter().for_each(|x| body.extend(x.to_le_bytes()));
+            let f =
+                |body: &mut Vec<u8>, v: &[f32]| v.iter().for_each(|x| body.extend(x.to_le_bytes()));
             m.positions.iter().for_each(|p| f(&mut body, p));
             if let Some(n) = &m.normals {
                 n.iter().for_each(|p| f(&mut body, p));

@@ -107,7 +107,9 @@ pub fn cylinder() -> MeshData {
         let (s, c) = (TAU * u).sin_cos();
         for z in [0.0f32, 1.0] {
             m.positions.push([c as f32, s as f32, z]);
-            m.normals.as_mut().map(|x| x.push([c as f32, s as f32, 0.0]));
+            m.normals
+                .as_mut()
+                .map(|x| x.push([c as f32, s as f32, 0.0]));
             m.uvs.as_mut().map(|x| x.push([u as f32, z]));
         }
     }

@@ -84,12 +84,7 @@ impl Builder<'_> {
             // Mitsuba's default integrator is `path` with max_depth -1.
             0 => self.scene.max_depth = super::MAX_DEPTH,
             1 => self.integrator(&integrators[0])?,
-            _ => {
-                return Err(err_at(
-                    &integrators[1].loc,
-                    "more than one <integrator>",
-                ))
-            }
+            _ => return Err(err_at(&integrators[1].loc, "more than one <integrator>")),
         }
         for s in root.children("shape") {
             self.shape(&s, DMat4::IDENTITY)?;
@@ -158,7 +153,10 @@ impl Builder<'_> {
                         )
                     })?;
                 let diagonal = (36f64 * 36.0 + 24.0 * 24.0).sqrt();
-                (2.0 * (diagonal / (2.0 * mm)).atan().to_degrees(), "diagonal")
+                (
+                    2.0 * (diagonal / (2.0 * mm)).atan().to_degrees(),
+                    "diagonal",
+                )
             }
         };
         if !(fov > 0.0 && fov < 180.0) {
@@ -207,7 +205,8 @@ impl Builder<'_> {
         }
         // A pinhole camera has no focus; Mitsuba's perspective reads and ignores it too.
         s.float("focus_distance")?;
-        self.scene.camera = camera_from(&to_world, tan_y).map_err(|m| err_at(&s.loc_of("to_world"), m))?;
+        self.scene.camera =
+            camera_from(&to_world, tan_y).map_err(|m| err_at(&s.loc_of("to_world"), m))?;
         s.finish()
     }
 
@@ -221,7 +220,10 @@ impl Builder<'_> {
             if (1..=32768).contains(&v) {
                 Ok(v as u32)
             } else {
-                Err(err_at(&f.loc_of(key), format!("`{key}` {v} is outside 1..=32768")))
+                Err(err_at(
+                    &f.loc_of(key),
+                    format!("`{key}` {v} is outside 1..=32768"),
+                ))
             }
         };
         let (w, h) = (size("width", 768)?, size("height", 576)?);
@@ -357,7 +359,9 @@ impl Builder<'_> {
                 }
             }
             "direct" => {
-                return Err(i.unsupported("not yet; `-D integrator=path` renders with the path tracer"))
+                return Err(
+                    i.unsupported("not yet; `-D integrator=path` renders with the path tracer")
+                )
             }
             _ => return Err(i.unsupported("")),
         }
@@ -411,20 +415,22 @@ impl Builder<'_> {
         let bsdf = match b.kind.as_str() {
             "twosided" => {
                 let inner = b.children("bsdf");
-                let bsdf = match inner.as_slice() {
-                    [one] if one.kind == "diffuse" => self.diffuse(one)?,
-                    [one] => {
-                        return Err(err_at(
-                            &one.loc,
-                            format!("twosided around `{}` is not supported yet (only diffuse)", one.kind),
-                        ))
-                    }
-                    _ => {
-                        return Err(b.err(
+                let bsdf =
+                    match inner.as_slice() {
+                        [one] if one.kind == "diffuse" => self.diffuse(one)?,
+                        [one] => {
+                            return Err(err_at(
+                                &one.loc,
+                                format!(
+                                    "twosided around `{}` is not supported yet (only diffuse)",
+                                    one.kind
+                                ),
+                            ))
+                        }
+                        _ => return Err(b.err(
                             "twosided with two different sides is not supported (give one bsdf)",
-                        ))
-                    }
-                };
+                        )),
+                    };
                 b.finish()?;
                 return Ok(bsdf);
             }
@@ -437,7 +443,10 @@ impl Builder<'_> {
                 let ext = ior(b, "ext_ior", 1.000277)?;
                 for key in ["specular_reflectance", "specular_transmittance"] {
                     if b.color(key, false)?.is_some_and(|c| c != DVec3::ONE) {
-                        return Err(err_at(&b.loc_of(key), format!("`{key}` other than 1 is not supported yet")));
+                        return Err(err_at(
+                            &b.loc_of(key),
+                            format!("`{key}` other than 1 is not supported yet"),
+                        ));
                     }
                 }
                 Bsdf::Dielectric {
@@ -453,7 +462,9 @@ impl Builder<'_> {
                          material `none`, a perfect mirror)",
                     ));
                 }
-                let r = b.color("specular_reflectance", false)?.unwrap_or(DVec3::ONE);
+                let r = b
+                    .color("specular_reflectance", false)?
+                    .unwrap_or(DVec3::ONE);
                 Bsdf::Mirror {
                     reflectance: r.as_vec3(),
                 }
@@ -491,9 +502,9 @@ impl Builder<'_> {
                 let irradiance = e.color("irradiance", true)?.unwrap_or(DVec3::ONE);
                 let to_world = e.transform("to_world")?;
                 let d = to_world.transform_vector3(e.vector("direction")?.unwrap_or(DVec3::Z));
-                let direction = d.try_normalize().ok_or_else(|| {
-                    err_at(&e.loc_of("direction"), "directional: zero direction")
-                })?;
+                let direction = d
+                    .try_normalize()
+                    .ok_or_else(|| err_at(&e.loc_of("direction"), "directional: zero direction"))?;
                 Light::Directional {
                     direction: direction.as_vec3(),
                     irradiance: irradiance.as_vec3(),
@@ -535,7 +546,9 @@ impl Builder<'_> {
                 s.finish()?;
                 for member in group.children("shape") {
                     if matches!(member.kind.as_str(), "shapegroup" | "instance") {
-                        return Err(member.err("nested shapegroups and instances are not supported"));
+                        return Err(
+                            member.err("nested shapegroups and instances are not supported")
+                        );
                     }
                     self.shape(&member, to_world)?;
                 }
@@ -580,7 +593,10 @@ impl Builder<'_> {
                 let c = s.point("center")?.unwrap_or(DVec3::ZERO);
                 let r = s.float_or("radius", 1.0)?;
                 if !(r > 0.0) {
-                    return Err(err_at(&s.loc_of("radius"), "sphere: radius must be positive"));
+                    return Err(err_at(
+                        &s.loc_of("radius"),
+                        "sphere: radius must be positive",
+                    ));
                 }
                 let mut m = with_flipped_v(shapes::sphere());
                 shapes::place(
@@ -678,7 +694,10 @@ fn ior(b: &Obj, key: &'static str, default: f64) -> Result<f64, SceneError> {
         Err(_) => b.float(key)?.unwrap_or(default),
     };
     if !(v > 0.0 && v.is_finite()) {
-        return Err(err_at(&b.loc_of(key), format!("`{key}` {v} must be positive")));
+        return Err(err_at(
+            &b.loc_of(key),
+            format!("`{key}` {v} must be positive"),
+        ));
     }
     Ok(v)
 }

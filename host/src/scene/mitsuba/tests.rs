@@ -38,19 +38,37 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
         assert_eq!((&ma.bsdf, ma.emission), (&mb.bsdf, mb.emission));
     }
     // Mitsuba's lookat makes up orthogonal to the view; the rays are the same.
-    let (a, b) = (x.camera.info(32, 24).unwrap(), t.camera.info(32, 24).unwrap());
+    let (a, b) = (
+        x.camera.info(32, 24).unwrap(),
+        t.camera.info(32, 24).unwrap(),
+    );
     for (p, q) in [
         (a.position, b.position),
         (a.top_left, b.top_left),
         (a.step_x, b.step_x),
         (a.step_y, b.step_y),
     ] {
-        assert!((Vec3::from(p) - Vec3::from(q)).length() < 1e-5, "{p:?} vs {q:?}");
+        assert!(
+            (Vec3::from(p) - Vec3::from(q)).length() < 1e-5,
+            "{p:?} vs {q:?}"
+        );
     }
     assert_eq!(x.lights, t.lights);
     assert_eq!(
-        (x.resolution, x.frames, x.max_depth, x.background, x.headlight),
-        (t.resolution, t.frames, t.max_depth, t.background, t.headlight)
+        (
+            x.resolution,
+            x.frames,
+            x.max_depth,
+            x.background,
+            x.headlight
+        ),
+        (
+            t.resolution,
+            t.frames,
+            t.max_depth,
+            t.background,
+            t.headlight
+        )
     );
     assert!(x.warnings.is_empty(), "{:?}", x.warnings);
 }
@@ -76,7 +94,10 @@ fn camera_rays_match_mitsuba() {
     for ((u, v), want) in cases {
         let (o, d) = info.primary_ray(u * 48.0, v * 32.0);
         let d = d.normalize();
-        assert!((d - Vec3::from(want)).length() < 1e-5, "({u}, {v}): {d} vs {want:?}");
+        assert!(
+            (d - Vec3::from(want)).length() < 1e-5,
+            "({u}, {v}): {d} vs {want:?}"
+        );
         // Mitsuba starts its rays at the near clip plane, 0.01 along the view axis.
         assert!((o - Vec3::new(0.0, -5.0, 1.0)).length() < 1e-6, "{o}");
     }
@@ -103,16 +124,7 @@ fn every_supported_element_loads_as_documented() {
     let counts: Vec<usize> = (0..8).map(count).collect();
     assert_eq!(
         counts,
-        vec![
-            2,
-            (nu * (2 * nv - 2)) as usize,
-            12,
-            2 * seg,
-            seg,
-            4,
-            2,
-            2
-        ]
+        vec![2, (nu * (2 * nv - 2)) as usize, 12, 2 * seg, seg, 4, 2, 2]
     );
     let bounds = |m: u32| {
         let mut lo = Vec3::splat(f32::INFINITY);
@@ -129,16 +141,28 @@ fn every_supported_element_loads_as_documented() {
     let (lo, hi) = bounds(0);
     assert!(close(lo, [-5.0, -5.0, 0.0]) && close(hi, [5.0, 5.0, 0.0]));
     let (lo, hi) = bounds(1);
-    assert!(close(lo, [-2.0, -0.5, 0.5]) && close(hi, [-1.0, 0.5, 1.5]), "{lo} {hi}");
+    assert!(
+        close(lo, [-2.0, -0.5, 0.5]) && close(hi, [-1.0, 0.5, 1.5]),
+        "{lo} {hi}"
+    );
     // The cube: scaled to 0.3, turned 45 degrees about z, lifted to z = 0.3.
     let (lo, hi) = bounds(2);
     let r = 0.3 * std::f32::consts::SQRT_2;
-    assert!(close(lo, [1.5 - r, -r, 0.0]) && close(hi, [1.5 + r, r, 0.6]), "{lo} {hi}");
+    assert!(
+        close(lo, [1.5 - r, -r, 0.0]) && close(hi, [1.5 + r, r, 0.6]),
+        "{lo} {hi}"
+    );
     let (lo, hi) = bounds(3);
-    assert!(close(lo, [-0.25, 0.75, 0.0]) && close(hi, [0.25, 1.25, 1.0]), "{lo} {hi}");
+    assert!(
+        close(lo, [-0.25, 0.75, 0.0]) && close(hi, [0.25, 1.25, 1.0]),
+        "{lo} {hi}"
+    );
     // The disk: mirrored in z by its matrix, at z = 3, facing down (-z) as Mitsuba's does.
     let (lo, hi) = bounds(4);
-    assert!(close(lo, [-0.5, -0.5, 3.0]) && close(hi, [0.5, 0.5, 3.0]), "{lo} {hi}");
+    assert!(
+        close(lo, [-0.5, -0.5, 3.0]) && close(hi, [0.5, 0.5, 3.0]),
+        "{lo} {hi}"
+    );
     let disk = s.tri_mesh.iter().position(|&m| m == 4).unwrap();
     assert!(super::super::face_normal(&s.triangles[disk]).z < -0.999);
     assert!(s.normals[disk].iter().all(|n| n.z < -0.999));
@@ -148,7 +172,10 @@ fn every_supported_element_loads_as_documented() {
     assert!(s.normals[ply].iter().all(|n| (*n - f).length() < 1e-6));
     let (lo, hi) = bounds(6);
     // The group's quad, turned into the z = 0 plane, placed by each instance.
-    assert!(close(lo, [-1.2, -1.2, 0.5]) && close(hi, [-0.8, -0.8, 0.5]), "{lo} {hi}");
+    assert!(
+        close(lo, [-1.2, -1.2, 0.5]) && close(hi, [-0.8, -0.8, 0.5]),
+        "{lo} {hi}"
+    );
     let (lo, _) = bounds(7);
     assert!(close(lo, [0.8, -1.2, 0.5]), "{lo}");
     // Materials: grey (a uniform spectrum), the sphere's glass (bk7 in vacuum), the cube's
@@ -157,7 +184,12 @@ fn every_supported_element_loads_as_documented() {
         let t = s.tri_mesh.iter().position(|&x| x == m).unwrap();
         &s.materials[s.tri_material[t] as usize]
     };
-    assert_eq!(mat(0).bsdf, Bsdf::Lambert { albedo: Vec3::splat(0.5) });
+    assert_eq!(
+        mat(0).bsdf,
+        Bsdf::Lambert {
+            albedo: Vec3::splat(0.5)
+        }
+    );
     assert!(matches!(mat(1).bsdf, Bsdf::Dielectric { eta } if (eta - 1.5046).abs() < 1e-6));
     match mat(2).bsdf {
         Bsdf::Lambert { albedo } => {
@@ -165,7 +197,12 @@ fn every_supported_element_loads_as_documented() {
         }
         ref b => panic!("{b:?}"),
     }
-    assert_eq!(mat(3).bsdf, Bsdf::Mirror { reflectance: Vec3::ONE });
+    assert_eq!(
+        mat(3).bsdf,
+        Bsdf::Mirror {
+            reflectance: Vec3::ONE
+        }
+    );
     assert_eq!(mat(4).emission, Vec3::splat(4.0));
     // Lights: the directional light (a uniform emitter spectrum is Mitsuba's purple-ish
     // xyz_to_srgb(1, 1, 1)), then the disk's area light; the constant emitter is the
@@ -192,7 +229,11 @@ fn defines_override_defaults() {
     assert_eq!(s.frames, 9);
     assert!((s.camera.fov_deg - 30.0).abs() < 1e-4);
     let s = load("shapes.xml", &[("integrator", "ptracer")]).unwrap();
-    assert!(s.warnings.iter().any(|w| w.contains("`ptracer`")), "{:?}", s.warnings);
+    assert!(
+        s.warnings.iter().any(|w| w.contains("`ptracer`")),
+        "{:?}",
+        s.warnings
+    );
     let e = load("shapes.xml", &[("integrator", "bdpt")]).unwrap_err();
     assert!(e.contains("unsupported integrator type `bdpt` at "), "{e}");
     let e = load_with(
@@ -201,7 +242,10 @@ fn defines_override_defaults() {
     )
     .unwrap_err()
     .to_string();
-    assert!(e.contains("-D spp=... defines a parameter of a Mitsuba scene"), "{e}");
+    assert!(
+        e.contains("-D spp=... defines a parameter of a Mitsuba scene"),
+        "{e}"
+    );
 }
 
 /// A serialized mesh (written by the test) loads by its shape_index, with its uvs flipped
@@ -246,7 +290,10 @@ fn bad_scenes_are_one_line_errors_with_file_line_and_column() {
         std::fs::write(&p, text).unwrap();
         p.display().to_string()
     };
-    file("loop.xml", "<scene version=\"3.0.0\"><include filename=\"loop.xml\"/></scene>");
+    file(
+        "loop.xml",
+        "<scene version=\"3.0.0\"><include filename=\"loop.xml\"/></scene>",
+    );
     let cases: &[(&str, String, &str)] = &[
         ("malformed.xml", "<scene version=\"3.0.0\">\n<shape type=\"sphere\">\n</scene>".into(), "malformed XML"),
         ("tag.xml", scene_with("<volume type=\"gridvolume\"/>"), "unsupported element <volume>"),

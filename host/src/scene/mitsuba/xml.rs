@@ -148,7 +148,10 @@ impl Obj {
         } else {
             format!(" ({why})")
         };
-        self.err(format!("unsupported {} type `{}`{why}", self.tag, self.kind))
+        self.err(format!(
+            "unsupported {} type `{}`{why}",
+            self.tag, self.kind
+        ))
     }
 
     /// The object a child stands for (every id exists: the parser checked).
@@ -453,7 +456,10 @@ pub fn parse_file(path: &Path, defines: &[(String, String)]) -> Result<Document,
     p.parse_text(&text, &shown, path, &mut root, true)?;
     for (id, loc) in &p.refs {
         if !p.ids.borrow().contains_key(id) {
-            return Err(err_at(loc, format!("<ref id=\"{id}\">: no object has that id")));
+            return Err(err_at(
+                loc,
+                format!("<ref id=\"{id}\">: no object has that id"),
+            ));
         }
     }
     // The scene's own directory last: `<path>` directories come first, as Mitsuba prepends.
@@ -467,8 +473,7 @@ pub fn parse_file(path: &Path, defines: &[(String, String)]) -> Result<Document,
 
 /// The UTF-8 text of `path`, or an error naming `shown`.
 fn read_text(path: &Path, shown: &str) -> Result<String, SceneError> {
-    let bytes =
-        read_regular(path).map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
+    let bytes = read_regular(path).map_err(|e| SceneError::Invalid(format!("{shown}: {e}")))?;
     String::from_utf8(bytes).map_err(|_| SceneError::Invalid(format!("{shown}: not UTF-8 text")))
 }
 
@@ -550,7 +555,12 @@ impl Parser {
     }
 
     /// Replaces every `$name` in `s` by its value; an unknown name is an error.
-    fn subst(&self, s: &str, ctx: &Ctx<'_, '_>, node: roxmltree::Node) -> Result<String, SceneError> {
+    fn subst(
+        &self,
+        s: &str,
+        ctx: &Ctx<'_, '_>,
+        node: roxmltree::Node,
+    ) -> Result<String, SceneError> {
         if !s.contains('$') {
             return Ok(s.to_string());
         }
@@ -564,7 +574,10 @@ impl Parser {
                 .unwrap_or(after.len());
             let name = &after[..end];
             if name.is_empty() {
-                return Err(err_at(&ctx.loc(node), format!("`$` without a name in `{s}`")));
+                return Err(err_at(
+                    &ctx.loc(node),
+                    format!("`$` without a name in `{s}`"),
+                ));
             }
             match self.params.get(name) {
                 Some(v) => out.push_str(v),
@@ -594,7 +607,12 @@ impl Parser {
     }
 
     /// [`Parser::attr`], required.
-    fn need(&self, node: roxmltree::Node, ctx: &Ctx<'_, '_>, name: &str) -> Result<String, SceneError> {
+    fn need(
+        &self,
+        node: roxmltree::Node,
+        ctx: &Ctx<'_, '_>,
+        name: &str,
+    ) -> Result<String, SceneError> {
         self.attr(node, ctx, name)?.ok_or_else(|| {
             err_at(
                 &ctx.loc(node),
@@ -636,13 +654,19 @@ impl Parser {
         let tag = node.tag_name().name();
         let loc = ctx.loc(node);
         if node.tag_name().namespace().is_some() {
-            return Err(err_at(&loc, format!("unsupported element <{tag}> (a namespace)")));
+            return Err(err_at(
+                &loc,
+                format!("unsupported element <{tag}> (a namespace)"),
+            ));
         }
         let scene_only = |what: &str| {
             if is_scene {
                 Ok(())
             } else {
-                Err(err_at(&loc, format!("<{what}> must be a direct child of <scene>")))
+                Err(err_at(
+                    &loc,
+                    format!("<{what}> must be a direct child of <scene>"),
+                ))
             }
         };
         match tag {
@@ -861,9 +885,11 @@ impl Parser {
         ctx.check_attrs(node, &["name", "value"])?;
         let text = self.need(node, ctx, "value")?;
         let value = match tag {
-            "integer" => Value::Int(text.trim().parse().map_err(|_| {
-                err_at(&loc, format!("`{text}` is not an integer"))
-            })?),
+            "integer" => Value::Int(
+                text.trim()
+                    .parse()
+                    .map_err(|_| err_at(&loc, format!("`{text}` is not an integer")))?,
+            ),
             "float" => Value::Float(parse_f64(&text, &loc)?),
             "boolean" => Value::Bool(match text.trim() {
                 "true" | "True" | "TRUE" | "1" => true,
@@ -876,12 +902,7 @@ impl Parser {
                 match v.len() {
                     1 => Value::Rgb(DVec3::splat(v[0])),
                     3 => Value::Rgb(DVec3::new(v[0], v[1], v[2])),
-                    n => {
-                        return Err(err_at(
-                            &loc,
-                            format!("<rgb> needs 1 or 3 values, got {n}"),
-                        ))
-                    }
+                    n => return Err(err_at(&loc, format!("<rgb> needs 1 or 3 values, got {n}"))),
                 }
             }
             "spectrum" => Value::Spectrum(parse_spectrum(&text, &loc)?),
@@ -890,9 +911,7 @@ impl Parser {
                 let v = match v.len() {
                     1 => DVec3::splat(v[0]),
                     3 => DVec3::new(v[0], v[1], v[2]),
-                    n => {
-                        return Err(err_at(&loc, format!("<{tag}> needs 3 values, got {n}")))
-                    }
+                    n => return Err(err_at(&loc, format!("<{tag}> needs 3 values, got {n}"))),
                 };
                 if tag == "point" {
                     Value::Point(v)
@@ -1097,7 +1116,10 @@ fn parse_spectrum(s: &str, loc: &Loc) -> Result<Spectrum, SceneError> {
         points.push((w, v));
     }
     if points.len() < 2 {
-        return Err(err_at(loc, "<spectrum> needs at least two wavelength:value pairs"));
+        return Err(err_at(
+            loc,
+            "<spectrum> needs at least two wavelength:value pairs",
+        ));
     }
     Ok(Spectrum::List(points))
 }
