@@ -50,67 +50,60 @@ pub fn cube() -> MeshData {
         let s = |bit: u32| if c & bit != 0 { 1.0 } else { -1.0 };
         [s(1), s(2), s(4)]
     };
-    let mut m = MeshData {
-        normals: Some(Vec::new()),
-        uvs: Some(Vec::new()),
-        ..Default::default()
-    };
+    let mut m = MeshData::default();
+    let (mut normals, mut uvs): (Vec<[f32; 3]>, Vec<[f32; 2]>) = (Vec::new(), Vec::new());
     for (s, n) in NORMALS.iter().enumerate() {
         let v = 4 * s as u32;
         for (k, uv) in UV.iter().enumerate() {
             m.positions.push(corner(CORNER[4 * s + k]));
-            m.normals.as_mut().map(|x| x.push(*n));
-            m.uvs.as_mut().map(|x| x.push(*uv));
+            normals.push(*n);
+            uvs.push(*uv);
         }
         m.triangles.push([v, v + 1, v + 2]);
         m.triangles.push([v + 3, v, v + 2]);
     }
+    m.normals = Some(normals);
+    m.uvs = Some(uvs);
     m
 }
 
 /// Mitsuba's `disk`: the unit disk in z = 0 facing +z, uv = (r, phi / 2pi), as a fan of
 /// [`SEGMENTS`] triangles (the centre repeated per segment so that its uv follows phi).
 pub fn disk() -> MeshData {
-    let mut m = MeshData {
-        normals: Some(Vec::new()),
-        uvs: Some(Vec::new()),
-        ..Default::default()
-    };
+    let mut m = MeshData::default();
+    let (mut normals, mut uvs): (Vec<[f32; 3]>, Vec<[f32; 2]>) = (Vec::new(), Vec::new());
     let n = SEGMENTS;
     for i in 0..=n {
         let v = f64::from(i) / f64::from(n);
         let (s, c) = (TAU * v).sin_cos();
         m.positions.push([c as f32, s as f32, 0.0]);
-        m.uvs.as_mut().map(|x| x.push([1.0, v as f32]));
+        uvs.push([1.0, v as f32]);
     }
     for i in 0..n {
         let v = (f64::from(i) + 0.5) / f64::from(n);
         m.positions.push([0.0; 3]);
-        m.uvs.as_mut().map(|x| x.push([0.0, v as f32]));
+        uvs.push([0.0, v as f32]);
         m.triangles.push([n + 1 + i, i, i + 1]);
     }
-    m.normals = Some(vec![[0.0, 0.0, 1.0]; m.positions.len()]);
+    normals.resize(m.positions.len(), [0.0, 0.0, 1.0]);
+    m.normals = Some(normals);
+    m.uvs = Some(uvs);
     m
 }
 
 /// Mitsuba's `cylinder` in its object frame: radius 1 around z from z = 0 to 1, no caps,
 /// normals outwards, uv = (phi / 2pi, z), [`SEGMENTS`] quads around.
 pub fn cylinder() -> MeshData {
-    let mut m = MeshData {
-        normals: Some(Vec::new()),
-        uvs: Some(Vec::new()),
-        ..Default::default()
-    };
+    let mut m = MeshData::default();
+    let (mut normals, mut uvs): (Vec<[f32; 3]>, Vec<[f32; 2]>) = (Vec::new(), Vec::new());
     let n = SEGMENTS;
     for i in 0..=n {
         let u = f64::from(i) / f64::from(n);
         let (s, c) = (TAU * u).sin_cos();
         for z in [0.0f32, 1.0] {
             m.positions.push([c as f32, s as f32, z]);
-            m.normals
-                .as_mut()
-                .map(|x| x.push([c as f32, s as f32, 0.0]));
-            m.uvs.as_mut().map(|x| x.push([u as f32, z]));
+            normals.push([c as f32, s as f32, 0.0]);
+            uvs.push([u as f32, z]);
         }
     }
     for i in 0..n {
@@ -118,6 +111,8 @@ pub fn cylinder() -> MeshData {
         m.triangles.push([a, b, c]);
         m.triangles.push([a, c, d]);
     }
+    m.normals = Some(normals);
+    m.uvs = Some(uvs);
     m
 }
 
@@ -125,11 +120,8 @@ pub fn cylinder() -> MeshData {
 /// theta / pi) with theta from +z, [`SPHERE_QUADS`] quads (one triangle at the poles).
 pub fn sphere() -> MeshData {
     let (nu, nv) = SPHERE_QUADS;
-    let mut m = MeshData {
-        normals: Some(Vec::new()),
-        uvs: Some(Vec::new()),
-        ..Default::default()
-    };
+    let mut m = MeshData::default();
+    let (mut normals, mut uvs): (Vec<[f32; 3]>, Vec<[f32; 2]>) = (Vec::new(), Vec::new());
     for i in 0..=nu {
         let u = f64::from(i) / f64::from(nu);
         for j in 0..=nv {
@@ -138,8 +130,8 @@ pub fn sphere() -> MeshData {
             let (sp, cp) = (TAU * u).sin_cos();
             let p = [(st * cp) as f32, (st * sp) as f32, ct as f32];
             m.positions.push(p);
-            m.normals.as_mut().map(|x| x.push(p));
-            m.uvs.as_mut().map(|x| x.push([u as f32, v as f32]));
+            normals.push(p);
+            uvs.push([u as f32, v as f32]);
         }
     }
     let at = |i: u32, j: u32| i * (nv + 1) + j;
@@ -154,6 +146,8 @@ pub fn sphere() -> MeshData {
             }
         }
     }
+    m.normals = Some(normals);
+    m.uvs = Some(uvs);
     m
 }
 

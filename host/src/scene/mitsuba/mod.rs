@@ -39,6 +39,7 @@ pub fn load(path: &Path, defines: &[(String, String)]) -> Result<Scene, SceneErr
         scene: Scene::empty(&name),
         materials: HashMap::new(),
         warned: Vec::new(),
+        direct: None,
     };
     b.scene.headlight = false;
     b.scene.background = Vec3::ZERO;
@@ -56,6 +57,8 @@ struct Builder<'a> {
     materials: HashMap<(usize, [u32; 3]), u32>,
     /// Warnings given once per scene.
     warned: Vec<&'static str>,
+    /// Where a `direct` integrator was given.
+    direct: Option<xml::Loc>,
 }
 
 impl Builder<'_> {
@@ -100,8 +103,20 @@ impl Builder<'_> {
         for b in root.children("bsdf") {
             self.bsdf(&b)?;
         }
-        for t in root.children("texture") {
+        if let Some(t) = root.children("texture").first() {
             return Err(t.unsupported("textures are not supported yet"));
+        }
+        if let Some(loc) = &self.direct {
+            if let Some(m) = self.scene.materials.iter().find(|m| m.bsdf.is_pure_delta()) {
+                return Err(err_at(
+                    loc,
+                    format!(
+                        "integrator `direct` with the delta material `{}` is not supported yet \
+                         (`-D integrator=path` renders it with the path tracer)",
+                        m.name
+                    ),
+                ));
+            }
         }
         for tag in ["film", "rfilter", "sampler"] {
             if let Some(o) = root.children(tag).first() {
@@ -359,9 +374,20 @@ impl Builder<'_> {
                 }
             }
             "direct" => {
-                return Err(
-                    i.unsupported("not yet; `-D integrator=path` renders with the path tracer")
-                )
+                // One bounce of direct light: in expectation the path tracer stopped after
+                // the primary hit's next-event estimation, as long as no surface is a pure
+                // delta (Mitsuba's direct follows one delta bounce to an emitter, tessera's
+                // depth 0 does not): checked in `build` once the materials are known.
+                i.int("emitter_samples")?;
+                i.int("bsdf_samples")?;
+                if i.bool_or("hide_emitters", false)? {
+                    return Err(err_at(
+                        &i.loc_of("hide_emitters"),
+                        "hide_emitters is not supported yet",
+                    ));
+                }
+                self.scene.max_depth = 0;
+                self.direct = Some(i.loc.clone());
             }
             _ => return Err(i.unsupported("")),
         }
@@ -592,7 +618,7 @@ impl Builder<'_> {
             "sphere" => {
                 let c = s.point("center")?.unwrap_or(DVec3::ZERO);
                 let r = s.float_or("radius", 1.0)?;
-                if !(r > 0.0) {
+                if r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                     return Err(err_at(
                         &s.loc_of("radius"),
                         "sphere: radius must be positive",
@@ -612,7 +638,7 @@ impl Builder<'_> {
                 let r = s.float_or("radius", 1.0)?;
                 let d = p1 - p0;
                 let len = d.length();
-                if !(r > 0.0 && len > 0.0) {
+                if r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || len <= 0.0 {
                     return Err(s.err("cylinder: radius and length must be positive"));
                 }
                 let frame = shapes::frame(d / len);

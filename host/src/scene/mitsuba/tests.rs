@@ -234,6 +234,32 @@ fn defines_override_defaults() {
         "{:?}",
         s.warnings
     );
+    // `direct` is depth 0, except with a delta material (the sphere's glass).
+    let e = load("shapes.xml", &[("integrator", "direct")]).unwrap_err();
+    assert!(
+        e.contains("integrator `direct` with the delta material"),
+        "{e}"
+    );
+    let twin = std::fs::read_to_string(scene_path("twin.xml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("direct.xml");
+    std::fs::create_dir(dir.path().join("meshes")).unwrap();
+    std::fs::copy(
+        scene_path("meshes/quad.obj"),
+        dir.path().join("meshes/quad.obj"),
+    )
+    .unwrap();
+    let direct = twin.replace(
+        "<integrator type=\"path\">",
+        "<integrator type=\"direct\"><integer name=\"emitter_samples\" value=\"2\"/>",
+    );
+    std::fs::write(
+        &p,
+        direct.replace("<integer name=\"max_depth\" value=\"5\"/>", ""),
+    )
+    .unwrap();
+    let s = load_with(&p.display().to_string(), &[]).unwrap();
+    assert_eq!(s.max_depth, 0);
     let e = load("shapes.xml", &[("integrator", "bdpt")]).unwrap_err();
     assert!(e.contains("unsupported integrator type `bdpt` at "), "{e}");
     let e = load_with(
