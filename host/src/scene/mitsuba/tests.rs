@@ -234,14 +234,30 @@ fn defines_override_defaults() {
         "{:?}",
         s.warnings
     );
-    // `direct` is depth 0, except with a delta material (the sphere's glass).
+    // `direct` takes no max_depth: the parameter is reported, with the accepted ones.
     let e = load("shapes.xml", &[("integrator", "direct")]).unwrap_err();
+    assert!(
+        e.contains("unknown parameter `max_depth` of integrator `direct` (accepted: "),
+        "{e}"
+    );
+    // `direct` is depth 0, except with a delta material.
+    let dir = tempfile::tempdir().unwrap();
+    let glass = dir.path().join("glass.xml");
+    std::fs::write(
+        &glass,
+        scene_with(
+            "<integrator type=\"direct\"/><shape type=\"sphere\"><bsdf type=\"dielectric\"/></shape>",
+        ),
+    )
+    .unwrap();
+    let e = load_with(&glass.display().to_string(), &[])
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("integrator `direct` with the delta material"),
         "{e}"
     );
     let twin = std::fs::read_to_string(scene_path("twin.xml")).unwrap();
-    let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("direct.xml");
     std::fs::create_dir(dir.path().join("meshes")).unwrap();
     std::fs::copy(
