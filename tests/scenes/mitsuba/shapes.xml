@@ -64,7 +64,8 @@
         <transform name="to_world">
             <translate value="0, -1.5, 0"/>
         </transform>
-        <ref id="grey"/>
+        <!-- a named reference: Mitsuba finds a shape's bsdf by its type, whatever its name -->
+        <ref name="bsdf" id="grey"/>
     </shape>
 
     <shape type="shapegroup" id="pair">

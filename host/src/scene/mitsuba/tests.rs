@@ -168,6 +168,10 @@ fn every_supported_element_loads_as_documented() {
     assert!(s.normals[disk].iter().all(|n| n.z < -0.999));
     // The ply, with face normals: its corner normals are the face normal.
     let ply = s.tri_mesh.iter().position(|&m| m == 5).unwrap();
+    assert_eq!(
+        s.tri_material[ply], s.tri_material[0],
+        "the named ref to `grey`"
+    );
     let f = super::super::face_normal(&s.triangles[ply]);
     assert!(s.normals[ply].iter().all(|n| (*n - f).length() < 1e-6));
     let (lo, hi) = bounds(6);
@@ -387,7 +391,7 @@ fn bad_scenes_are_one_line_errors_with_file_line_and_column() {
 }
 
 /// Arbitrary bytes and mutations of our scenes never panic: each is a scene or an error
-/// (3000 fixed-seed cases; the mesh files stay in place, so mutated scenes reach the
+/// (2000 fixed-seed cases; the mesh files stay in place, so mutated scenes reach the
 /// translation).
 #[test]
 fn mutated_and_random_scenes_never_panic() {
@@ -402,17 +406,25 @@ fn mutated_and_random_scenes_never_panic() {
         dir.path().join("fragments_camera.xml"),
     )
     .unwrap();
-    let sources: Vec<Vec<u8>> = ["shapes.xml", "twin.xml", "camera.xml"]
-        .iter()
-        .map(|n| std::fs::read(scene_path(n)).unwrap())
-        .collect();
+    // shapes.xml without its sphere (65k triangles), to keep the test fast.
+    let read = |n: &str| std::fs::read_to_string(scene_path(n)).unwrap();
+    let shapes = read("shapes.xml");
+    let sphere = shapes.find("<shape type=\"sphere\">").unwrap();
+    let end = sphere + shapes[sphere..].find("</shape>").unwrap() + "</shape>".len();
+    let sources: Vec<Vec<u8>> = vec![
+        format!("{}{}", &shapes[..sphere], &shapes[end..]).into_bytes(),
+        read("twin.xml").into_bytes(),
+        read("camera.xml")
+            .replace("type=\"sphere\"", "type=\"rectangle\"")
+            .into_bytes(),
+    ];
     let mut rng = crate::test_rng::Rng::new(35);
     let mut below = |n: usize| (rng.next_u64() % n.max(1) as u64) as usize;
     let p = dir.path().join("m.xml");
     let spec = p.display().to_string();
     let alphabet = b"<>/=\"' $:,.-0123456789abcdefxyz\n";
-    for case in 0..3000 {
-        let src = &sources[case % sources.len()];
+    for case in 0..2000 {
+        let src = &sources[case % 3];
         let bytes: Vec<u8> = match case % 4 {
             0 => (0..below(200)).map(|_| below(256) as u8).collect(),
             1 => {

@@ -324,8 +324,12 @@ impl Obj {
     }
 
     /// The unnamed nested objects (and `<ref>`s) with tag `tag`, marked as read.
+    /// Named ones count too (`<bsdf type="diffuse" name="bsdf">` inside a shape): Mitsuba finds
+    /// a shape's bsdf and emitter by their type, whatever they are called. Textures are not
+    /// looked up here, so a named texture stays a parameter.
     pub fn children(&self, tag: &str) -> Vec<Rc<Obj>> {
-        self.children
+        let mut out: Vec<Rc<Obj>> = self
+            .children
             .iter()
             .filter_map(|(c, used)| {
                 let o = self.resolve(c)?;
@@ -334,7 +338,18 @@ impl Obj {
                     o
                 })
             })
-            .collect()
+            .collect();
+        if tag != "texture" {
+            for p in &self.props {
+                if let Value::Object(o) = self.value(p) {
+                    if o.tag == tag {
+                        p.used.set(true);
+                        out.push(o);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// At most one unnamed nested object with tag `tag`.
