@@ -2,7 +2,9 @@
 //!
 //! From a primary hit: next-event estimation towards the frame's one light (weighted by the
 //! light count L, thesis 6.2), BSDF-sampled bounces up to `max_depth` with Russian roulette,
-//! one-sided emission, and the environment or background for escaping paths. Area and environment lights
+//! one-sided emission, and the environment or background for escaping paths. With
+//! `engine.hide_emitters` (Mitsuba's `hide_emitters`) camera rays pass through area emitters
+//! and escaping camera rays are black. Mitsuba's `direct` integrator is `super::direct`. Area and environment lights
 //! are combined with BSDF sampling by multiple importance sampling (power heuristic); since each
 //! frame samples light `frame % L`, the light-selection probability in the weights is 1/L.
 //!
@@ -15,7 +17,7 @@ use tessera_sdk::warp;
 
 use super::light::{area_pdf, direct_lights, power_heuristic, NeeQuery, ShadingFrame};
 use super::{offset_ray_origin, Engine, Hit, Surface};
-use crate::scene::{Bsdf, Material};
+use crate::scene::Material;
 
 /// Random-number dimensions used per path vertex.
 pub(super) const DIMS_PER_BOUNCE: u32 = 8;
@@ -40,6 +42,20 @@ pub struct KernelFlags {
     /// RenderGin's ray tracer ([`super::whitted`]) instead of the path tracer; `indirect` is
     /// then ignored (specular chains follow `max_depth`).
     pub whitted: bool,
+    /// Some material has textures (evaluated per hit: [`crate::scene::Material::at`]).
+    /// Implies `general`.
+    pub textures: bool,
+    /// Some material is one-sided ([`crate::scene::Material::two_sided`] false). Implies
+    /// `general`.
+    pub one_sided: bool,
+}
+
+impl KernelFlags {
+    /// Whether the kernel needs the per-material extras (textures, one-sided surfaces): the
+    /// `EXT` parameter of the kernels, compiled out of every other variant.
+    pub fn ext(&self) -> bool {
+        self.general && (self.textures || self.one_sided)
+    }
 }
 
 impl KernelFlags {
@@ -51,13 +67,23 @@ impl KernelFlags {
         indirect: true,
         general: true,
         whitted: false,
+        textures: true,
+        one_sided: true,
     };
 }
 
 macro_rules! select_kernel {
     ($f:expr; $($s:literal $e:literal $a:literal $i:literal $g:literal),* $(,)?) => {
         match ($f.shadows, $f.env, $f.area, $f.indirect, $f.general) {
-            $(($s, $e, $a, $i, $g) => radiance::<$s, $e, $a, $i, $g> as KernelFn,)*
+            $(($s, $e, $a, $i, $g) => radiance::<$s, $e, $a, $i, $g, false> as KernelFn,)*
+        }
+    };
+}
+
+macro_rules! select_ext_kernel {
+    ($f:expr; $($s:literal $e:literal $a:literal $i:literal),* $(,)?) => {
+        match ($f.shadows, $f.env, $f.area, $f.indirect) {
+            $(($s, $e, $a, $i) => radiance::<$s, $e, $a, $i, true, true> as KernelFn,)*
         }
     };
 }
@@ -66,6 +92,18 @@ macro_rules! select_kernel {
 pub fn select(flags: KernelFlags) -> KernelFn {
     if flags.whitted {
         return super::whitted::select(flags);
+    }
+    if flags.ext() {
+        return select_ext_kernel!(flags;
+            false false false false, false false false true,
+            false false true false, false false true true,
+            false true false false, false true false true,
+            false true true false, false true true true,
+            true false false false, true false false true,
+            true false true false, true false true true,
+            true true false false, true true false true,
+            true true true false, true true true true,
+        );
     }
     select_kernel!(flags;
         false false false false false, false false false false true,
@@ -112,6 +150,7 @@ pub fn radiance<
     const AREA: bool,
     const INDIRECT: bool,
     const GENERAL: bool,
+    const EXT: bool,
 >(
     engine: &Engine,
     pixel: u32,
@@ -138,7 +177,12 @@ pub fn radiance<
     let mut rays = 0u64;
     let mut radiance = Vec3::ZERO;
     let mut beta = Vec3::ONE;
-    let mut hit = first;
+    let hide_emitters = engine.settings.hide_emitters;
+    let mut hit = if hide_emitters {
+        skip_emitters(engine, dir, first, &mut rays)
+    } else {
+        first
+    };
     // pdf of the BSDF sample that led here (0 = camera ray or delta: no MIS), and where it
     // started (the light-sampling pdf depends on the point: solid angle).
     let mut prev_pdf = 0.0f32;
@@ -150,11 +194,20 @@ pub fn radiance<
     let mut light_u: Option<[f32; 2]> = None;
     loop {
         let Some(h) = hit else {
-            add_escaped::<ENV>(engine, dir, depth, prev_pdf, select, beta, &mut radiance);
+            if !(hide_emitters && depth == 0) {
+                add_escaped::<ENV>(engine, dir, depth, prev_pdf, select, beta, &mut radiance);
+            }
             break;
         };
         let s = engine.surface_at_unit(dir, &h);
         let material = &scene.materials[s.material as usize];
+        let textured;
+        let material = if EXT && !material.textures.is_empty() {
+            textured = material.at(engine.uv_at(&s));
+            &textured
+        } else {
+            material
+        };
         // One-sided emitters: light leaves only the front face (as in pbrt), so a light quad
         // just below a ceiling does not flood the thin gap above it (fireflies).
         if material.emission != Vec3::ZERO && s.front_face {
@@ -171,8 +224,9 @@ pub fn radiance<
         }
 
         // The shading frame: normal facing the incoming ray, except for dielectrics, which
-        // need to know the outside (wo.z < 0 inside).
-        let n = if GENERAL && matches!(material.bsdf, Bsdf::Dielectric { .. }) && !s.front_face {
+        // need to know the outside (wo.z < 0 inside), and one-sided surfaces seen from their
+        // back (wo.z < 0: black unless the BSDF transmits).
+        let n = if GENERAL && engine.flip_frame::<EXT>(material, dir, &s) {
             -s.normal
         } else {
             s.normal
@@ -196,6 +250,7 @@ pub fn radiance<
                 numbers: &numbers,
                 dim,
                 mis: depth < max_depth,
+                bsdf_ratio: 1.0,
                 u: light_u,
             };
             let (l, n_rays) = direct_lights::<SHADOWS, ENV, AREA, GENERAL>(engine, &q);
@@ -289,21 +344,50 @@ fn add_escaped<const ENV: bool>(
     }
 }
 
+/// The first hit along the camera ray from `first` on that is not an emitter (any side of an
+/// emissive triangle): Mitsuba's `hide_emitters` lets camera rays pass through area emitters
+/// (`Integrator::skip_area_emitters`). Adds the rays it traces to `rays`; gives up (no hit)
+/// after 64 emitters in a row.
+pub(super) fn skip_emitters(
+    engine: &Engine,
+    dir: Vec3,
+    first: Option<Hit>,
+    rays: &mut u64,
+) -> Option<Hit> {
+    let scene = &engine.scene;
+    let mut hit = first;
+    for _ in 0..64 {
+        let h = hit?;
+        let material = scene.tri_material[h.prim as usize];
+        if scene.materials[material as usize].emission == Vec3::ZERO {
+            return Some(h);
+        }
+        let s = engine.surface_at_unit(dir, &h);
+        *rays += 1;
+        hit = engine.accel().closest(
+            offset_ray_origin(s.position, -s.geometric_normal),
+            dir,
+            f32::INFINITY,
+        );
+    }
+    None
+}
+
 /// A path vertex as the bounce sees it.
-struct Vertex<'a> {
-    surface: &'a Surface,
-    material: &'a Material,
+pub(super) struct Vertex<'a> {
+    pub surface: &'a Surface,
+    pub material: &'a Material,
     /// The shading frame (its normal faces the incoming ray, or the outside of a dielectric).
-    frame: &'a ShadingFrame,
+    pub frame: &'a ShadingFrame,
     /// Outgoing direction in the local frame.
-    wo: Vec3,
+    pub wo: Vec3,
 }
 
 /// The bounce from `v` for the numbers `u` (and `dim + 5` for a BSDF's lobe choice):
 /// world direction (unit), weight, pdf and whether it was a delta lobe; `None` where the
 /// path ends. Multiplies `radiance_scale` by a refraction's radiance scaling.
 #[inline(always)]
-fn sample_bounce<const GENERAL: bool>(
+pub(super) fn sample_bounce<const GENERAL: bool>(
     engine: &Engine,
     v: &Vertex<'_>,
     numbers: &PixelSample,
@@ -339,7 +423,11 @@ fn sample_bounce<const GENERAL: bool>(
 /// (refraction goes through); `None` where a shading normal bent the sample below a surface
 /// that does not transmit, which ends the path.
 #[inline(always)]
-fn leave<const GENERAL: bool>(s: &Surface, material: &Material, wi: Vec3) -> Option<Vec3> {
+pub(super) fn leave<const GENERAL: bool>(
+    s: &Surface,
+    material: &Material,
+    wi: Vec3,
+) -> Option<Vec3> {
     if wi.dot(s.geometric_normal) >= 0.0 {
         Some(s.origin)
     } else if !(GENERAL && material.bsdf.transmits()) {

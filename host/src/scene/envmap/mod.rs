@@ -72,6 +72,7 @@ use std::path::Path;
 
 use crate::film::exr::read_exr;
 
+mod hdr;
 mod sampling;
 
 /// Largest texel component value kept after scaling by the intensity.
@@ -118,6 +119,13 @@ pub struct EnvMap {
     average: Vec3,
     /// Number of input texels that had a non-finite component.
     non_finite: usize,
+    /// World to map space (orthonormal) for a map in Mitsuba's frame
+    /// ([`EnvMap::with_mitsuba_to_world`]); `None`: world space is map space.
+    to_local: Option<glam::Mat3>,
+    /// Mitsuba's row placement for [`EnvMap::radiance`]: row `j`'s centre at
+    /// `v = j / (H - 1)` (the first and last rows on the poles) instead of
+    /// `(j + 0.5) / H`.
+    mitsuba_rows: bool,
 }
 
 impl std::fmt::Debug for EnvMap {
@@ -139,7 +147,8 @@ fn luminance(c: Vec3) -> f64 {
 }
 
 impl EnvMap {
-    /// Loads an OpenEXR environment map.
+    /// Loads an OpenEXR environment map, or a Radiance RGBE one (`.hdr`, `.pic`: flat or
+    /// run-length-encoded scanlines, the standard `-Y H +X W` orientation).
     ///
     /// Uses the first layer that has `R`, `G` and `B` channels (any sample
     /// type); if no layer has them, the first layer with a `Y` channel is
@@ -167,14 +176,28 @@ impl EnvMap {
                 message: format!("cannot read file: {why}"),
             });
         }
-        let image = read_exr(path).map_err(|e| EnvMapError {
-            path: e.path,
-            message: e.message,
-        })?;
-        let texels = image.rgb.into_iter().map(Vec3::from_array).collect();
+        let ext = path
+            .extension()
+            .map(|e| e.to_string_lossy().to_ascii_lowercase());
+        let (width, height, rgb) = if matches!(ext.as_deref(), Some("hdr" | "pic")) {
+            let fail = |message: String| EnvMapError {
+                path: path.display().to_string(),
+                message,
+            };
+            let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
+            let image = hdr::decode_hdr(&bytes).map_err(fail)?;
+            (image.width, image.height, image.rgb)
+        } else {
+            let image = read_exr(path).map_err(|e| EnvMapError {
+                path: e.path,
+                message: e.message,
+            })?;
+            (image.width, image.height, image.rgb)
+        };
+        let texels = rgb.into_iter().map(Vec3::from_array).collect();
         Ok(Self::from_texels(
-            image.width,
-            image.height,
+            width,
+            height,
             texels,
             intensity,
             rotation_deg,
@@ -232,10 +255,47 @@ impl EnvMap {
             inv_total_power: 0.0,
             average: Vec3::ZERO,
             non_finite,
+            to_local: None,
+            mitsuba_rows: false,
         };
         map.flush_tiny_texels();
         map.build_distribution();
         map
+    }
+
+    /// The map in Mitsuba 3's `envmap` convention (`src/emitters/envmap.cpp`): a
+    /// direction `d` of the map's local frame (`to_world` maps it to world
+    /// space; +Y up) has `u = atan2(d.x, -d.z) / (2 pi)` (wrapped; texel
+    /// centres at `(i + 0.5) / W`, as here) and `v = acos(d.y) / pi`, and the
+    /// bilinear lookup puts row `j` at `v = j / (H - 1)`. So `-Z` (local) is
+    /// the left edge of the image, `+X` a quarter across. `to_world` must be a
+    /// rotation (orthonormal columns within 1e-3, a reflection allowed); the
+    /// error says why not. Only the bilinear lookup takes Mitsuba's rows; the
+    /// sampled (nearest-texel) function keeps this map's texel layout, which
+    /// differs by under half a texel in `v`.
+    pub fn with_mitsuba_to_world(mut self, to_world: glam::Mat3) -> Result<EnvMap, String> {
+        let cols = [to_world.x_axis, to_world.y_axis, to_world.z_axis];
+        for (i, a) in cols.iter().enumerate() {
+            if !a.is_finite() || (a.length() - 1.0).abs() > 1e-3 {
+                return Err(format!(
+                    "envmap to_world is not a rotation (axis {i} has length {})",
+                    a.length()
+                ));
+            }
+            for b in &cols[i + 1..] {
+                if a.dot(*b).abs() > 1e-3 {
+                    return Err("envmap to_world is not a rotation (its axes are not \
+                                orthogonal)"
+                        .into());
+                }
+            }
+        }
+        // Mitsuba's u is this map's u - 1/2: turn the local frame half a turn
+        // about +Y (x, z -> -x, -z) after taking world directions to it.
+        let flip = glam::Mat3::from_diagonal(Vec3::new(-1.0, 1.0, -1.0));
+        self.to_local = Some(flip * to_world.transpose());
+        self.mitsuba_rows = true;
+        Ok(self)
     }
 
     /// Map-space `(u, v)` of a world direction, `u` in `[0, 1]` (1 only by
@@ -245,6 +305,10 @@ impl EnvMap {
         if self.width == 0 || self.height == 0 || !dir.is_finite() {
             return None;
         }
+        let dir = match &self.to_local {
+            Some(m) => *m * dir,
+            None => dir,
+        };
         let scale = dir.abs().max_element();
         if scale <= 0.0 {
             return None;
@@ -280,7 +344,11 @@ impl EnvMap {
         let z1 = ((j as f64 + 1.0) * PI / h).cos();
         let y = z0 + (z1 - z0) * tv;
         let s = (1.0 - y * y).max(0.0).sqrt();
-        Vec3::new((s * phi.sin()) as f32, y as f32, (-s * phi.cos()) as f32)
+        let local = Vec3::new((s * phi.sin()) as f32, y as f32, (-s * phi.cos()) as f32);
+        match &self.to_local {
+            Some(m) => m.transpose() * local,
+            None => local,
+        }
     }
 
     /// Radiance arriving from direction `dir` (need not be normalised; zero
@@ -297,7 +365,12 @@ impl EnvMap {
         // x0 is in [-1, w - 1]; rem_euclid wraps -1 to the last column.
         let i0 = ((x0 as i64).rem_euclid(w as i64)) as usize;
         let i1 = (i0 + 1) % w;
-        let y = (v * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        let y = if self.mitsuba_rows {
+            v * (h - 1) as f64
+        } else {
+            v * h as f64 - 0.5
+        }
+        .clamp(0.0, (h - 1) as f64);
         let y0 = y.floor();
         let fy = (y - y0) as f32;
         let j0 = (y0 as usize).min(h - 1);
@@ -674,5 +747,99 @@ mod tests {
             assert!(map.average().is_finite());
         }
         let _ = std::fs::remove_file(&path);
+    }
+
+    /// Mitsuba's lat-long convention ([`EnvMap::with_mitsuba_to_world`]) against Mitsuba
+    /// 3.9.1: an 8x4 map whose texel (column i, row j) is (i + 1, j + 1, 0.5), seen along
+    /// axes and a diagonal, without and with `to_world` = a 90-degree rotation about +X, gives
+    /// Mitsuba's red (the column, so u and its direction) and green (the row) within 0.03
+    /// (Mitsuba's values are 16x16-pixel means of a 2-degree camera, hence the tolerance).
+    /// Made with `scalar_rgb`, `path`, a `perspective` sensor (fov 2) at the origin looking
+    /// along each direction (up +Y, or +Z when looking along Y), `envmap` of that map,
+    /// 16 spp, `np.array(mi.render(...)).mean((0, 1))`.
+    #[test]
+    fn the_mitsuba_frame_matches_a_mitsuba_render() {
+        let texels = (0..4)
+            .flat_map(|j| (0..8).map(move |i| Vec3::new(i as f32 + 1.0, j as f32 + 1.0, 0.5)))
+            .collect();
+        let map = EnvMap::from_texels(8, 4, texels, 1.0, 0.0);
+        let d1 = Vec3::new(1.0, 0.3, 1.0);
+        let cases: [(bool, Vec3, Option<f32>, f32); 12] = [
+            (false, Vec3::X, Some(2.5), 2.5),
+            (false, -Vec3::X, Some(6.5), 2.5),
+            (false, Vec3::Z, Some(4.5), 2.5),
+            (false, Vec3::Y, None, 1.0128),
+            (false, -Vec3::Y, None, 3.9872),
+            (false, d1, Some(3.5), 2.3004),
+            (true, Vec3::X, Some(2.5), 2.5),
+            (true, -Vec3::X, Some(6.5), 2.5),
+            (true, Vec3::Z, None, 1.0128),
+            (true, -Vec3::Z, None, 3.9872),
+            (true, Vec3::Y, Some(4.5), 2.5),
+            (true, d1, Some(2.1289), 1.7706),
+        ];
+        let plain = map
+            .clone()
+            .with_mitsuba_to_world(glam::Mat3::IDENTITY)
+            .unwrap();
+        let turned = map
+            .with_mitsuba_to_world(glam::Mat3::from_rotation_x(std::f32::consts::FRAC_PI_2))
+            .unwrap();
+        for (rotated, d, red, green) in cases {
+            let m = if rotated { &turned } else { &plain };
+            let got = m.radiance(d);
+            if let Some(red) = red {
+                assert!((got.x - red).abs() < 0.03, "{rotated} {d}: red {}", got.x);
+            }
+            assert!(
+                (got.y - green).abs() < 0.03,
+                "{rotated} {d}: green {}",
+                got.y
+            );
+        }
+        let skew = glam::Mat3::from_cols(Vec3::X, Vec3::new(0.5, 1.0, 0.0), Vec3::Z);
+        assert!(plain.with_mitsuba_to_world(skew).is_err());
+    }
+
+    /// A map in Mitsuba's frame is still sampled exactly: over 2,000 samples of a random
+    /// map under a rotation, each sample's direction maps back to a texel whose nearest
+    /// radiance and pdf are what the sample reports (within 1e-6 relative).
+    #[test]
+    fn a_rotated_mitsuba_map_samples_consistently() {
+        let map = random_map(16, 8, 3)
+            .with_mitsuba_to_world(glam::Mat3::from_euler(glam::EulerRot::XYZ, 0.3, 1.1, -0.4))
+            .unwrap();
+        let mut rng = Rng::new(4);
+        for _ in 0..2000 {
+            let Some((d, l, pdf)) = map.sample(rng.u2()) else {
+                continue;
+            };
+            assert_eq!(map.radiance_nearest(d), l);
+            assert!((map.pdf(d) / pdf - 1.0).abs() < 1e-6);
+        }
+    }
+
+    /// `.hdr` files load through [`EnvMap::load`] with the scale applied: a 2x1 map of
+    /// RGBE (128, 128, 128, 129) = 1.00390625 scaled by 3 has that times 3 as its average
+    /// (within 1e-5); a corrupt one is an error naming the file.
+    #[test]
+    fn radiance_hdr_maps_load_with_their_scale() {
+        let dir = std::env::temp_dir().join(format!("tessera-hdr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("sky.hdr");
+        let mut bytes = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 1 +X 2\n".to_vec();
+        bytes.extend_from_slice(&[128, 128, 128, 129, 128, 128, 128, 129]);
+        std::fs::write(&good, &bytes).unwrap();
+        let map = EnvMap::load(&good, 3.0, 0.0).unwrap();
+        assert!(
+            (map.average().x - 3.0 * (128.5f32 / 128.0)).abs() < 1e-5,
+            "{:?}",
+            map.average()
+        );
+        let bad = dir.join("bad.hdr");
+        std::fs::write(&bad, &bytes[..bytes.len() - 3]).unwrap();
+        let e = EnvMap::load(&bad, 1.0, 0.0).unwrap_err().to_string();
+        assert!(e.contains("bad.hdr") && e.contains("truncated"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
