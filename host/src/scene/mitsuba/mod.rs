@@ -15,7 +15,7 @@ use std::rc::Rc;
 
 use glam::{DMat3, DMat4, DVec3, Vec3};
 
-use super::bsdf::Bsdf;
+use super::bsdf::{named, Bsdf};
 use super::serialized::load_serialized;
 use super::{obj, ply, shapes, CameraDesc, Light, Material, MeshData, Scene, SceneError};
 use xml::{err_at, Document, Obj};
@@ -39,7 +39,6 @@ pub fn load(path: &Path, defines: &[(String, String)]) -> Result<Scene, SceneErr
         scene: Scene::empty(&name),
         materials: HashMap::new(),
         warned: Vec::new(),
-        direct: None,
     };
     b.scene.headlight = false;
     b.scene.background = Vec3::ZERO;
@@ -57,8 +56,6 @@ struct Builder<'a> {
     materials: HashMap<(usize, [u32; 3]), u32>,
     /// Warnings given once per scene.
     warned: Vec<&'static str>,
-    /// Where a `direct` integrator was given.
-    direct: Option<xml::Loc>,
 }
 
 impl Builder<'_> {
@@ -85,7 +82,7 @@ impl Builder<'_> {
         let integrators = root.children("integrator");
         match integrators.len() {
             // Mitsuba's default integrator is `path` with max_depth -1.
-            0 => self.scene.max_depth = super::MAX_DEPTH,
+            0 => self.scene.set_mitsuba_path(-1, 5, false)?,
             1 => self.integrator(&integrators[0])?,
             _ => return Err(err_at(&integrators[1].loc, "more than one <integrator>")),
         }
@@ -105,18 +102,6 @@ impl Builder<'_> {
         }
         if let Some(t) = root.children("texture").first() {
             return Err(t.unsupported("textures are not supported yet"));
-        }
-        if let Some(loc) = &self.direct {
-            if let Some(m) = self.scene.materials.iter().find(|m| m.bsdf.is_pure_delta()) {
-                return Err(err_at(
-                    loc,
-                    format!(
-                        "integrator `direct` with the delta material `{}` is not supported yet \
-                         (`-D integrator=path` renders it with the path tracer)",
-                        m.name
-                    ),
-                ));
-            }
         }
         for tag in ["film", "rfilter", "sampler"] {
             if let Some(o) = root.children(tag).first() {
@@ -325,6 +310,12 @@ impl Builder<'_> {
     }
 
     fn integrator(&mut self, i: &Obj) -> Result<(), SceneError> {
+        let at = |key: &str, e: SceneError| err_at(&i.loc_of(key), e);
+        let int = |key: &'static str, default: i64| -> Result<i32, SceneError> {
+            let v = i.int(key)?.unwrap_or(default);
+            i32::try_from(v)
+                .map_err(|_| err_at(&i.loc_of(key), format!("`{key}` {v} is out of range")))
+        };
         match i.kind.as_str() {
             "moment" => {
                 let inner = i.children("integrator");
@@ -342,59 +333,34 @@ impl Builder<'_> {
                         i.kind, i.loc
                     ));
                 }
-                let md = i.int("max_depth")?.unwrap_or(-1);
-                self.scene.max_depth = match md {
-                    -1 => super::MAX_DEPTH,
-                    // Mitsuba counts the camera vertex and the primary hit.
-                    d if d >= 2 => (d - 2).min(i64::from(super::MAX_DEPTH)) as u32,
-                    d => {
-                        return Err(err_at(
-                            &i.loc_of("max_depth"),
-                            format!("max_depth {d} is not supported (only -1 or at least 2)"),
-                        ))
-                    }
-                };
-                if let Some(rr) = i.int("rr_depth")? {
-                    if rr < 1 {
-                        return Err(err_at(&i.loc_of("rr_depth"), "rr_depth must be at least 1"));
-                    }
-                    let rr = (rr - 1).min(i64::from(super::MAX_DEPTH));
-                    self.scene
-                        .render_set
-                        .push(("engine.rr_depth".into(), rr.to_string()));
-                }
-                if i.bool_or("hide_emitters", false)? {
-                    return Err(err_at(
-                        &i.loc_of("hide_emitters"),
-                        "hide_emitters is not supported yet",
-                    ));
-                }
+                let md = int("max_depth", -1)?;
+                let rr = int("rr_depth", 5)?;
+                let hide = i.bool_or("hide_emitters", false)?;
                 if i.kind == "ptracer" {
                     i.int("samples_per_pass")?;
                 }
+                self.scene
+                    .set_mitsuba_path(md, rr, hide)
+                    .map_err(|e| at("max_depth", e))?;
             }
             "direct" => {
-                // One bounce of direct light: in expectation the path tracer stopped after
-                // the primary hit's next-event estimation, as long as no surface is a pure
-                // delta (Mitsuba's direct follows one delta bounce to an emitter, tessera's
-                // depth 0 does not): checked in `build` once the materials are known.
-                i.int("emitter_samples")?;
-                i.int("bsdf_samples")?;
-                if i.bool_or("hide_emitters", false)? {
-                    return Err(err_at(
-                        &i.loc_of("hide_emitters"),
-                        "hide_emitters is not supported yet",
-                    ));
+                let es = int("emitter_samples", 1)?;
+                let bs = int("bsdf_samples", 1)?;
+                let hide = i.bool_or("hide_emitters", false)?;
+                if es < 0 || bs < 0 {
+                    return Err(i.err("emitter_samples and bsdf_samples must not be negative"));
                 }
-                self.scene.max_depth = 0;
-                self.direct = Some(i.loc.clone());
+                self.scene
+                    .set_mitsuba_direct(es as u32, bs as u32, hide)
+                    .map_err(|e| at("emitter_samples", e))?;
             }
             _ => return Err(i.unsupported("")),
         }
         i.finish()
     }
 
-    /// The material of a shape: its bsdf (default: Mitsuba's diffuse 0.5) and emission.
+    /// The material of a shape: its bsdf (default: Mitsuba's one-sided diffuse 0.5) and
+    /// emission.
     fn material(&mut self, bsdf: Option<Rc<Obj>>, emission: Vec3) -> Result<u32, SceneError> {
         let key = (
             bsdf.as_ref().map_or(0, |b| Rc::as_ptr(b) as usize),
@@ -403,118 +369,136 @@ impl Builder<'_> {
         if let Some(&m) = self.materials.get(&key) {
             return Ok(m);
         }
-        let (name, bsdf) = match &bsdf {
+        let (name, (bsdf, two_sided)) = match &bsdf {
             Some(b) => (
                 b.id.clone().unwrap_or_else(|| b.kind.clone()),
                 self.bsdf(b)?,
             ),
-            None => {
-                self.one_sided_warning();
+            None => (
+                "default".to_string(),
                 (
-                    "default".to_string(),
                     Bsdf::Lambert {
                         albedo: Vec3::splat(0.5),
                     },
-                )
-            }
+                    false,
+                ),
+            ),
         };
-        let m = self.scene.add_material(Material {
-            name,
-            bsdf,
-            emission,
-            ambient: Vec3::ZERO,
-        });
+        let mut m = Material::new(&name, bsdf);
+        m.emission = emission;
+        m.two_sided = two_sided;
+        let m = self.scene.add_material(m);
         self.materials.insert(key, m);
         Ok(m)
     }
 
-    fn one_sided_warning(&mut self) {
-        self.warn_once(
-            "one-sided",
-            "Mitsuba's one-sided diffuse surfaces are shaded on both sides (tessera's Lambert \
-             is two-sided): back faces seen by the camera are lit where Mitsuba shows black"
-                .into(),
-        );
-    }
-
-    fn bsdf(&mut self, b: &Obj) -> Result<Bsdf, SceneError> {
+    /// A bsdf and whether it is two-sided (Mitsuba's `twosided`; transmitting BSDFs work on
+    /// both sides anyway).
+    fn bsdf(&mut self, b: &Obj) -> Result<(Bsdf, bool), SceneError> {
+        let white = DVec3::ONE;
+        let colour = |key: &'static str, default: DVec3| -> Result<Vec3, SceneError> {
+            Ok(b.color(key, false)?.unwrap_or(default).as_vec3())
+        };
         let bsdf = match b.kind.as_str() {
             "twosided" => {
                 let inner = b.children("bsdf");
-                let bsdf =
+                let (bsdf, _) =
                     match inner.as_slice() {
-                        [one] if one.kind == "diffuse" => self.diffuse(one)?,
-                        [one] => {
-                            return Err(err_at(
-                                &one.loc,
-                                format!(
-                                    "twosided around `{}` is not supported yet (only diffuse)",
-                                    one.kind
-                                ),
-                            ))
-                        }
+                        [one] => self.bsdf(one)?,
                         _ => return Err(b.err(
                             "twosided with two different sides is not supported (give one bsdf)",
                         )),
                     };
                 b.finish()?;
-                return Ok(bsdf);
+                return Ok((bsdf, true));
             }
-            "diffuse" => {
-                self.one_sided_warning();
-                return self.diffuse(b);
-            }
-            "dielectric" => {
-                let int = ior(b, "int_ior", 1.5046)?;
-                let ext = ior(b, "ext_ior", 1.000277)?;
-                for key in ["specular_reflectance", "specular_transmittance"] {
-                    if b.color(key, false)?.is_some_and(|c| c != DVec3::ONE) {
-                        return Err(err_at(
-                            &b.loc_of(key),
-                            format!("`{key}` other than 1 is not supported yet"),
-                        ));
+            "diffuse" => Bsdf::Lambert {
+                albedo: colour("reflectance", DVec3::splat(0.5))?.clamp(Vec3::ZERO, Vec3::ONE),
+            },
+            "dielectric" | "thindielectric" => {
+                let eta = (ior(b, "int_ior", 1.5046)? / ior(b, "ext_ior", 1.000277)?) as f32;
+                let r = colour("specular_reflectance", white)?;
+                let t = colour("specular_transmittance", white)?;
+                if b.kind == "dielectric" {
+                    Bsdf::dielectric(eta, r, t)
+                } else {
+                    Bsdf::ThinDielectric {
+                        eta,
+                        reflectance: r,
+                        transmittance: t,
                     }
-                }
-                Bsdf::Dielectric {
-                    eta: (int / ext) as f32,
                 }
             }
             "conductor" => {
+                let specular = colour("specular_reflectance", white)?;
                 let material = b.string("material")?;
-                let has_eta = b.color("eta", false)?.is_some() || b.color("k", false)?.is_some();
-                if has_eta || material.as_deref().is_some_and(|m| m != "none") {
-                    return Err(b.err(
-                        "conductor with a named material or eta/k is not supported yet (only \
-                         material `none`, a perfect mirror)",
+                let (eta, k) = (b.color("eta", false)?, b.color("k", false)?);
+                let (eta, k) = match (material, eta, k) {
+                    (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                        return Err(b.err("conductor: give either `material` or `eta` and `k`"))
+                    }
+                    (_, Some(eta), Some(k)) => (eta.as_vec3(), k.as_vec3()),
+                    (None, None, None) => {
+                        named::conductor("none").unwrap_or((Vec3::ZERO, Vec3::ONE))
+                    }
+                    (Some(m), None, None) => named::conductor(&m).ok_or_else(|| {
+                        err_at(
+                            &b.loc_of("material"),
+                            format!(
+                                "unknown conductor `{m}` (known: {})",
+                                named::conductor_names()
+                            ),
+                        )
+                    })?,
+                    _ => return Err(b.err("conductor: give both `eta` and `k`")),
+                };
+                Bsdf::SmoothConductor { specular, eta, k }
+            }
+            "plastic" => {
+                let diffuse = colour("diffuse_reflectance", DVec3::splat(0.5))?;
+                let specular = colour("specular_reflectance", white)?;
+                let eta = (ior(b, "int_ior", 1.49)? / ior(b, "ext_ior", 1.000277)?) as f32;
+                let nonlinear = b.bool_or("nonlinear", false)?;
+                Bsdf::plastic(diffuse, specular, eta, nonlinear)
+            }
+            "null" => Bsdf::Null,
+            "mask" => {
+                let opacity = b.float_or("opacity", 0.5)?;
+                if !(0.0..=1.0).contains(&opacity) {
+                    return Err(err_at(
+                        &b.loc_of("opacity"),
+                        "mask: opacity must be in [0, 1]",
                     ));
                 }
-                let r = b
-                    .color("specular_reflectance", false)?
-                    .unwrap_or(DVec3::ONE);
-                Bsdf::Mirror {
-                    reflectance: r.as_vec3(),
-                }
+                let inner = b.children("bsdf");
+                let (nested, two_sided) = match inner.as_slice() {
+                    [one] => self.bsdf(one)?,
+                    _ => return Err(b.err("mask needs exactly one nested bsdf")),
+                };
+                b.finish()?;
+                return Ok((
+                    Bsdf::Mask {
+                        opacity: opacity as f32,
+                        nested: Box::new(nested),
+                    },
+                    two_sided,
+                ));
             }
             _ => return Err(b.unsupported("")),
         };
+        if let Some(e) = bsdf.validate() {
+            return Err(b.err(format!("{}: {e}", b.what())));
+        }
         b.finish()?;
-        Ok(bsdf)
-    }
-
-    fn diffuse(&mut self, b: &Obj) -> Result<Bsdf, SceneError> {
-        let r = b.color("reflectance", false)?.unwrap_or(DVec3::splat(0.5));
-        b.finish()?;
-        Ok(Bsdf::Lambert {
-            albedo: r.as_vec3().clamp(Vec3::ZERO, Vec3::ONE),
-        })
+        Ok((bsdf, false))
     }
 
     /// A scene-level emitter.
     fn emitter(&mut self, e: &Obj) -> Result<(), SceneError> {
+        let to_world = e.transform("to_world")?;
         let light = match e.kind.as_str() {
             "point" => {
                 let intensity = e.color("intensity", true)?.unwrap_or(DVec3::ONE);
-                let to_world = e.transform("to_world")?;
                 let position = match e.point("position")? {
                     Some(p) => to_world.transform_point3(p),
                     None => to_world.transform_point3(DVec3::ZERO),
@@ -524,9 +508,23 @@ impl Builder<'_> {
                     intensity: intensity.as_vec3(),
                 }
             }
+            "spot" => {
+                let intensity = e.color("intensity", true)?.unwrap_or(DVec3::ONE);
+                let cutoff = e.float_or("cutoff_angle", 20.0)?;
+                let beam = e.float_or("beam_width", cutoff * 0.75)?;
+                let position = to_world.transform_point3(DVec3::ZERO).as_vec3();
+                let frame = DMat3::from_mat4(to_world).as_mat3();
+                Light::spot(
+                    position,
+                    frame,
+                    intensity.as_vec3(),
+                    cutoff as f32,
+                    beam as f32,
+                )
+                .map_err(|err| e.err(err))?
+            }
             "directional" => {
                 let irradiance = e.color("irradiance", true)?.unwrap_or(DVec3::ONE);
-                let to_world = e.transform("to_world")?;
                 let d = to_world.transform_vector3(e.vector("direction")?.unwrap_or(DVec3::Z));
                 let direction = d
                     .try_normalize()
@@ -537,18 +535,52 @@ impl Builder<'_> {
                 }
             }
             "constant" => {
-                // Seen by every escaping ray: tessera's background (not importance-sampled).
                 let r = e.color("radiance", true)?.unwrap_or(DVec3::ONE);
                 e.finish()?;
-                self.scene.background += r.as_vec3();
+                self.one_environment(e)?;
+                return self
+                    .scene
+                    .set_constant_environment(r.as_vec3())
+                    .map_err(|err| e.err(err));
+            }
+            "envmap" => {
+                let path = self.file(e)?;
+                let scale = e.float_or("scale", 1.0)?;
+                if !(scale >= 0.0) {
+                    return Err(err_at(
+                        &e.loc_of("scale"),
+                        "envmap: scale must not be negative",
+                    ));
+                }
+                e.finish()?;
+                self.one_environment(e)?;
+                let map = super::EnvMap::load(&path, scale as f32, 0.0)
+                    .map_err(|err| err_at(&e.loc_of("filename"), err))?
+                    .with_mitsuba_to_world(DMat3::from_mat4(to_world).as_mat3())
+                    .map_err(|err| err_at(&e.loc_of("to_world"), err))?;
+                if map.non_finite_texels() > 0 {
+                    self.scene.warnings.push(format!(
+                        "{}: {} non-finite texels set to 0",
+                        path.display(),
+                        map.non_finite_texels()
+                    ));
+                }
+                self.scene.environment = Some(std::sync::Arc::new(map));
                 return Ok(());
             }
             "area" => return Err(e.err("an area emitter belongs inside a <shape>")),
-            "spot" | "envmap" => return Err(e.unsupported("not yet")),
             _ => return Err(e.unsupported("")),
         };
         e.finish()?;
         self.scene.lights.push(light);
+        Ok(())
+    }
+
+    /// Refuses a second environment emitter (tessera has one environment).
+    fn one_environment(&mut self, e: &Obj) -> Result<(), SceneError> {
+        if self.scene.environment.is_some() {
+            return Err(e.err("a second constant or envmap emitter is not supported"));
+        }
         Ok(())
     }
 
@@ -704,18 +736,12 @@ impl Builder<'_> {
 }
 
 /// An index of refraction: a float, or a named material of Mitsuba's table
-/// (`include/mitsuba/render/ior.h`).
+/// ([`named::DIELECTRICS`]).
 fn ior(b: &Obj, key: &'static str, default: f64) -> Result<f64, SceneError> {
     let v = match b.string(key) {
-        Ok(Some(name)) => named_ior(&name).ok_or_else(|| {
-            err_at(
-                &b.loc_of(key),
-                format!(
-                    "unknown IOR `{name}` (known: {})",
-                    IORS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
-                ),
-            )
-        })?,
+        Ok(Some(name)) => named::parse_ior(&name)
+            .map(f64::from)
+            .map_err(|e| err_at(&b.loc_of(key), e))?,
         Ok(None) => default,
         Err(_) => b.float(key)?.unwrap_or(default),
     };
@@ -726,37 +752,6 @@ fn ior(b: &Obj, key: &'static str, default: f64) -> Result<f64, SceneError> {
         ));
     }
     Ok(v)
-}
-
-/// Mitsuba's named indices of refraction.
-const IORS: &[(&str, f64)] = &[
-    ("vacuum", 1.0),
-    ("helium", 1.000036),
-    ("hydrogen", 1.000132),
-    ("air", 1.000277),
-    ("carbon dioxide", 1.00045),
-    ("water", 1.3330),
-    ("acetone", 1.36),
-    ("ethanol", 1.361),
-    ("carbon tetrachloride", 1.461),
-    ("glycerol", 1.4729),
-    ("benzene", 1.501),
-    ("silicone oil", 1.52045),
-    ("bromine", 1.661),
-    ("water ice", 1.31),
-    ("fused quartz", 1.458),
-    ("pyrex", 1.470),
-    ("acrylic glass", 1.49),
-    ("polypropylene", 1.49),
-    ("bk7", 1.5046),
-    ("sodium chloride", 1.544),
-    ("amber", 1.55),
-    ("pet", 1.5750),
-    ("diamond", 2.419),
-];
-
-fn named_ior(name: &str) -> Option<f64> {
-    IORS.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
 }
 
 /// The parts of an OBJ file as one mesh (normals and uvs kept where every part has them).

@@ -35,7 +35,10 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
     assert_eq!(x.triangles.len(), 2);
     for (a, b) in x.tri_material.iter().zip(&t.tri_material) {
         let (ma, mb) = (&x.materials[*a as usize], &t.materials[*b as usize]);
-        assert_eq!((&ma.bsdf, ma.emission), (&mb.bsdf, mb.emission));
+        assert_eq!(
+            (&ma.bsdf, ma.emission, ma.two_sided),
+            (&mb.bsdf, mb.emission, mb.two_sided)
+        );
     }
     // Mitsuba's lookat makes up orthogonal to the view; the rays are the same.
     let (a, b) = (
@@ -111,10 +114,15 @@ fn every_supported_element_loads_as_documented() {
     assert_eq!(s.resolution, (32, 24));
     assert_eq!(s.frames, 4);
     assert_eq!(s.max_depth, super::super::MAX_DEPTH);
-    assert_eq!(
-        s.render_set,
-        vec![("engine.rr_depth".to_string(), "2".to_string())]
+    assert!(
+        s.render_set
+            .contains(&("engine.rr_depth".to_string(), "2".to_string())),
+        "{:?}",
+        s.render_set
     );
+    assert!(s
+        .render_set
+        .contains(&("engine.lights".to_string(), "all".to_string())));
     // fov 45 along the smaller axis (the height of 32 x 24): the vertical fov.
     assert!((s.camera.fov_deg - 45.0).abs() < 1e-4);
     // Meshes in order: rectangle, sphere, cube, cylinder, disk, ply, two instances.
@@ -203,14 +211,20 @@ fn every_supported_element_loads_as_documented() {
     }
     assert_eq!(
         mat(3).bsdf,
-        Bsdf::Mirror {
-            reflectance: Vec3::ONE
+        Bsdf::SmoothConductor {
+            specular: Vec3::ONE,
+            eta: Vec3::ZERO,
+            k: Vec3::ONE
         }
+    );
+    assert!(
+        !mat(0).two_sided && !mat(3).two_sided,
+        "Mitsuba's bsdfs are one-sided"
     );
     assert_eq!(mat(4).emission, Vec3::splat(4.0));
     // Lights: the directional light (a uniform emitter spectrum is Mitsuba's purple-ish
-    // xyz_to_srgb(1, 1, 1)), then the disk's area light; the constant emitter is the
-    // background.
+    // xyz_to_srgb(1, 1, 1)), then the disk's area light and the constant emitter's
+    // environment.
     assert!(matches!(
         &s.lights[0],
         Light::Directional { direction, irradiance }
@@ -218,12 +232,13 @@ fn every_supported_element_loads_as_documented() {
                 && (*irradiance - Vec3::new(1.204794, 0.948292, 0.908916)).length() < 1e-5
     ));
     assert!(matches!(&s.lights[1], Light::Area { emission, .. } if *emission == Vec3::splat(4.0)));
-    assert_eq!(s.lights.len(), 2);
-    assert_eq!(s.background, Vec3::splat(0.1));
+    assert!(matches!(&s.lights[2], Light::Environment));
+    assert_eq!(s.lights.len(), 3);
+    let env = s.environment.as_ref().expect("the constant emitter");
+    assert_eq!(env.average(), Vec3::splat(0.1));
+    assert_eq!(s.background, Vec3::ZERO);
     assert!(!s.headlight);
-    // Mitsuba's default gaussian is not used here (box everywhere), but diffuse is one-sided.
-    assert_eq!(s.warnings.len(), 1, "{:?}", s.warnings);
-    assert!(s.warnings[0].contains("two-sided"), "{:?}", s.warnings);
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
 }
 
 /// `-D` overrides a `<default>`, including the integrator type, as Mitsuba's tests use it.
@@ -244,7 +259,7 @@ fn defines_override_defaults() {
         e.contains("unknown parameter `max_depth` of integrator `direct` (accepted: "),
         "{e}"
     );
-    // `direct` is depth 0, except with a delta material.
+    // `direct`: Mitsuba's sample counts (1 and 1 by default).
     let dir = tempfile::tempdir().unwrap();
     let glass = dir.path().join("glass.xml");
     std::fs::write(
@@ -254,12 +269,13 @@ fn defines_override_defaults() {
         ),
     )
     .unwrap();
-    let e = load_with(&glass.display().to_string(), &[])
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("integrator `direct` with the delta material"),
-        "{e}"
+    let s = load_with(&glass.display().to_string(), &[]).unwrap();
+    assert_eq!(
+        s.integrator,
+        super::super::Integrator::Direct {
+            emitter_samples: 1,
+            bsdf_samples: 1
+        }
     );
     let twin = std::fs::read_to_string(scene_path("twin.xml")).unwrap();
     let p = dir.path().join("direct.xml");
@@ -279,7 +295,13 @@ fn defines_override_defaults() {
     )
     .unwrap();
     let s = load_with(&p.display().to_string(), &[]).unwrap();
-    assert_eq!(s.max_depth, 0);
+    assert_eq!(
+        s.integrator,
+        super::super::Integrator::Direct {
+            emitter_samples: 2,
+            bsdf_samples: 1
+        }
+    );
     let e = load("shapes.xml", &[("integrator", "bdpt")]).unwrap_err();
     assert!(e.contains("unsupported integrator type `bdpt` at "), "{e}");
     let e = load_with(
