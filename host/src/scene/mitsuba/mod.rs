@@ -12,11 +12,13 @@
 use std::collections::HashMap;
 use std::path::Path;
 use std::rc::Rc;
+use std::sync::Arc;
 
 use glam::{DMat3, DMat4, DVec3, Vec3};
 
 use super::bsdf::{named, Bsdf};
 use super::serialized::load_serialized;
+use super::texture::{Slot, Texture, TextureRef};
 use super::{obj, ply, shapes, CameraDesc, Light, Material, MeshData, Scene, SceneError};
 use xml::{err_at, Document, Obj};
 
@@ -98,10 +100,10 @@ impl Builder<'_> {
         }
         // Declared, maybe unreferenced objects are checked as Mitsuba instantiates them.
         for b in root.children("bsdf") {
-            self.bsdf(&b)?;
+            self.bsdf(&b, &mut Vec::new())?;
         }
-        if let Some(t) = root.children("texture").first() {
-            return Err(t.unsupported("textures are not supported yet"));
+        for t in root.children("texture") {
+            self.texture(&t)?;
         }
         for tag in ["film", "rfilter", "sampler"] {
             if let Some(o) = root.children(tag).first() {
@@ -369,10 +371,11 @@ impl Builder<'_> {
         if let Some(&m) = self.materials.get(&key) {
             return Ok(m);
         }
+        let mut textures = Vec::new();
         let (name, (bsdf, two_sided)) = match &bsdf {
             Some(b) => (
                 b.id.clone().unwrap_or_else(|| b.kind.clone()),
-                self.bsdf(b)?,
+                self.bsdf(b, &mut textures)?,
             ),
             None => (
                 "default".to_string(),
@@ -387,6 +390,9 @@ impl Builder<'_> {
         let mut m = Material::new(&name, bsdf);
         m.emission = emission;
         m.two_sided = two_sided;
+        for (slot, texture, loc) in textures {
+            m.bind_texture(slot, texture).map_err(|e| err_at(&loc, e))?;
+        }
         let m = self.scene.add_material(m);
         self.materials.insert(key, m);
         Ok(m)
@@ -394,17 +400,29 @@ impl Builder<'_> {
 
     /// A bsdf and whether it is two-sided (Mitsuba's `twosided`; transmitting BSDFs work on
     /// both sides anyway).
-    fn bsdf(&mut self, b: &Obj) -> Result<(Bsdf, bool), SceneError> {
+    fn bsdf(
+        &mut self,
+        b: &Obj,
+        textures: &mut Vec<(Slot, TextureRef, xml::Loc)>,
+    ) -> Result<(Bsdf, bool), SceneError> {
         let white = DVec3::ONE;
-        let colour = |key: &'static str, default: DVec3| -> Result<Vec3, SceneError> {
-            Ok(b.color(key, false)?.unwrap_or(default).as_vec3())
-        };
+        // A colour parameter: a constant, or a texture bound to `slot` (the constant then is
+        // the default, replaced at every hit).
+        let mut colour =
+            |key: &'static str, slot: Slot, default: DVec3| -> Result<Vec3, SceneError> {
+                if let Some(t) = b.texture_param(key) {
+                    let tex = self.texture(&t)?;
+                    textures.push((slot, tex, t.loc.clone()));
+                    return Ok(default.as_vec3());
+                }
+                Ok(b.color(key, false)?.unwrap_or(default).as_vec3())
+            };
         let bsdf = match b.kind.as_str() {
             "twosided" => {
                 let inner = b.children("bsdf");
                 let (bsdf, _) =
                     match inner.as_slice() {
-                        [one] => self.bsdf(one)?,
+                        [one] => self.bsdf(one, textures)?,
                         _ => return Err(b.err(
                             "twosided with two different sides is not supported (give one bsdf)",
                         )),
@@ -413,12 +431,13 @@ impl Builder<'_> {
                 return Ok((bsdf, true));
             }
             "diffuse" => Bsdf::Lambert {
-                albedo: colour("reflectance", DVec3::splat(0.5))?.clamp(Vec3::ZERO, Vec3::ONE),
+                albedo: colour("reflectance", Slot::DiffuseReflectance, DVec3::splat(0.5))?
+                    .clamp(Vec3::ZERO, Vec3::ONE),
             },
             "dielectric" | "thindielectric" => {
                 let eta = (ior(b, "int_ior", 1.5046)? / ior(b, "ext_ior", 1.000277)?) as f32;
-                let r = colour("specular_reflectance", white)?;
-                let t = colour("specular_transmittance", white)?;
+                let r = colour("specular_reflectance", Slot::SpecularReflectance, white)?;
+                let t = colour("specular_transmittance", Slot::SpecularTransmittance, white)?;
                 if b.kind == "dielectric" {
                     Bsdf::dielectric(eta, r, t)
                 } else {
@@ -430,7 +449,7 @@ impl Builder<'_> {
                 }
             }
             "conductor" => {
-                let specular = colour("specular_reflectance", white)?;
+                let specular = colour("specular_reflectance", Slot::SpecularReflectance, white)?;
                 let material = b.string("material")?;
                 let (eta, k) = (b.color("eta", false)?, b.color("k", false)?);
                 let (eta, k) = match (material, eta, k) {
@@ -455,15 +474,26 @@ impl Builder<'_> {
                 Bsdf::SmoothConductor { specular, eta, k }
             }
             "plastic" => {
-                let diffuse = colour("diffuse_reflectance", DVec3::splat(0.5))?;
-                let specular = colour("specular_reflectance", white)?;
+                let diffuse = colour(
+                    "diffuse_reflectance",
+                    Slot::DiffuseReflectance,
+                    DVec3::splat(0.5),
+                )?;
+                let specular = colour("specular_reflectance", Slot::SpecularReflectance, white)?;
                 let eta = (ior(b, "int_ior", 1.49)? / ior(b, "ext_ior", 1.000277)?) as f32;
                 let nonlinear = b.bool_or("nonlinear", false)?;
                 Bsdf::plastic(diffuse, specular, eta, nonlinear)
             }
             "null" => Bsdf::Null,
             "mask" => {
-                let opacity = b.float_or("opacity", 0.5)?;
+                let opacity = match b.texture_param("opacity") {
+                    Some(t) => {
+                        let tex = self.texture(&t)?;
+                        textures.push((Slot::Opacity, tex, t.loc.clone()));
+                        0.5
+                    }
+                    None => b.float_or("opacity", 0.5)?,
+                };
                 if !(0.0..=1.0).contains(&opacity) {
                     return Err(err_at(
                         &b.loc_of("opacity"),
@@ -472,7 +502,7 @@ impl Builder<'_> {
                 }
                 let inner = b.children("bsdf");
                 let (nested, two_sided) = match inner.as_slice() {
-                    [one] => self.bsdf(one)?,
+                    [one] => self.bsdf(one, textures)?,
                     _ => return Err(b.err("mask needs exactly one nested bsdf")),
                 };
                 b.finish()?;
@@ -491,6 +521,42 @@ impl Builder<'_> {
         }
         b.finish()?;
         Ok((bsdf, false))
+    }
+
+    /// A texture: Mitsuba's `checkerboard` (`color0`, `color1`: colours or textures; `to_uv`).
+    fn texture(&mut self, t: &Obj) -> Result<TextureRef, SceneError> {
+        let tex = match t.kind.as_str() {
+            "checkerboard" => {
+                let mut part =
+                    |key: &'static str, default: f64| -> Result<TextureRef, SceneError> {
+                        if let Some(inner) = t.texture_param(key) {
+                            return self.texture(&inner);
+                        }
+                        let c = t.color(key, false)?.unwrap_or(DVec3::splat(default));
+                        Ok(Arc::new(Texture::Constant(c.as_vec3())))
+                    };
+                let color0 = part("color0", 0.4)?;
+                let color1 = part("color1", 0.2)?;
+                let m = t.transform("to_uv")?;
+                // The 2D part of Mitsuba's transform: x, y and the translation.
+                let to_uv = glam::Affine2::from_cols(
+                    glam::Vec2::new(m.x_axis.x as f32, m.x_axis.y as f32),
+                    glam::Vec2::new(m.y_axis.x as f32, m.y_axis.y as f32),
+                    glam::Vec2::new(m.w_axis.x as f32, m.w_axis.y as f32),
+                );
+                Texture::Checkerboard {
+                    color0,
+                    color1,
+                    to_uv,
+                }
+            }
+            _ => return Err(t.unsupported("")),
+        };
+        if let Some(e) = tex.validate() {
+            return Err(t.err(e));
+        }
+        t.finish()?;
+        Ok(Arc::new(tex))
     }
 
     /// A scene-level emitter.
@@ -621,7 +687,7 @@ impl Builder<'_> {
                 let path = self.file(s)?;
                 let (parts, _) = obj::read(&path)?;
                 let mut m = merge(parts.into_iter().map(|(m, _)| m).collect());
-                if !s.bool_or("flip_tex_coords", true)? {
+                if s.bool_or("flip_tex_coords", true)? {
                     flip_v(&mut m);
                 }
                 m
@@ -629,7 +695,7 @@ impl Builder<'_> {
             "ply" => {
                 let path = self.file(s)?;
                 let mut m = ply::load_ply(&path)?;
-                if !s.bool_or("flip_tex_coords", false)? {
+                if s.bool_or("flip_tex_coords", false)? {
                     flip_v(&mut m);
                 }
                 m
@@ -640,13 +706,11 @@ impl Builder<'_> {
                 let index = u32::try_from(index).map_err(|_| {
                     err_at(&s.loc_of("shape_index"), "shape_index must not be negative")
                 })?;
-                let mut m = load_serialized(&path, index)?;
-                flip_v(&mut m);
-                m
+                load_serialized(&path, index)?
             }
-            "rectangle" => with_flipped_v(shapes::rectangle()),
-            "cube" => with_flipped_v(shapes::cube()),
-            "disk" => with_flipped_v(shapes::disk()),
+            "rectangle" => shapes::rectangle(),
+            "cube" => shapes::cube(),
+            "disk" => shapes::disk(),
             "sphere" => {
                 let c = s.point("center")?.unwrap_or(DVec3::ZERO);
                 let r = s.float_or("radius", 1.0)?;
@@ -656,7 +720,7 @@ impl Builder<'_> {
                         "sphere: radius must be positive",
                     ));
                 }
-                let mut m = with_flipped_v(shapes::sphere());
+                let mut m = shapes::sphere();
                 shapes::place(
                     &mut m,
                     DMat4::from_translation(c) * DMat4::from_scale(DVec3::splat(r)),
@@ -677,7 +741,7 @@ impl Builder<'_> {
                 let m4 = DMat4::from_translation(p0)
                     * DMat4::from_mat3(frame)
                     * DMat4::from_scale(DVec3::new(r, r, len));
-                let mut m = with_flipped_v(shapes::cylinder());
+                let mut m = shapes::cylinder();
                 shapes::place(&mut m, m4, false);
                 m
             }
@@ -778,18 +842,13 @@ fn merge(parts: Vec<MeshData>) -> MeshData {
     out
 }
 
-/// Mitsuba's uv (v down the image) to tessera's (v up, `MeshData::uvs`), or back.
+/// `v` to `1 - v` (Mitsuba's `flip_tex_coords`).
 fn flip_v(m: &mut MeshData) {
     if let Some(uvs) = &mut m.uvs {
         for uv in uvs {
             uv[1] = 1.0 - uv[1];
         }
     }
-}
-
-fn with_flipped_v(mut m: MeshData) -> MeshData {
-    flip_v(&mut m);
-    m
 }
 
 /// tessera's camera from a Mitsuba sensor's `to_world` and the tangent of half its vertical

@@ -31,7 +31,14 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
     let t = load("twin.toml", &[]).unwrap();
     assert_eq!(x.triangles, t.triangles);
     assert_eq!(x.normals, t.normals);
-    assert_eq!(x.uvs, t.uvs);
+    // Mitsuba flips an OBJ's v (`flip_tex_coords`, on by default): Scene::uvs hold the uv
+    // Mitsuba's textures see.
+    let flipped: Vec<[glam::Vec2; 3]> = t
+        .uvs
+        .iter()
+        .map(|tri| tri.map(|uv| glam::Vec2::new(uv.x, 1.0 - uv.y)))
+        .collect();
+    assert_eq!(x.uvs, flipped);
     assert_eq!(x.triangles.len(), 2);
     for (a, b) in x.tri_material.iter().zip(&t.tri_material) {
         let (ma, mb) = (&x.materials[*a as usize], &t.materials[*b as usize]);
@@ -338,7 +345,56 @@ fn serialized_shapes_load_by_index() {
     let s = load_with(&p.display().to_string(), &[]).unwrap();
     assert_eq!(s.triangles.len(), 2);
     assert!(s.triangles.iter().flatten().all(|v| v.z == 2.0));
-    assert_eq!(s.uvs[0][0], glam::Vec2::new(0.0, 1.0));
+    assert_eq!(s.uvs[0][0], glam::Vec2::new(0.0, 0.0));
+}
+
+/// A checkerboard (with a nested one and a `to_uv`) binds to the diffuse reflectance, and a
+/// texture type tessera lacks is refused with its position.
+#[test]
+fn checkerboard_textures_bind_to_their_parameter() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("c.xml");
+    std::fs::write(
+        &p,
+        scene_with(
+            r#"<texture type="checkerboard" id="inner"/>
+            <shape type="rectangle"><bsdf type="diffuse">
+              <texture type="checkerboard" name="reflectance">
+                <rgb name="color0" value="0.9, 0.1, 0.1"/>
+                <ref name="color1" id="inner"/>
+                <transform name="to_uv"><scale x="4" y="2"/></transform>
+              </texture>
+            </bsdf></shape>"#,
+        ),
+    )
+    .unwrap();
+    let s = load_with(&p.display().to_string(), &[]).unwrap();
+    let m = &s.materials[s.tri_material[0] as usize];
+    assert_eq!(m.textures.len(), 1);
+    assert_eq!(
+        m.textures[0].slot,
+        super::super::texture::Slot::DiffuseReflectance
+    );
+    // (0.05, 0.05) -> (0.2, 0.1): both parities low, color0; (0.2, 0.05) -> (0.8, 0.1): the
+    // nested checkerboard, whose own uv (0.2, 0.05) gives its color0, 0.4.
+    let tex = &m.textures[0].texture;
+    assert_eq!(
+        tex.eval(glam::Vec2::new(0.05, 0.05)),
+        Vec3::new(0.9, 0.1, 0.1)
+    );
+    assert_eq!(tex.eval(glam::Vec2::new(0.2, 0.05)), Vec3::splat(0.4));
+    std::fs::write(
+        &p,
+        scene_with(
+            r#"<shape type="rectangle"><bsdf type="diffuse">
+              <texture type="bitmap" name="reflectance"/></bsdf></shape>"#,
+        ),
+    )
+    .unwrap();
+    let e = load_with(&p.display().to_string(), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unsupported texture type `bitmap` at "), "{e}");
 }
 
 /// A scene around `body`: a sensor and `body`.

@@ -312,6 +312,25 @@ impl Obj {
         }
     }
 
+    /// The texture given for parameter `name` (a nested `<texture>` or a `<ref>` to one),
+    /// marked as read; `None` for a constant or nothing.
+    pub fn texture_param(&self, name: &'static str) -> Option<Rc<Obj>> {
+        {
+            let mut asked = self.asked.borrow_mut();
+            if !asked.contains(&name) {
+                asked.push(name);
+            }
+        }
+        let p = self.props.iter().rev().find(|p| p.name == name)?;
+        match self.value(p) {
+            Value::Object(o) if o.tag == "texture" => {
+                p.used.set(true);
+                Some(o)
+            }
+            _ => None,
+        }
+    }
+
     /// A property's value with a reference resolved.
     fn value(&self, p: &Prop) -> Value {
         match &p.value {
