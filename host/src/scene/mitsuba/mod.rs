@@ -612,7 +612,7 @@ impl Builder<'_> {
             "envmap" => {
                 let path = self.file(e)?;
                 let scale = e.float_or("scale", 1.0)?;
-                if !(scale >= 0.0) {
+                if scale.is_nan() || scale < 0.0 {
                     return Err(err_at(
                         &e.loc_of("scale"),
                         "envmap: scale must not be negative",
