@@ -3,7 +3,7 @@
 //! element needs, is the table of docs/mitsuba-scenes.md.
 //!
 //! The XML front end (`xml`) builds a tree of objects whose properties remember whether they
-//! were read; the translation here reads what it supports and then calls [`xml::Obj::finish`]
+//! were read; the translation here reads what it supports and then calls `xml::Obj::finish`
 //! on every object, so an unknown parameter or nested object is an error naming the plugin's
 //! accepted parameters, and an unsupported type is refused with the file, line and column.
 //! Nothing is silently ignored: what is accepted without effect is listed in the docs, and
