@@ -259,6 +259,7 @@ pub(crate) mod tests {
             look_at: Vec3::ZERO,
             up: Vec3::Y,
             fov_deg: 40.0,
+            sensor: None,
         };
         scene.finish_lights();
         Engine::new(
@@ -357,6 +358,7 @@ pub(crate) mod tests {
             look_at: Vec3::new(0.0, 0.0, 1.0),
             up: Vec3::Y,
             fov_deg: 120.0,
+            sensor: None,
         };
         scene.finish_lights();
         for integrator in [Integrator::Whitted, Integrator::Path] {
