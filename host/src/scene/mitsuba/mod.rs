@@ -17,6 +17,7 @@ use std::sync::Arc;
 use glam::{DMat3, DMat4, DVec3, Vec3};
 
 use super::bsdf::{named, Bsdf};
+use super::camera::{fov_from_focal_length, FovAxis, PixelFilter, Projection, SensorSpec};
 use super::serialized::load_serialized;
 use super::texture::{Slot, Texture, TextureRef};
 use super::{obj, ply, shapes, CameraDesc, Light, Material, MeshData, Scene, SceneError};
@@ -40,7 +41,6 @@ pub fn load(path: &Path, defines: &[(String, String)]) -> Result<Scene, SceneErr
         doc: &doc,
         scene: Scene::empty(&name),
         materials: HashMap::new(),
-        warned: Vec::new(),
     };
     b.scene.headlight = false;
     b.scene.background = Vec3::ZERO;
@@ -56,18 +56,9 @@ struct Builder<'a> {
     scene: Scene,
     /// Scene material of each (bsdf object, emission) pair seen, by the object's address.
     materials: HashMap<(usize, [u32; 3]), u32>,
-    /// Warnings given once per scene.
-    warned: Vec<&'static str>,
 }
 
 impl Builder<'_> {
-    fn warn_once(&mut self, key: &'static str, line: String) {
-        if !self.warned.contains(&key) {
-            self.warned.push(key);
-            self.scene.warnings.push(line);
-        }
-    }
-
     fn build(&mut self) -> Result<(), SceneError> {
         let root = self.doc.root.clone();
         let sensors = root.children("sensor");
@@ -90,6 +81,13 @@ impl Builder<'_> {
         }
         for s in root.children("shape") {
             self.shape(&s, DMat4::IDENTITY)?;
+        }
+        if !self.scene.triangles.is_empty() {
+            let bounds = self.scene.bounds();
+            self.scene
+                .camera
+                .check_far_clip(bounds)
+                .map_err(|e| sensors[0].err(e))?;
         }
         for e in root.children("emitter") {
             // An area emitter declared with an id is attached by the shapes referring to it.
@@ -115,105 +113,79 @@ impl Builder<'_> {
 
     /// The `<sensor>`: camera, film (resolution) and sampler (frames).
     fn sensor(&mut self, s: &Obj) -> Result<(), SceneError> {
-        let (w, h) = match s.child("film")? {
-            Some(f) => self.film(&f)?,
-            None => (768, 576),
-        };
-        self.scene.resolution = (w, h);
+        let mut spec = SensorSpec::default();
+        if let Some(f) = s.child("film")? {
+            self.film(&f, &mut spec)?;
+        }
         self.scene.frames = match s.child("sampler")? {
             Some(smp) => self.sampler(&smp)?,
             None => 4,
         };
+        let at = |key: &str, e: SceneError| err_at(&s.loc_of(key), e);
         match s.kind.as_str() {
-            "perspective" => {}
-            "orthographic" | "thinlens" | "radiancemeter" | "irradiancemeter" => {
-                return Err(s.unsupported("tessera has a perspective camera only, for now"))
+            "perspective" => {
+                let fov_axis = match s.string("fov_axis")?.as_deref().unwrap_or("x") {
+                    "x" => FovAxis::X,
+                    "y" => FovAxis::Y,
+                    "diagonal" => FovAxis::Diagonal,
+                    "smaller" => FovAxis::Smaller,
+                    "larger" => FovAxis::Larger,
+                    other => {
+                        return Err(err_at(
+                            &s.loc_of("fov_axis"),
+                            format!(
+                                "unknown fov_axis `{other}` (accepted: x, y, diagonal, smaller, larger)"
+                            ),
+                        ))
+                    }
+                };
+                let (fov_deg, fov_axis) = match (s.float("fov")?, s.string("focal_length")?) {
+                    (Some(_), Some(_)) => {
+                        return Err(s.err("perspective: give either `fov` or `focal_length`"))
+                    }
+                    (Some(f), None) => (f as f32, fov_axis),
+                    (None, focal) => {
+                        let text = focal.unwrap_or_else(|| "50mm".into());
+                        let mm: f32 = text
+                            .trim()
+                            .trim_end_matches("mm")
+                            .parse()
+                            .ok()
+                            .filter(|v: &f32| *v > 0.0 && v.is_finite())
+                            .ok_or_else(|| {
+                                err_at(
+                                    &s.loc_of("focal_length"),
+                                    format!("focal_length `{text}` is not a length like `50mm`"),
+                                )
+                            })?;
+                        (fov_from_focal_length(mm), FovAxis::Diagonal)
+                    }
+                };
+                spec.projection = Projection::Perspective { fov_deg, fov_axis };
+                spec.principal_point = [
+                    s.float_or("principal_point_offset_x", 0.0)? as f32,
+                    s.float_or("principal_point_offset_y", 0.0)? as f32,
+                ];
             }
+            "orthographic" => spec.projection = Projection::Orthographic,
             _ => return Err(s.unsupported("")),
         }
-        let to_world = s.transform("to_world")?;
-        let aspect = f64::from(w) / f64::from(h);
-        let fov_axis = s.string("fov_axis")?.unwrap_or_else(|| "x".into());
-        let (fov, axis) = match (s.float("fov")?, s.string("focal_length")?) {
-            (Some(_), Some(_)) => {
-                return Err(s.err("perspective: give either `fov` or `focal_length`"))
-            }
-            (Some(f), None) => (f, fov_axis.as_str()),
-            (None, focal) => {
-                // A 35 mm film's diagonal (Mitsuba's `parse_fov`).
-                let text = focal.unwrap_or_else(|| "50mm".into());
-                let mm: f64 = text
-                    .trim()
-                    .trim_end_matches("mm")
-                    .parse()
-                    .ok()
-                    .filter(|v: &f64| *v > 0.0)
-                    .ok_or_else(|| {
-                        err_at(
-                            &s.loc_of("focal_length"),
-                            format!("focal_length `{text}` is not a length like `50mm`"),
-                        )
-                    })?;
-                let diagonal = (36f64 * 36.0 + 24.0 * 24.0).sqrt();
-                (
-                    2.0 * (diagonal / (2.0 * mm)).atan().to_degrees(),
-                    "diagonal",
-                )
-            }
-        };
-        if !(fov > 0.0 && fov < 180.0) {
-            return Err(err_at(
-                &s.loc_of("fov"),
-                format!("fov {fov} is outside (0, 180) degrees"),
-            ));
-        }
-        let half = (fov.to_radians() * 0.5).tan();
-        let tan_y = match axis {
-            "x" => half / aspect,
-            "y" => half,
-            "diagonal" => half / (1.0 + aspect * aspect).sqrt(),
-            "smaller" if aspect > 1.0 => half,
-            "smaller" => half / aspect,
-            "larger" if aspect > 1.0 => half / aspect,
-            "larger" => half,
-            other => {
-                return Err(err_at(
-                    &s.loc_of("fov_axis"),
-                    format!(
-                        "unknown fov_axis `{other}` (accepted: x, y, diagonal, smaller, larger)"
-                    ),
-                ))
-            }
-        };
-        for (key, default) in [
-            ("principal_point_offset_x", 0.0),
-            ("principal_point_offset_y", 0.0),
-        ] {
-            if s.float(key)?.is_some_and(|v| v != default) {
-                return Err(err_at(
-                    &s.loc_of(key),
-                    format!("`{key}` is not supported yet (only 0)"),
-                ));
-            }
-        }
-        let near = s.float("near_clip")?;
-        let far = s.float("far_clip")?;
-        if near.is_some() || far.is_some() {
-            self.scene.warnings.push(format!(
-                "near_clip and far_clip at {} are not applied (tessera does not clip camera \
-                 rays yet)",
-                s.loc
-            ));
-        }
+        spec.to_world = s.transform("to_world")?.as_mat4();
+        spec.near_clip = s.float_or("near_clip", 1e-2)? as f32;
+        spec.far_clip = s.float_or("far_clip", 1e4)? as f32;
         // A pinhole camera has no focus; Mitsuba's perspective reads and ignores it too.
         s.float("focus_distance")?;
-        self.scene.camera =
-            camera_from(&to_world, tan_y).map_err(|m| err_at(&s.loc_of("to_world"), m))?;
+        let camera = CameraDesc::from_sensor(&spec).map_err(|e| at("to_world", e))?;
+        self.scene.camera = camera;
+        self.scene.resolution = match spec.crop {
+            Some((_, size)) => (size[0], size[1]),
+            None => spec.film,
+        };
         s.finish()
     }
 
-    /// `hdrfilm`: its size (and the pixel filter, for now only reported).
-    fn film(&mut self, f: &Obj) -> Result<(u32, u32), SceneError> {
+    /// `hdrfilm`: its size, crop window and pixel filter.
+    fn film(&mut self, f: &Obj, spec: &mut SensorSpec) -> Result<(), SceneError> {
         if f.kind != "hdrfilm" {
             return Err(f.unsupported(""));
         }
@@ -229,19 +201,28 @@ impl Builder<'_> {
             }
         };
         let (w, h) = (size("width", 768)?, size("height", 576)?);
-        let crop = [
-            ("crop_offset_x", 0),
-            ("crop_offset_y", 0),
-            ("crop_width", i64::from(w)),
-            ("crop_height", i64::from(h)),
-        ];
-        for (key, full) in crop {
-            if f.int(key)?.is_some_and(|v| v != full) {
-                return Err(err_at(
+        spec.film = (w, h);
+        let offset = |key: &'static str| -> Result<Option<u32>, SceneError> {
+            match f.int(key)? {
+                None => Ok(None),
+                Some(v) if (0..=32768).contains(&v) => Ok(Some(v as u32)),
+                Some(v) => Err(err_at(
                     &f.loc_of(key),
-                    format!("`{key}`: a cropped film is not supported yet"),
-                ));
+                    format!("`{key}` {v} is outside 0..=32768"),
+                )),
             }
+        };
+        let crop = [
+            offset("crop_offset_x")?,
+            offset("crop_offset_y")?,
+            offset("crop_width")?,
+            offset("crop_height")?,
+        ];
+        if crop.iter().any(Option::is_some) {
+            spec.crop = Some((
+                [crop[0].unwrap_or(0), crop[1].unwrap_or(0)],
+                [crop[2].unwrap_or(w), crop[3].unwrap_or(h)],
+            ));
         }
         // Output formatting only; the image's values do not depend on them.
         f.string("pixel_format")?;
@@ -249,45 +230,28 @@ impl Builder<'_> {
         f.string("file_format")?;
         f.bool_or("banner", false)?;
         f.bool_or("sample_border", false)?;
-        match f.child("rfilter")? {
-            Some(r) => {
-                match r.kind.as_str() {
-                    "box" => {
-                        r.float("radius")?;
+        if let Some(r) = f.child("rfilter")? {
+            spec.filter = match r.kind.as_str() {
+                "box" => {
+                    if r.float("radius")?.is_some_and(|v| v != 0.5) {
+                        return Err(err_at(
+                            &r.loc_of("radius"),
+                            "box: only radius 0.5 is supported",
+                        ));
                     }
-                    "gaussian" => {
-                        r.float("stddev")?;
-                        self.filter_warning(&r);
-                    }
-                    "tent" => {
-                        r.float("radius")?;
-                        self.filter_warning(&r);
-                    }
-                    _ => return Err(r.unsupported("")),
+                    PixelFilter::Box
                 }
-                r.finish()?;
-            }
-            // Mitsuba's default filter is a Gaussian.
-            None => self.filter_warning(f),
+                "gaussian" => PixelFilter::Gaussian {
+                    stddev: r.float_or("stddev", 0.5)? as f32,
+                },
+                "tent" => PixelFilter::Tent {
+                    radius: r.float_or("radius", 1.0)? as f32,
+                },
+                _ => return Err(r.unsupported("")),
+            };
+            r.finish()?;
         }
-        f.finish()?;
-        Ok((w, h))
-    }
-
-    fn filter_warning(&mut self, at: &Obj) {
-        self.warn_once(
-            "filter",
-            format!(
-                "{}: rendered with a box pixel filter (tessera has no {} filter yet), as if \
-                 `<rfilter type=\"box\"/>`",
-                at.loc,
-                if at.tag == "rfilter" {
-                    at.kind.as_str()
-                } else {
-                    "gaussian (Mitsuba's default)"
-                }
-            ),
-        );
+        f.finish()
     }
 
     /// The sampler: its `sample_count` is the frame count (tessera's own sequence is used).
@@ -849,35 +813,6 @@ fn flip_v(m: &mut MeshData) {
             uv[1] = 1.0 - uv[1];
         }
     }
-}
-
-/// tessera's camera from a Mitsuba sensor's `to_world` and the tangent of half its vertical
-/// field of view. Mitsuba's camera looks along its local +z with +y up and +x to the left of
-/// the image; a transform that mirrors, scales unevenly or shears cannot be represented.
-fn camera_from(to_world: &DMat4, tan_y: f64) -> Result<CameraDesc, String> {
-    let m = DMat3::from_mat4(*to_world);
-    let (x, y, z) = (m.x_axis, m.y_axis, m.z_axis);
-    let len = z.length();
-    let rigid = len > 0.0
-        && (x.length() - len).abs() < 1e-4 * len
-        && (y.length() - len).abs() < 1e-4 * len
-        && x.dot(y).abs() < 1e-4 * len * len
-        && x.dot(z).abs() < 1e-4 * len * len
-        && y.dot(z).abs() < 1e-4 * len * len;
-    if !rigid {
-        return Err("a sensor's to_world that scales unevenly or shears is not supported".into());
-    }
-    if m.determinant() < 0.0 {
-        return Err("a sensor's to_world that mirrors the image is not supported yet".into());
-    }
-    let position = to_world.transform_point3(DVec3::ZERO);
-    let dir = z / len;
-    Ok(CameraDesc {
-        position: position.as_vec3(),
-        look_at: (position + dir).as_vec3(),
-        up: (y / len).as_vec3(),
-        fov_deg: (2.0 * tan_y.atan()).to_degrees() as f32,
-    })
 }
 
 #[cfg(test)]

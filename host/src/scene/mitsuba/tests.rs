@@ -84,7 +84,7 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
 }
 
 /// Primary rays of our copy of Mitsuba's floating_sphere sensor (default 50 mm focal
-/// length, a +z-up lookat) point where Mitsuba's do, within 1e-5 per component. The values
+/// length, a +z-up lookat) start and point where Mitsuba's do, within 1e-5. The values
 /// were printed by Mitsuba 3.9.1:
 /// `/work/mi-venv/bin/python -c "import mitsuba as mi; mi.set_variant('scalar_rgb');
 /// c = mi.load_file('tests/scenes/mitsuba/camera.xml').sensors()[0];
@@ -95,21 +95,40 @@ fn camera_rays_match_mitsuba() {
     assert_eq!(s.resolution, (48, 32));
     assert_eq!(s.frames, 32);
     let info = s.camera.info(48, 32).unwrap();
+    // (film u, v), Mitsuba's origin (on the near plane) and direction.
     let cases = [
-        ((0.5, 0.5), [-2.9802322e-08, 0.9950372, -0.0995037]),
-        ((0.0, 0.0), [-0.33040035, 0.93514144, 0.12785137]),
-        ((1.0, 0.25), [0.33658087, 0.94147074, 0.01860615]),
-        ((0.3, 0.9), [-0.14002378, 0.94898444, -0.28252792]),
+        (
+            (0.5, 0.5),
+            [-2.9802322e-10, -4.99004984, 0.99900496],
+            [-2.9802322e-08, 0.9950372, -0.0995037],
+        ),
+        (
+            (0.0, 0.0),
+            [-0.0036, -4.98981094, 1.00139308],
+            [-0.33040035, 0.93514144, 0.12785137],
+        ),
+        (
+            (1.0, 0.25),
+            [0.0036, -4.98993015, 1.00019896],
+            [0.33658087, 0.94147074, 0.01860615],
+        ),
+        (
+            (0.3, 0.9),
+            [-0.00144, -4.99024057, 0.99709451],
+            [-0.14002378, 0.94898444, -0.28252792],
+        ),
     ];
-    for ((u, v), want) in cases {
+    for ((u, v), want_o, want_d) in cases {
         let (o, d) = info.primary_ray(u * 48.0, v * 32.0);
         let d = d.normalize();
         assert!(
-            (d - Vec3::from(want)).length() < 1e-5,
-            "({u}, {v}): {d} vs {want:?}"
+            (d - Vec3::from(want_d)).length() < 1e-5,
+            "({u}, {v}): {d} vs {want_d:?}"
         );
-        // Mitsuba starts its rays at the near clip plane, 0.01 along the view axis.
-        assert!((o - Vec3::new(0.0, -5.0, 1.0)).length() < 1e-6, "{o}");
+        assert!(
+            (o - Vec3::from(want_o)).length() < 1e-5,
+            "({u}, {v}): {o} vs {want_o:?}"
+        );
     }
 }
 
