@@ -90,6 +90,7 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
 /// c = mi.load_file('tests/scenes/mitsuba/camera.xml').sensors()[0];
 /// print(c.sample_ray(0, 0.5, mi.Point2f(u, v), mi.Point2f(0.5))[0].d)"`.
 #[test]
+#[allow(clippy::excessive_precision)] // The values as Mitsuba printed them.
 fn camera_rays_match_mitsuba() {
     let s = load("camera.xml", &[]).unwrap();
     assert_eq!(s.resolution, (48, 32));
