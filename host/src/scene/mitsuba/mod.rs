@@ -448,6 +448,7 @@ impl Builder<'_> {
                 let nonlinear = b.bool_or("nonlinear", false)?;
                 Bsdf::plastic(diffuse, specular, eta, nonlinear)
             }
+            "roughconductor" | "roughdielectric" | "roughplastic" => rough_bsdf(b)?,
             "null" => Bsdf::Null,
             "mask" => {
                 let opacity = match b.texture_param("opacity") {
@@ -765,6 +766,111 @@ impl Builder<'_> {
 
 /// An index of refraction: a float, or a named material of Mitsuba's table
 /// ([`named::DIELECTRICS`]).
+/// Mitsuba's rough BSDFs (`roughconductor`, `roughdielectric`, `roughplastic`) with their
+/// parameter names and defaults. Their colours are constants: a texture on one is refused.
+fn rough_bsdf(b: &Obj) -> Result<Bsdf, SceneError> {
+    use super::bsdf::{MicrofacetDistribution, MicrofacetType, RoughPlastic};
+    let colour = |key: &'static str, default: DVec3| -> Result<Vec3, SceneError> {
+        if b.texture_param(key).is_some() {
+            return Err(err_at(
+                &b.loc_of(key),
+                format!("a texture on {}'s `{key}` is not supported yet", b.kind),
+            ));
+        }
+        Ok(b.color(key, false)?.unwrap_or(default).as_vec3())
+    };
+    for key in ["alpha", "alpha_u", "alpha_v"] {
+        if b.texture_param(key).is_some() {
+            return Err(err_at(
+                &b.loc_of(key),
+                format!("a texture on {}'s `{key}` is not supported yet", b.kind),
+            ));
+        }
+    }
+    let kind = match b.string("distribution")? {
+        None => MicrofacetType::Beckmann,
+        Some(name) => MicrofacetType::parse(&name).ok_or_else(|| {
+            err_at(
+                &b.loc_of("distribution"),
+                format!("unknown distribution `{name}` (known: beckmann, ggx)"),
+            )
+        })?,
+    };
+    let alpha = b.float("alpha")?;
+    let (alpha_u, alpha_v) = (b.float("alpha_u")?, b.float("alpha_v")?);
+    let (au, av) = match (alpha, alpha_u, alpha_v) {
+        (Some(a), None, None) => (a, a),
+        (None, None, None) => (0.1, 0.1),
+        (None, Some(u), Some(v)) if b.kind != "roughplastic" => (u, v),
+        (None, Some(_), Some(_)) => {
+            return Err(b.err("roughplastic is isotropic: give `alpha`, not `alpha_u`/`alpha_v`"))
+        }
+        _ => return Err(b.err("give `alpha`, or both `alpha_u` and `alpha_v`")),
+    };
+    for (key, a) in [("alpha", au), ("alpha_v", av)] {
+        if !(a > 0.0 && a.is_finite()) {
+            return Err(err_at(
+                &b.loc_of(key),
+                format!("`{key}` {a} must be positive"),
+            ));
+        }
+    }
+    let visible = b.bool_or("sample_visible", true)?;
+    let distribution = MicrofacetDistribution::new(kind, au as f32, av as f32, visible);
+    let white = DVec3::ONE;
+    let bsdf = match b.kind.as_str() {
+        "roughconductor" => {
+            let material = b.string("material")?;
+            let (eta, k) = (b.color("eta", false)?, b.color("k", false)?);
+            let (eta, k) = match (material, eta, k) {
+                (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                    return Err(b.err("roughconductor: give either `material` or `eta` and `k`"))
+                }
+                (_, Some(eta), Some(k)) => (eta.as_vec3(), k.as_vec3()),
+                (None, None, None) => named::conductor("none").unwrap_or((Vec3::ZERO, Vec3::ONE)),
+                (Some(m), None, None) => named::conductor(&m).ok_or_else(|| {
+                    err_at(
+                        &b.loc_of("material"),
+                        format!(
+                            "unknown conductor `{m}` (known: {})",
+                            named::conductor_names()
+                        ),
+                    )
+                })?,
+                _ => return Err(b.err("roughconductor: give both `eta` and `k`")),
+            };
+            Bsdf::RoughConductor {
+                distribution,
+                eta,
+                k,
+                specular_reflectance: colour("specular_reflectance", white)?,
+            }
+        }
+        "roughdielectric" => Bsdf::RoughDielectric {
+            distribution,
+            eta: (ior(b, "int_ior", 1.5046)? / ior(b, "ext_ior", 1.000277)?) as f32,
+            specular_reflectance: colour("specular_reflectance", white)?,
+            specular_transmittance: colour("specular_transmittance", white)?,
+        },
+        _ => {
+            let eta = (ior(b, "int_ior", 1.49)? / ior(b, "ext_ior", 1.000277)?) as f32;
+            if (eta - 1.0).abs() < 1e-6 {
+                return Err(b.err("roughplastic: int_ior equals ext_ior (no coating)"));
+            }
+            Bsdf::RoughPlastic(Box::new(RoughPlastic::new(
+                kind,
+                au as f32,
+                visible,
+                eta,
+                colour("diffuse_reflectance", DVec3::splat(0.5))?,
+                colour("specular_reflectance", white)?,
+                b.bool_or("nonlinear", false)?,
+            )))
+        }
+    };
+    Ok(bsdf)
+}
+
 fn ior(b: &Obj, key: &'static str, default: f64) -> Result<f64, SceneError> {
     let v = match b.string(key) {
         Ok(Some(name)) => named::parse_ior(&name)

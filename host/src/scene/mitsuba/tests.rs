@@ -417,6 +417,82 @@ fn checkerboard_textures_bind_to_their_parameter() {
     assert!(e.contains("unsupported texture type `bitmap` at "), "{e}");
 }
 
+/// Mitsuba's rough BSDFs load with their parameter names and defaults (beckmann, alpha 0.1,
+/// visible normals; bk7 in air; polypropylene in air; named conductors), and what they do not
+/// take is refused in one line.
+#[test]
+fn rough_bsdfs_load_with_mitsubas_names_and_defaults() {
+    use super::super::bsdf::MicrofacetType;
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("r.xml");
+    let load_body = |body: &str| {
+        std::fs::write(&p, scene_with(body)).unwrap();
+        load_with(&p.display().to_string(), &[]).map_err(|e| e.to_string())
+    };
+    let s = load_body(
+        r#"<shape type="sphere"><bsdf type="roughdielectric"/></shape>
+        <shape type="sphere"><bsdf type="roughconductor">
+            <string name="distribution" value="ggx"/><float name="alpha_u" value="0.05"/>
+            <float name="alpha_v" value="0.3"/><string name="material" value="Au"/>
+            <boolean name="sample_visible" value="false"/></bsdf></shape>
+        <shape type="sphere"><bsdf type="roughplastic"><float name="alpha" value="0.2"/>
+            <boolean name="nonlinear" value="true"/></bsdf></shape>"#,
+    )
+    .unwrap();
+    let bsdfs: Vec<&Bsdf> = s.materials.iter().map(|m| &m.bsdf).collect();
+    let dielectric = bsdfs
+        .iter()
+        .find_map(|b| match b {
+            Bsdf::RoughDielectric {
+                distribution, eta, ..
+            } => Some((*distribution, *eta)),
+            _ => None,
+        })
+        .expect("a rough dielectric");
+    assert_eq!(dielectric.0.kind, MicrofacetType::Beckmann);
+    assert_eq!((dielectric.0.alpha_u, dielectric.0.alpha_v), (0.1, 0.1));
+    assert!(dielectric.0.sample_visible);
+    assert!((dielectric.1 - (1.5046 / 1.000277) as f32).abs() < 1e-6);
+    let (d, eta) = bsdfs
+        .iter()
+        .find_map(|b| match b {
+            Bsdf::RoughConductor {
+                distribution, eta, ..
+            } => Some((*distribution, *eta)),
+            _ => None,
+        })
+        .expect("a rough conductor");
+    assert_eq!(d.kind, MicrofacetType::Ggx);
+    assert_eq!((d.alpha_u, d.alpha_v, d.sample_visible), (0.05, 0.3, false));
+    assert_eq!(
+        Some(eta),
+        super::super::bsdf::named::conductor("Au").map(|c| c.0)
+    );
+    assert!(bsdfs.iter().any(|b| matches!(b, Bsdf::RoughPlastic(_))));
+    for (body, want) in [
+        (
+            r#"<shape type="sphere"><bsdf type="roughplastic"><float name="alpha_u" value="0.1"/><float name="alpha_v" value="0.2"/></bsdf></shape>"#,
+            "roughplastic is isotropic",
+        ),
+        (
+            r#"<shape type="sphere"><bsdf type="roughconductor"><texture type="checkerboard" name="alpha"/></bsdf></shape>"#,
+            "a texture on roughconductor's `alpha` is not supported yet",
+        ),
+        (
+            r#"<shape type="sphere"><bsdf type="roughdielectric"><string name="distribution" value="phong"/></bsdf></shape>"#,
+            "unknown distribution `phong`",
+        ),
+        (
+            r#"<shape type="sphere"><bsdf type="roughdielectric"><float name="alpha" value="-1"/></bsdf></shape>"#,
+            "must be positive",
+        ),
+    ] {
+        let e = load_body(body).unwrap_err();
+        assert!(e.contains(want) && e.lines().count() == 1, "{want}: {e}");
+        assert!(e.contains("r.xml:"), "{e}");
+    }
+}
+
 /// A scene around `body`: a sensor and `body`.
 fn scene_with(body: &str) -> String {
     format!(
