@@ -585,14 +585,37 @@ mod tests {
         assert!((render(1, lamp.0, lamp.1).0 - 3.0).abs() < 1e-6);
         let a = 1.0f32 / 2f32.sqrt();
         let direct = 0.5 / PI * 4.0 * 3.0 * a * a.atan();
+        // Mitsuba's 2 segments: one bounce whose last vertex only collects emission.
         let (d2, depth) = render(2, floor.0, floor.1);
-        assert_eq!(depth, 0);
+        assert_eq!(depth, 1);
         assert!(
             (d2 / direct - 1.0).abs() < 0.02,
             "depth 2: {d2} vs {direct}"
         );
-        assert_eq!(render(5, floor.0, floor.1).1, 3);
+        assert_eq!(render(5, floor.0, floor.1).1, 4);
         assert_eq!(render(-1, floor.0, floor.1).1, crate::scene::MAX_DEPTH);
+        // A mirror under a constant sky at Mitsuba's depth 2 shows the sky: the one bounce's
+        // BSDF sample collects the emission a light sample cannot reach (a delta lobe); with
+        // the depth rule of old (no bounce) it was black.
+        let mut sky = self::floor();
+        sky.materials[0].bsdf = crate::scene::Bsdf::SmoothConductor {
+            specular: Vec3::ONE,
+            eta: Vec3::ZERO,
+            k: Vec3::ONE,
+        };
+        sky.set_constant_environment(Vec3::splat(0.7)).unwrap();
+        sky.set_mitsuba_path(2, 5, false).unwrap();
+        let mut settings = EngineSettings::for_scene(&sky, 3);
+        let mut o = sky.effect_overrides;
+        apply_host_keys(&sky.render_set, &mut settings, &mut o).unwrap();
+        assert!(!settings.last_vertex_nee);
+        let e = Engine::new(sky, settings);
+        let p = Vec3::new(0.3, 0.0, 0.2);
+        let mirrored = mean(&e, eye(p), p, 0, 16);
+        assert!(
+            (mirrored - 0.7).abs() < 1e-5,
+            "the mirror shows {mirrored}, not the sky's 0.7"
+        );
         let mut scene = base.scene.clone();
         assert!(scene.set_mitsuba_path(-2, 5, false).is_err());
         assert!(scene.set_mitsuba_path(3, 0, false).is_err());

@@ -65,6 +65,7 @@ enum Target {
     SolidAngleMin,
     AreaSpreadMax,
     HideEmitters,
+    LastVertexNee,
     /// `effects.NAME`.
     Effect,
 }
@@ -177,6 +178,15 @@ pub const HOST_KEYS: &[HostKey] = &[
          `hide_emitters`)",
         Target::HideEmitters,
     ),
+    key(
+        "engine.last_vertex_nee",
+        KeyType::Bool,
+        "`true` (`false` in a Mitsuba scene)",
+        "next-event estimation at the path's last vertex too (tessera's depth: `max_depth` \
+         bounces, each vertex lit); `false` is Mitsuba's `max_depth`, whose last segment only \
+         collects the emission its BSDF sample hits",
+        Target::LastVertexNee,
+    ),
     effect(
         "effects.shadows",
         "shadow rays (off: every light is unoccluded)",
@@ -255,6 +265,10 @@ impl HostKey {
                 settings.hide_emitters =
                     tessera_sdk::value::parse_bool(value).ok_or_else(expected)?
             }
+            Target::LastVertexNee => {
+                settings.last_vertex_nee =
+                    tessera_sdk::value::parse_bool(value).ok_or_else(expected)?
+            }
             Target::Effect => {
                 tessera_sdk::value::parse_bool(value).ok_or_else(expected)?;
                 effects::parse_override(self.name, value, overrides)?;
@@ -284,6 +298,7 @@ impl HostKey {
             Target::SolidAngleMin => json!(settings.solid_angle_min.to_string()),
             Target::AreaSpreadMax => json!(settings.area_spread_max.to_string()),
             Target::HideEmitters => json!(settings.hide_emitters),
+            Target::LastVertexNee => json!(settings.last_vertex_nee),
             Target::Effect => return None,
         })
     }

@@ -73,6 +73,11 @@ pub struct EngineSettings {
     /// Mitsuba's `hide_emitters`: camera rays pass through area emitters and see no
     /// environment or background (black), as in Mitsuba 3's `path` and `direct`.
     pub hide_emitters: bool,
+    /// Next-event estimation at the last vertex of a path (tessera's depth rule). Off, the
+    /// path ends as Mitsuba's `path` ends it: the last vertex's BSDF sample is traced for the
+    /// emission it hits (MIS-weighted) and nothing else, so `max_depth` bounces light a scene as
+    /// Mitsuba's `max_depth + 1` does.
+    pub last_vertex_nee: bool,
 }
 
 /// The default [`EngineSettings::area_spread_max`]: where the area pdf varies by at most 4x
@@ -129,6 +134,7 @@ impl Default for EngineSettings {
             solid_angle_min: tessera_sdk::spherical::MIN_SOLID_ANGLE,
             area_spread_max: AREA_SPREAD_MAX,
             hide_emitters: false,
+            last_vertex_nee: true,
         }
     }
 }

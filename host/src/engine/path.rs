@@ -237,8 +237,9 @@ pub fn radiance<
         let delta_only = GENERAL && material.bsdf.is_pure_delta();
 
         // Next-event estimation towards this frame's light; MIS with the bounce below, which
-        // exists only before the last vertex.
-        if !delta_only {
+        // exists only before the last vertex. Mitsuba's depth rule lights no last vertex: its
+        // last segment only collects the emission the previous BSDF sample hits.
+        if !delta_only && (depth < max_depth || engine.settings.last_vertex_nee) {
             let q = NeeQuery {
                 surface: &s,
                 material,

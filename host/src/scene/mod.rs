@@ -568,15 +568,20 @@ impl Scene {
             }
             _ => {
                 self.integrator = Integrator::Path;
+                // Mitsuba's max_depth counts ray segments, the last one collecting only the
+                // emission a BSDF sample hits: tessera's bounces, one fewer, with no light
+                // sampled at the last vertex (`engine.last_vertex_nee=false`).
                 self.max_depth = if max_depth < 0 {
                     MAX_DEPTH
                 } else {
-                    (max_depth as u32 - 2).min(MAX_DEPTH)
+                    (max_depth as u32 - 1).min(MAX_DEPTH)
                 };
-                if max_depth > 0 && max_depth as u32 - 2 > MAX_DEPTH {
+                self.set_default("engine.last_vertex_nee", "false");
+                if max_depth > 0 && max_depth as u32 - 1 > MAX_DEPTH {
                     self.warnings.push(format!(
-                        "integrator path: max_depth {max_depth} clamped to {} (tessera's                          limit of {MAX_DEPTH} bounces)",
-                        MAX_DEPTH + 2
+                        "integrator path: max_depth {max_depth} clamped to {} (tessera's limit of \
+                         {MAX_DEPTH} bounces)",
+                        MAX_DEPTH + 1
                     ));
                 }
             }
