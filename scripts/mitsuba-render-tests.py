@@ -212,7 +212,7 @@ def main():
                         os.replace(os.path.join(tmp, "tessera.exr"),
                                    os.path.join(args.keep, stem + ".exr"))
                 except (RuntimeError, ValueError) as e:
-                    row.update(result="ERROR", note=str(e))
+                    row.update(result="ERROR", note=str(e).replace(args.data_dir.rstrip("/") + "/", ""))
             if args.mitsuba_python and row["result"] in ("PASS", "FAIL"):
                 row["mitsuba_s"] = run_mitsuba(args, xml, spp, integrator)
         counts[row["result"]] += 1

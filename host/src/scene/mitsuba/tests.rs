@@ -80,6 +80,14 @@ fn the_xml_twin_of_a_toml_scene_is_the_same_scene() {
             t.headlight
         )
     );
+    let nee = |s: &Scene| {
+        s.render_set
+            .iter()
+            .rfind(|(k, _)| k == "engine.last_vertex_nee")
+            .map(|(_, v)| v.clone())
+    };
+    assert_eq!(nee(&x), Some("false".to_string()));
+    assert_eq!(nee(&x), nee(&t));
     assert!(x.warnings.is_empty(), "{:?}", x.warnings);
 }
 
