@@ -16,6 +16,10 @@ use glam::{Affine2, Vec2, Vec3};
 use super::bsdf::Bsdf;
 use super::Material;
 
+pub mod bitmap;
+
+pub use bitmap::{Bitmap, BitmapCache, BitmapImage, Filter, Wrap};
+
 /// A shared texture: one allocation however many materials use it.
 pub type TextureRef = Arc<Texture>;
 
@@ -35,6 +39,8 @@ pub enum Texture {
         /// The 2D affine map applied to the surface's uv first (Mitsuba's `to_uv`).
         to_uv: Affine2,
     },
+    /// Mitsuba's `bitmap` (`src/textures/bitmap.cpp`): an image file, see [`bitmap`].
+    Bitmap(Bitmap),
 }
 
 impl Texture {
@@ -62,6 +68,7 @@ impl Texture {
                     color1.eval(uv)
                 }
             }
+            Texture::Bitmap(b) => b.eval(uv),
         }
     }
 
@@ -82,6 +89,7 @@ impl Texture {
                     color0.eval_1(uv)
                 }
             }
+            Texture::Bitmap(b) => b.eval_1(uv),
         }
     }
 
@@ -91,6 +99,7 @@ impl Texture {
         match self {
             Texture::Constant(c) => (c.x + c.y + c.z) / 3.0,
             Texture::Checkerboard { color0, color1, .. } => 0.5 * (color0.mean() + color1.mean()),
+            Texture::Bitmap(b) => b.image.mean,
         }
     }
 
@@ -107,6 +116,10 @@ impl Texture {
                 .then(|| "`to_uv` must be finite".to_string())
                 .or_else(|| color0.validate())
                 .or_else(|| color1.validate()),
+            // The texels were checked when the image was made.
+            Texture::Bitmap(b) => {
+                (!b.to_uv.is_finite()).then(|| "`to_uv` must be finite".to_string())
+            }
         }
     }
 }

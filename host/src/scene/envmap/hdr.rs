@@ -4,14 +4,14 @@
 //! Old-style RLE and the XYZE format are refused with a message saying so.
 
 /// A decoded image: width, height and row-major linear RGB, row 0 at the top.
-pub(super) struct HdrImage {
+pub(crate) struct HdrImage {
     pub width: usize,
     pub height: usize,
     pub rgb: Vec<[f32; 3]>,
 }
 
 /// Decodes `bytes`; the error is the cause (the caller names the file).
-pub(super) fn decode_hdr(bytes: &[u8]) -> Result<HdrImage, String> {
+pub(crate) fn decode_hdr(bytes: &[u8]) -> Result<HdrImage, String> {
     let mut pos = 0;
     let mut line = || -> Option<&[u8]> {
         let rest = bytes.get(pos..)?;

@@ -72,7 +72,7 @@ use std::path::Path;
 
 use crate::film::exr::read_exr;
 
-mod hdr;
+pub(crate) mod hdr;
 mod sampling;
 
 /// Largest texel component value kept after scaling by the intensity.
