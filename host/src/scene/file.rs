@@ -11,7 +11,7 @@ use toml::Value;
 use super::bsdf::{named, Bsdf};
 use super::envmap::EnvMap;
 use super::presets;
-use super::texture::{Slot, Texture, TextureRef};
+use super::texture::{Bitmap, BitmapCache, Filter, Slot, Texture, TextureRef, Wrap};
 use super::{
     builtin, frame_automatically, CameraDesc, EffectOverrides, Light, Material, MeshData, Scene,
     SceneError,
@@ -21,14 +21,34 @@ use table::Table;
 mod rough;
 mod table;
 
-/// One `[[material]]` table named `name`: a `preset`, or a `type` with its parameters.
-fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError> {
+/// A material's textured colours while it is parsed, and where bitmap files are found.
+struct Textures<'a> {
+    /// The bindings: key, slot, texture.
+    bound: Vec<(&'static str, Slot, TextureRef)>,
+    /// The scene file's directory (bitmap paths are relative to it).
+    base: &'a Path,
+    /// The scene's decoded bitmaps.
+    cache: &'a mut BitmapCache,
+}
+
+/// One `[[material]]` table named `name`: a `preset`, or a `type` with its parameters;
+/// bitmap files relative to `base`, decoded once through `cache`.
+fn parse_material(
+    t: &mut Table<'_>,
+    name: &str,
+    base: &Path,
+    cache: &mut BitmapCache,
+) -> Result<Material, SceneError> {
     let kind = t.str("type")?;
     let preset = t.str("preset")?;
     let emission = t.vec3_or("emission", Vec3::ZERO)?;
     let ambient = t.vec3_or("ambient", Vec3::ZERO)?;
     let two_sided = t.bool("two_sided")?.unwrap_or(true);
-    let mut textures = Vec::new();
+    let mut textures = Textures {
+        bound: Vec::new(),
+        base,
+        cache,
+    };
     let bsdf = match (kind, preset) {
         (Some(_), Some(_)) => return Err(t.err("preset", "give either `type` or `preset`")),
         (None, Some(p)) => presets::preset(p).ok_or_else(|| {
@@ -54,7 +74,7 @@ fn parse_material(t: &mut Table<'_>, name: &str) -> Result<Material, SceneError>
         two_sided,
         textures: Vec::new(),
     };
-    for (key, slot, tex) in textures {
+    for (key, slot, tex) in textures.bound {
         m.bind_texture(slot, tex).map_err(|e| t.err(key, e))?;
     }
     Ok(m)
@@ -69,7 +89,7 @@ const MATERIAL_TYPES: &str = "lambert, phong, fresnel, torrance-sparrow, oren-na
 fn parse_bsdf(
     t: &mut Table<'_>,
     kind: &str,
-    textures: &mut Vec<(&'static str, Slot, TextureRef)>,
+    textures: &mut Textures<'_>,
 ) -> Result<Bsdf, SceneError> {
     use Slot::{DiffuseReflectance as Diffuse, SpecularReflectance as Specular};
     let bsdf = match kind {
@@ -252,7 +272,7 @@ fn colour(
     k: &'static str,
     d: Vec3,
     slot: Slot,
-    textures: &mut Vec<(&'static str, Slot, TextureRef)>,
+    textures: &mut Textures<'_>,
 ) -> Result<Vec3, SceneError> {
     if !matches!(t.table.get(k), Some(Value::Table(_))) {
         return t.vec3_or(k, d);
@@ -260,47 +280,95 @@ fn colour(
     let Some(mut sub) = t.sub(k)? else {
         return Ok(d);
     };
-    let tex = parse_texture(&mut sub)?;
+    let tex = parse_texture(&mut sub, textures)?;
     sub.finish()?;
     let mean = tex.mean();
-    textures.push((k, slot, std::sync::Arc::new(tex)));
+    textures.bound.push((k, slot, std::sync::Arc::new(tex)));
     Ok(Vec3::splat(mean))
 }
 
-/// A texture table: `type = "checkerboard"` with `color0` (0.4), `color1` (0.2) and `to_uv`
-/// (`{ scale = [su, sv], offset = [ou, ov] }`: uv' = uv * scale + offset).
-fn parse_texture(t: &mut Table<'_>) -> Result<Texture, SceneError> {
+/// A texture's `to_uv` table (`{ scale = [su, sv], offset = [ou, ov] }`: uv' = uv * scale +
+/// offset); the identity when absent.
+fn parse_to_uv(t: &mut Table<'_>) -> Result<glam::Affine2, SceneError> {
+    let mut to_uv = glam::Affine2::IDENTITY;
+    if let Some(mut m) = t.sub("to_uv")? {
+        let pair = |m: &mut Table<'_>, k: &'static str, d: f32| -> Result<glam::Vec2, SceneError> {
+            match m.get(k) {
+                None => Ok(glam::Vec2::splat(d)),
+                Some(Value::Array(a)) if a.len() == 2 => {
+                    let f = |v: &Value| match v {
+                        Value::Float(f) if f.is_finite() => Some(*f as f32),
+                        Value::Integer(i) => Some(*i as f32),
+                        _ => None,
+                    };
+                    match (f(&a[0]), f(&a[1])) {
+                        (Some(x), Some(y)) => Ok(glam::Vec2::new(x, y)),
+                        _ => Err(m.err(k, "expected two finite numbers")),
+                    }
+                }
+                Some(_) => Err(m.err(k, "expected [u, v]")),
+            }
+        };
+        let scale = pair(&mut m, "scale", 1.0)?;
+        let offset = pair(&mut m, "offset", 0.0)?;
+        m.finish()?;
+        to_uv = glam::Affine2::from_scale_angle_translation(scale, 0.0, offset);
+    }
+    Ok(to_uv)
+}
+
+/// A bitmap texture table: `texture` (the file, relative to the scene file), `filter`
+/// (`bilinear` / `nearest`), `wrap` (`repeat` / `mirror` / `clamp`), `raw` (false: 8- and
+/// 16-bit images are sRGB) and `to_uv`.
+fn parse_bitmap(t: &mut Table<'_>, textures: &mut Textures<'_>) -> Result<Texture, SceneError> {
+    let file = t.str("texture")?.unwrap_or_default().to_string();
+    let filter = t.str("filter")?.unwrap_or("bilinear");
+    let filter = Filter::from_name(filter).ok_or_else(|| {
+        t.err(
+            "filter",
+            format!("`{filter}`: expected bilinear or nearest"),
+        )
+    })?;
+    let wrap = t.str("wrap")?.unwrap_or("repeat");
+    let wrap = Wrap::from_name(wrap).ok_or_else(|| {
+        t.err(
+            "wrap",
+            format!("`{wrap}`: expected repeat, mirror or clamp"),
+        )
+    })?;
+    let raw = t.bool("raw")?.unwrap_or(false);
+    let to_uv = parse_to_uv(t)?;
+    let path = resolve(textures.base, &file);
+    let image = textures
+        .cache
+        .load(&path, raw)
+        .map_err(|e| t.err("texture", e))?;
+    let tex = Texture::Bitmap(Bitmap {
+        image,
+        filter,
+        wrap,
+        to_uv,
+    });
+    if let Some(e) = tex.validate() {
+        return Err(t.err("to_uv", e));
+    }
+    Ok(tex)
+}
+
+/// A texture table: a bitmap (`texture = "file.png"`, see [`parse_bitmap`]), or
+/// `type = "checkerboard"` with `color0` (0.4), `color1` (0.2) and `to_uv`.
+fn parse_texture(t: &mut Table<'_>, textures: &mut Textures<'_>) -> Result<Texture, SceneError> {
+    if t.table.contains_key("texture") {
+        if t.table.contains_key("type") {
+            return Err(t.err("type", "give either `texture = \"file\"` or `type`"));
+        }
+        return parse_bitmap(t, textures);
+    }
     match t.str("type")? {
         Some("checkerboard") => {
             let c0 = t.vec3_or("color0", Vec3::splat(0.4))?;
             let c1 = t.vec3_or("color1", Vec3::splat(0.2))?;
-            let mut to_uv = glam::Affine2::IDENTITY;
-            if let Some(mut m) = t.sub("to_uv")? {
-                let pair = |m: &mut Table<'_>,
-                            k: &'static str,
-                            d: f32|
-                 -> Result<glam::Vec2, SceneError> {
-                    match m.get(k) {
-                        None => Ok(glam::Vec2::splat(d)),
-                        Some(Value::Array(a)) if a.len() == 2 => {
-                            let f = |v: &Value| match v {
-                                Value::Float(f) if f.is_finite() => Some(*f as f32),
-                                Value::Integer(i) => Some(*i as f32),
-                                _ => None,
-                            };
-                            match (f(&a[0]), f(&a[1])) {
-                                (Some(x), Some(y)) => Ok(glam::Vec2::new(x, y)),
-                                _ => Err(m.err(k, "expected two finite numbers")),
-                            }
-                        }
-                        Some(_) => Err(m.err(k, "expected [u, v]")),
-                    }
-                };
-                let scale = pair(&mut m, "scale", 1.0)?;
-                let offset = pair(&mut m, "offset", 0.0)?;
-                m.finish()?;
-                to_uv = glam::Affine2::from_scale_angle_translation(scale, 0.0, offset);
-            }
+            let to_uv = parse_to_uv(t)?;
             let tex = Texture::Checkerboard {
                 color0: std::sync::Arc::new(Texture::Constant(c0)),
                 color1: std::sync::Arc::new(Texture::Constant(c1)),
@@ -315,7 +383,10 @@ fn parse_texture(t: &mut Table<'_>) -> Result<Texture, SceneError> {
             "type",
             format!("unknown texture type `{other}` (known: checkerboard)"),
         )),
-        None => Err(t.err("type", "missing (known: checkerboard)")),
+        None => Err(t.err(
+            "type",
+            "missing (known: checkerboard; a bitmap is `texture = \"file\"`)",
+        )),
     }
 }
 
@@ -447,6 +518,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
 
     // Materials: named tables, referenced by meshes (a mesh may also name a preset directly).
     let mut names: Vec<String> = Vec::new();
+    let mut bitmaps = BitmapCache::new();
     for mut m in root.array_of_tables("material")? {
         let name = m
             .str("name")?
@@ -455,7 +527,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         if names.contains(&name) {
             return Err(m.err("name", format!("material `{name}` defined twice")));
         }
-        let mat = parse_material(&mut m, &name)?;
+        let mat = parse_material(&mut m, &name, base, &mut bitmaps)?;
         m.finish()?;
         scene.add_material(mat);
         names.push(name);

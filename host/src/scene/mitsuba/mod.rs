@@ -19,7 +19,7 @@ use glam::{DMat3, DMat4, DVec3, Vec3};
 use super::bsdf::{named, Bsdf};
 use super::camera::{fov_from_focal_length, FovAxis, PixelFilter, Projection, SensorSpec};
 use super::serialized::load_serialized;
-use super::texture::{Slot, Texture, TextureRef};
+use super::texture::{Bitmap, BitmapCache, Filter, Slot, Texture, TextureRef, Wrap};
 use super::{obj, ply, shapes, CameraDesc, Light, Material, MeshData, Scene, SceneError};
 use xml::{err_at, Document, Obj};
 
@@ -41,6 +41,7 @@ pub fn load(path: &Path, defines: &[(String, String)]) -> Result<Scene, SceneErr
         doc: &doc,
         scene: Scene::empty(&name),
         materials: HashMap::new(),
+        bitmaps: BitmapCache::new(),
     };
     b.scene.headlight = false;
     b.scene.background = Vec3::ZERO;
@@ -56,6 +57,8 @@ struct Builder<'a> {
     scene: Scene,
     /// Scene material of each (bsdf object, emission) pair seen, by the object's address.
     materials: HashMap<(usize, [u32; 3]), u32>,
+    /// Bitmap images decoded so far (one per file and `raw`).
+    bitmaps: BitmapCache,
 }
 
 impl Builder<'_> {
@@ -488,9 +491,64 @@ impl Builder<'_> {
         Ok((bsdf, false))
     }
 
-    /// A texture: Mitsuba's `checkerboard` (`color0`, `color1`: colours or textures; `to_uv`).
+    /// A texture: Mitsuba's `checkerboard` (`color0`, `color1`: colours or textures; `to_uv`)
+    /// or `bitmap` (`filename`, `filter_type`, `wrap_mode`, `raw`, `to_uv`, `format`).
     fn texture(&mut self, t: &Obj) -> Result<TextureRef, SceneError> {
+        let to_uv_of = |t: &Obj| -> Result<glam::Affine2, SceneError> {
+            let m = t.transform("to_uv")?;
+            // The 2D part of Mitsuba's transform: x, y and the translation.
+            Ok(glam::Affine2::from_cols(
+                glam::Vec2::new(m.x_axis.x as f32, m.x_axis.y as f32),
+                glam::Vec2::new(m.y_axis.x as f32, m.y_axis.y as f32),
+                glam::Vec2::new(m.w_axis.x as f32, m.w_axis.y as f32),
+            ))
+        };
         let tex = match t.kind.as_str() {
+            "bitmap" => {
+                let Some(name) = t.string("filename")? else {
+                    return Err(t.err("bitmap: `filename` is missing"));
+                };
+                let filter = t.string("filter_type")?.unwrap_or("bilinear".into());
+                let filter = Filter::from_name(&filter).ok_or_else(|| {
+                    err_at(
+                        &t.loc_of("filter_type"),
+                        format!("bitmap: `filter_type` `{filter}`: expected bilinear or nearest"),
+                    )
+                })?;
+                let wrap = t.string("wrap_mode")?.unwrap_or("repeat".into());
+                let wrap = Wrap::from_name(&wrap).ok_or_else(|| {
+                    err_at(
+                        &t.loc_of("wrap_mode"),
+                        format!("bitmap: `wrap_mode` `{wrap}`: expected repeat, mirror or clamp"),
+                    )
+                })?;
+                // Storage precision only: tessera stores f32 texels whatever is asked.
+                let format = t.string("format")?.unwrap_or("auto".into());
+                if !matches!(
+                    format.as_str(),
+                    "auto" | "variant" | "float16" | "fp16" | "uint8"
+                ) {
+                    return Err(err_at(
+                        &t.loc_of("format"),
+                        format!(
+                            "bitmap: `format` `{format}`: expected auto, variant, float16 or uint8"
+                        ),
+                    ));
+                }
+                let raw = t.bool_or("raw", false)?;
+                let to_uv = to_uv_of(t)?;
+                let path = self.doc.resolve(&name);
+                let image = self
+                    .bitmaps
+                    .load(&path, raw)
+                    .map_err(|e| err_at(&t.loc_of("filename"), e))?;
+                Texture::Bitmap(Bitmap {
+                    image,
+                    filter,
+                    wrap,
+                    to_uv,
+                })
+            }
             "checkerboard" => {
                 let mut part =
                     |key: &'static str, default: f64| -> Result<TextureRef, SceneError> {
@@ -502,13 +560,7 @@ impl Builder<'_> {
                     };
                 let color0 = part("color0", 0.4)?;
                 let color1 = part("color1", 0.2)?;
-                let m = t.transform("to_uv")?;
-                // The 2D part of Mitsuba's transform: x, y and the translation.
-                let to_uv = glam::Affine2::from_cols(
-                    glam::Vec2::new(m.x_axis.x as f32, m.x_axis.y as f32),
-                    glam::Vec2::new(m.y_axis.x as f32, m.y_axis.y as f32),
-                    glam::Vec2::new(m.w_axis.x as f32, m.w_axis.y as f32),
-                );
+                let to_uv = to_uv_of(t)?;
                 Texture::Checkerboard {
                     color0,
                     color1,
