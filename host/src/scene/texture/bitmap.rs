@@ -360,3 +360,248 @@ impl BitmapCache {
         Ok(img)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes a `w`x`h` 8-bit PNG of `channels` (1, 3 or 4) into `dir`.
+    fn png(dir: &Path, name: &str, w: u32, h: u32, channels: usize, data: &[u8]) -> PathBuf {
+        let p = dir.join(name);
+        let kind = match channels {
+            1 => image::ExtendedColorType::L8,
+            3 => image::ExtendedColorType::Rgb8,
+            _ => image::ExtendedColorType::Rgba8,
+        };
+        image::save_buffer_with_format(&p, data, w, h, kind, image::ImageFormat::Png).unwrap();
+        p
+    }
+
+    /// A raw 2x2 greyscale image: texels 0, 0.2 (top row), 0.4, 1.0 (bottom row).
+    fn grey2x2(dir: &Path) -> Arc<BitmapImage> {
+        let p = png(dir, "g.png", 2, 2, 1, &[0, 51, 102, 255]);
+        Arc::new(BitmapImage::load(&p, true).unwrap())
+    }
+
+    fn close(a: Vec3, b: Vec3, tol: f32) -> bool {
+        (a - b).abs().max_element() <= tol
+    }
+
+    /// Against Mitsuba 3.9.1 (`scalar_rgb`), tolerance 1e-5: a 3x2 8-bit sRGB PNG, bilinear
+    /// under each wrap mode, nearest, `raw`, a `to_uv`, `eval_1` (luminance) and the mean. The
+    /// values come from (`/work/mi-venv/bin/python`):
+    ///
+    /// ```text
+    /// import numpy as np, mitsuba as mi; mi.set_variant('scalar_rgb')
+    /// px = np.array([[[255,0,0],[0,128,0],[10,20,250]],[[64,64,64],[200,100,50],[0,0,0]]],
+    ///               dtype=np.uint8)
+    /// mi.Bitmap(px, pixel_format=mi.Bitmap.PixelFormat.RGB).write('t.png')
+    /// t = mi.load_dict({'type': 'bitmap', 'filename': 't.png', **params})
+    /// si = mi.SurfaceInteraction3f(); si.uv = mi.Point2f(u, v); t.eval(si)  # or t.eval_1(si)
+    /// # to_uv: mi.ScalarTransform4f().translate([0.1, 0.2, 0]) @ mi.ScalarTransform4f().scale([2, 3, 1])
+    /// ```
+    #[test]
+    fn bitmap_matches_mitsuba() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = [
+            255, 0, 0, 0, 128, 0, 10, 20, 250, 64, 64, 64, 200, 100, 50, 0, 0, 0,
+        ];
+        let p = png(dir.path(), "t.png", 3, 2, 3, &data);
+        let mut cache = BitmapCache::new();
+        let img = cache.load(&p, false).unwrap();
+        let raw = cache.load(&p, true).unwrap();
+        let tex = |image: &Arc<BitmapImage>, filter, wrap, to_uv| Bitmap {
+            image: image.clone(),
+            filter,
+            wrap,
+            to_uv,
+        };
+        let id = Affine2::IDENTITY;
+        use Filter::*;
+        use Wrap::*;
+        #[rustfmt::skip]
+        let cases: [(Bitmap, (f32, f32), [f32; 3]); 14] = [
+            (tex(&img, Bilinear, Repeat, id), (0.1, 0.2), [0.7246478796005249, 0.00536072812974453, 0.17617672681808472]),
+            (tex(&img, Bilinear, Repeat, id), (0.5, 0.5), [0.28879037499427795, 0.17164909839630127, 0.015947997570037842]),
+            (tex(&img, Bilinear, Repeat, id), (0.9, 0.8), [0.029471298679709435, 0.009788122028112411, 0.08570638298988342]),
+            (tex(&img, Bilinear, Repeat, id), (-0.3, 1.4), [0.07058451324701309, 0.07867153733968735, 0.4053362309932709]),
+            (tex(&img, Bilinear, Repeat, id), (1.2, -0.1), [0.34273043274879456, 0.04769621789455414, 0.034532465040683746]),
+            (tex(&img, Bilinear, Mirror, id), (-0.3, 1.4), [0.3632557690143585, 0.08311900496482849, 0.030464045703411102]),
+            (tex(&img, Bilinear, Mirror, id), (1.2, -0.1), [0.0027317425701767206, 0.027881929650902748, 0.8603758215904236]),
+            (tex(&img, Bilinear, Clamp, id), (-0.3, 1.4), [0.05126944184303284, 0.05126944184303284, 0.05126944184303284]),
+            (tex(&img, Bilinear, Clamp, id), (1.2, -0.1), [0.0030352699104696512, 0.0069953990168869495, 0.9559732675552368]),
+            (tex(&img, Nearest, Repeat, id), (0.5, 0.3), [0.0, 0.21586041152477264, 0.0]),
+            (tex(&img, Nearest, Repeat, id), (0.95, 0.9), [0.0, 0.0, 0.0]),
+            (tex(&img, Nearest, Repeat, id), (-0.1, 0.6), [0.0, 0.0, 0.0]),
+            (tex(&raw, Bilinear, Repeat, id), (0.4, 0.6), [0.5270196795463562, 0.35027453303337097, 0.148784339427948]),
+            (
+                tex(&img, Bilinear, Repeat, Affine2::from_scale_angle_translation(Vec2::new(2.0, 3.0), 0.0, Vec2::new(0.1, 0.2))),
+                (0.3, 0.1),
+                [0.11642669141292572, 0.07075823098421097, 0.293171226978302],
+            ),
+        ];
+        for (t, (u, v), want) in &cases {
+            let got = t.eval(Vec2::new(*u, *v));
+            assert!(
+                close(got, Vec3::from(*want), 1e-5),
+                "{t:?} at ({u}, {v}): {got} vs {want:?}"
+            );
+        }
+        let b = Bitmap::new(img.clone());
+        assert!((b.eval_1(Vec2::new(0.4, 0.6)) - 0.16830042004585266).abs() < 1e-5);
+        assert!((img.mean - 0.11820501834154129).abs() < 1e-5);
+    }
+
+    /// Bilinear and nearest lookups on a raw 2x2 image against hand-computed values (exact
+    /// to 1e-6): texel centres at (0.25, 0.25) etc., the centre the mean of the four.
+    #[test]
+    fn bilinear_and_nearest_lookups_are_the_hand_computed_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = grey2x2(dir.path());
+        let (t00, t10, t01, t11) = (0.0, 51.0 / 255.0, 102.0 / 255.0, 1.0);
+        let mut b = Bitmap::new(img);
+        let at = |b: &Bitmap, u, v| b.eval(Vec2::new(u, v));
+        for (uv, want) in [
+            ((0.25, 0.25), t00),
+            ((0.75, 0.25), t10),
+            ((0.25, 0.75), t01),
+            ((0.5, 0.5), (t00 + t10 + t01 + t11) / 4.0),
+            // p = (0.25, 0): a quarter of the way to the right neighbour.
+            ((0.375, 0.25), 0.75 * t00 + 0.25 * t10),
+            // p = (0.5, 0.25) between the columns, a quarter down.
+            (
+                (0.5, 0.375),
+                0.75 * (t00 + t10) / 2.0 + 0.25 * (t01 + t11) / 2.0,
+            ),
+        ] {
+            let got = at(&b, uv.0, uv.1);
+            assert!(close(got, Vec3::splat(want), 1e-6), "{uv:?}: {got}");
+        }
+        b.filter = Filter::Nearest;
+        for (uv, want) in [
+            ((0.1, 0.1), t00),
+            ((0.6, 0.4), t10),
+            ((0.4, 0.6), t01),
+            ((0.99, 0.99), t11),
+        ] {
+            assert_eq!(at(&b, uv.0, uv.1), Vec3::splat(want), "{uv:?}");
+        }
+    }
+
+    /// Each wrap mode on texel columns -2, -1, 2 (nearest; row 0: texels 0 and 0.2) and on
+    /// bilinear at the left edge.
+    #[test]
+    fn wrap_modes_repeat_mirror_and_clamp() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = grey2x2(dir.path());
+        let t10 = 51.0 / 255.0;
+        let mut b = Bitmap::new(img);
+        b.filter = Filter::Nearest;
+        // u -0.75, -0.25, 1.25: columns -2, -1, 2.
+        for (wrap, want) in [
+            (Wrap::Repeat, [0.0, t10, 0.0]),
+            (Wrap::Mirror, [t10, 0.0, t10]),
+            (Wrap::Clamp, [0.0, 0.0, t10]),
+        ] {
+            b.wrap = wrap;
+            for (u, w) in [-0.75, -0.25, 1.25].into_iter().zip(want) {
+                assert_eq!(b.eval(Vec2::new(u, 0.25)), Vec3::splat(w), "{wrap:?} u {u}");
+            }
+        }
+        // Bilinear at u = 0: half of column -1, half of column 0.
+        b.filter = Filter::Bilinear;
+        for (wrap, want) in [
+            (Wrap::Repeat, 0.5 * t10),
+            (Wrap::Mirror, 0.0),
+            (Wrap::Clamp, 0.0),
+        ] {
+            b.wrap = wrap;
+            let got = b.eval(Vec2::new(0.0, 0.25));
+            assert!(close(got, Vec3::splat(want), 1e-6), "{wrap:?}: {got}");
+        }
+    }
+
+    /// 8-bit images are sRGB-decoded unless `raw` (128 -> 0.2158605, raw 128/255; 1e-6), grey
+    /// broadcasts to RGB, alpha is dropped, and `to_uv` applies before the lookup.
+    #[test]
+    fn srgb_decoding_raw_greyscale_alpha_and_to_uv() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = png(dir.path(), "one.png", 1, 1, 1, &[128]);
+        let srgb = BitmapImage::load(&p, false).unwrap();
+        let raw = BitmapImage::load(&p, true).unwrap();
+        assert_eq!(srgb.channels, 1);
+        let want = ((128.0 / 255.0 + 0.055) / 1.055f64).powf(2.4) as f32;
+        assert!((want - 0.2158605).abs() < 1e-6);
+        assert!((srgb.texels[0] - want).abs() < 1e-6);
+        assert!((raw.texels[0] - 128.0 / 255.0).abs() < 1e-6);
+        let b = Bitmap::new(Arc::new(srgb));
+        assert!(close(b.eval(Vec2::new(0.3, 0.7)), Vec3::splat(want), 1e-6));
+        let p = png(dir.path(), "a.png", 1, 1, 4, &[255, 0, 51, 0]);
+        let rgba = BitmapImage::load(&p, true).unwrap();
+        assert_eq!(rgba.channels, 3);
+        assert!(close(
+            Vec3::from_slice(&rgba.texels),
+            Vec3::new(1.0, 0.0, 0.2),
+            1e-6
+        ));
+        let mut b = Bitmap::new(grey2x2(dir.path()));
+        b.filter = Filter::Nearest;
+        // (1.5, 0.5) scaled by 0.5: (0.75, 0.25), texel (1, 0) = 0.2.
+        b.to_uv = Affine2::from_scale(Vec2::splat(0.5));
+        assert_eq!(b.eval(Vec2::new(1.5, 0.5)), Vec3::splat(51.0 / 255.0));
+        // Shifted by (0, 0.5): row 1, texel (1, 1) = 1.
+        b.to_uv = Affine2::from_scale_angle_translation(Vec2::splat(0.5), 0.0, Vec2::new(0.0, 0.5));
+        assert_eq!(b.eval(Vec2::new(1.5, 0.5)), Vec3::ONE);
+    }
+
+    /// The cache decodes a file once per `raw`: the same path spelled two ways gives one `Arc`.
+    #[test]
+    fn the_cache_shares_one_image_per_file_and_raw() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = png(dir.path(), "s.png", 1, 1, 1, &[7]);
+        let mut cache = BitmapCache::new();
+        let a = cache.load(&p, false).unwrap();
+        let b = cache
+            .load(&dir.path().join(".").join("s.png"), false)
+            .unwrap();
+        assert!(Arc::ptr_eq(&a, &b));
+        let c = cache.load(&p, true).unwrap();
+        assert!(!Arc::ptr_eq(&a, &c));
+        assert_eq!(Arc::strong_count(&a), 3);
+    }
+
+    /// Missing, empty, undecodable, truncated and zero-size or too-large images are refused
+    /// with one line naming the file and the cause.
+    #[test]
+    fn bad_files_are_refused_in_one_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cache = BitmapCache::new();
+        let good = png(dir.path(), "ok.png", 2, 2, 3, &[9; 12]);
+        let bytes = std::fs::read(&good).unwrap();
+        let cases: [(&str, Option<&[u8]>, &str); 4] = [
+            ("missing.png", None, "cannot open"),
+            ("empty.png", Some(&[]), "empty"),
+            (
+                "junk.png",
+                Some(b"hello, not an image"),
+                "not an image format",
+            ),
+            ("cut.png", Some(&bytes[..bytes.len() / 2]), "cannot decode"),
+        ];
+        for (name, content, cause) in cases {
+            let p = dir.path().join(name);
+            if let Some(c) = content {
+                std::fs::write(&p, c).unwrap();
+            }
+            let e = cache.load(&p, false).unwrap_err();
+            assert!(!e.contains('\n'), "{e}");
+            assert!(e.contains(name) && e.contains(cause), "{name}: {e}");
+        }
+        let e = BitmapImage::from_texels("big.exr", 1 << 15, 1 << 14, 3, Vec::new()).unwrap_err();
+        assert!(e.contains("big.exr") && e.contains("too large"), "{e}");
+        let e = BitmapImage::from_texels("z.exr", 0, 4, 3, Vec::new()).unwrap_err();
+        assert!(e.contains("z.exr") && e.contains("zero size"), "{e}");
+        let e = BitmapImage::from_texels("n.exr", 1, 1, 1, vec![f32::NAN]).unwrap_err();
+        assert!(e.contains("n.exr") && e.contains("not finite"), "{e}");
+    }
+}
