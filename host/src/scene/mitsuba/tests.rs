@@ -407,14 +407,111 @@ fn checkerboard_textures_bind_to_their_parameter() {
         &p,
         scene_with(
             r#"<shape type="rectangle"><bsdf type="diffuse">
-              <texture type="bitmap" name="reflectance"/></bsdf></shape>"#,
+              <texture type="mesh_attribute" name="reflectance"/></bsdf></shape>"#,
         ),
     )
     .unwrap();
     let e = load_with(&p.display().to_string(), &[])
         .unwrap_err()
         .to_string();
-    assert!(e.contains("unsupported texture type `bitmap` at "), "{e}");
+    assert!(
+        e.contains("unsupported texture type `mesh_attribute` at "),
+        "{e}"
+    );
+}
+
+/// `<texture type="bitmap">` in a diffuse reflectance and (by reference, with other lookup
+/// parameters) in a plastic's and a checkerboard's colour: one decoded image for the file;
+/// an unknown parameter, a bad `wrap_mode` and a missing file are refused with their place.
+#[test]
+fn bitmap_textures_load_once_and_bind() {
+    let dir = tempfile::tempdir().unwrap();
+    // 2x1 raw greyscale: 0 and 1.
+    image::save_buffer_with_format(
+        dir.path().join("t.png"),
+        &[0, 255],
+        2,
+        1,
+        image::ExtendedColorType::L8,
+        image::ImageFormat::Png,
+    )
+    .unwrap();
+    let p = dir.path().join("b.xml");
+    let body = |extra: &str| {
+        scene_with(&format!(
+            r#"<shape type="rectangle"><bsdf type="diffuse">
+              <texture type="bitmap" name="reflectance">
+                <string name="filename" value="t.png"/>
+                <boolean name="raw" value="true"/>{extra}
+              </texture></bsdf></shape>
+            <shape type="rectangle"><bsdf type="plastic">
+              <texture type="bitmap" name="diffuse_reflectance">
+                <string name="filename" value="t.png"/>
+                <boolean name="raw" value="true"/>
+                <string name="filter_type" value="nearest"/>
+                <string name="wrap_mode" value="clamp"/>
+              </texture></bsdf></shape>
+            <shape type="rectangle"><bsdf type="diffuse">
+              <texture type="checkerboard" name="reflectance">
+                <texture type="bitmap" name="color0">
+                  <string name="filename" value="t.png"/>
+                  <boolean name="raw" value="true"/>
+                  <transform name="to_uv"><scale x="0.5" y="1"/></transform>
+                </texture>
+              </texture></bsdf></shape>"#
+        ))
+    };
+    std::fs::write(&p, body("")).unwrap();
+    let s = load_with(&p.display().to_string(), &[]).unwrap();
+    let tex = |i: usize| {
+        let m = &s.materials[s.tri_material[2 * i] as usize];
+        assert_eq!(m.textures.len(), 1);
+        m.textures[0].texture.clone()
+    };
+    use super::super::texture::Texture;
+    let (Texture::Bitmap(a), Texture::Bitmap(b)) = (&*tex(0), &*tex(1)) else {
+        panic!("not bitmaps")
+    };
+    assert!(std::sync::Arc::ptr_eq(&a.image, &b.image));
+    let uv = glam::Vec2::new;
+    // Bilinear, repeat: halfway between the texel centres, 0.5; nearest: the texel.
+    assert!(
+        (tex(0).eval(uv(0.5, 0.5)) - Vec3::splat(0.5))
+            .abs()
+            .max_element()
+            < 1e-6
+    );
+    assert_eq!(tex(1).eval(uv(0.7, 0.5)), Vec3::ONE);
+    assert_eq!(tex(1).eval(uv(1.7, 0.5)), Vec3::ONE);
+    // The checkerboard's color0 at (0.75, 0.75): the bitmap at (0.375, 0.75), 0.25.
+    assert!(
+        (tex(2).eval(uv(0.75, 0.75)) - Vec3::splat(0.25))
+            .abs()
+            .max_element()
+            < 1e-6
+    );
+    for (extra, want) in [
+        (r#"<float name="gamma" value="2"/>"#, "gamma"),
+        (
+            r#"<string name="wrap_mode" value="tile"/>"#,
+            "`wrap_mode` `tile`",
+        ),
+    ] {
+        std::fs::write(&p, body(extra)).unwrap();
+        let e = load_with(&p.display().to_string(), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(want) && e.contains("b.xml:"), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+    }
+    std::fs::write(&p, body("").replacen("t.png", "gone.png", 1)).unwrap();
+    let e = load_with(&p.display().to_string(), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("gone.png") && e.contains("cannot open") && e.contains("b.xml:"),
+        "{e}"
+    );
 }
 
 /// Mitsuba's rough BSDFs load with their parameter names and defaults (beckmann, alpha 0.1,
