@@ -716,3 +716,77 @@ fn mitsuba_materials_and_checkerboard_load_by_name() {
         assert!(e.contains(want), "{body}: {e}");
     }
 }
+
+/// A bitmap colour table (docs/scene-format.md): the file relative to the scene, `filter`,
+/// `wrap`, `raw`, `to_uv`; two materials of one file share one decoded image, and a bad
+/// `wrap`, an unknown key and a missing file are one-line errors naming the key.
+#[test]
+fn bitmap_colour_tables_load_relative_to_the_scene_and_share_the_image() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("tex")).unwrap();
+    // 2x1 greyscale, 0 and 255.
+    image::save_buffer_with_format(
+        dir.path().join("tex/t.png"),
+        &[0, 255],
+        2,
+        1,
+        image::ExtendedColorType::L8,
+        image::ImageFormat::Png,
+    )
+    .unwrap();
+    let scene = |a: &str| {
+        format!(
+            "{CUBE}material = \"a\"\n[[mesh]]\nshape = \"quad\"\nmaterial = \"b\"\n\
+             [[material]]\nname = \"a\"\ntype = \"lambert\"\n\
+             color = {{ texture = \"tex/t.png\", raw = true{a} }}\n\
+             [[material]]\nname = \"b\"\ntype = \"plastic\"\n\
+             diffuse_reflectance = {{ texture = \"tex/t.png\", raw = true, filter = \"nearest\", \
+             wrap = \"clamp\", to_uv = {{ scale = [0.5, 1] }} }}\n"
+        )
+    };
+    let p = write(dir.path(), "s.toml", &scene(""));
+    let s = load(&p).unwrap();
+    let m = |n: &str| s.materials.iter().find(|m| m.name == n).unwrap();
+    let tex = |n: &str| m(n).textures[0].texture.clone();
+    let (Texture::Bitmap(a), Texture::Bitmap(b)) = (&*tex("a"), &*tex("b")) else {
+        panic!("not bitmaps")
+    };
+    assert!(std::sync::Arc::ptr_eq(&a.image, &b.image));
+    let uv = glam::Vec2::new;
+    // Bilinear halfway between the texel centres: 0.5 (1e-6).
+    assert!(
+        (tex("a").eval(uv(0.5, 0.5)) - Vec3::splat(0.5))
+            .abs()
+            .max_element()
+            < 1e-6
+    );
+    // Nearest under u * 0.5: u 1.2 -> 0.6, texel 1; u 3 -> 1.5, clamped to texel 1.
+    assert_eq!(tex("b").eval(uv(1.2, 0.5)), Vec3::ONE);
+    assert_eq!(tex("b").eval(uv(0.8, 0.5)), Vec3::ZERO);
+    assert_eq!(tex("b").eval(uv(3.0, 0.5)), Vec3::ONE);
+    for (extra, want) in [
+        (
+            ", wrap = \"tile\"",
+            "`tile`: expected repeat, mirror or clamp",
+        ),
+        (", gamma = 2", "gamma"),
+    ] {
+        let p = write(dir.path(), "s.toml", &scene(extra));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains(want) && e.contains("s.toml") && !e.contains('\n'),
+            "{e}"
+        );
+    }
+    let p = write(
+        dir.path(),
+        "s.toml",
+        &scene("").replacen("tex/t.png", "tex/gone.png", 1),
+    );
+    let e = load(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("gone.png") && e.contains("cannot open") && e.contains("texture"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "{e}");
+}
