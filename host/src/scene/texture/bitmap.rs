@@ -420,7 +420,7 @@ mod tests {
         use Filter::*;
         use Wrap::*;
         #[rustfmt::skip]
-        let cases: [(Bitmap, (f32, f32), [f32; 3]); 14] = [
+        let cases: [(Bitmap, (f32, f32), [f64; 3]); 14] = [
             (tex(&img, Bilinear, Repeat, id), (0.1, 0.2), [0.7246478796005249, 0.00536072812974453, 0.17617672681808472]),
             (tex(&img, Bilinear, Repeat, id), (0.5, 0.5), [0.28879037499427795, 0.17164909839630127, 0.015947997570037842]),
             (tex(&img, Bilinear, Repeat, id), (0.9, 0.8), [0.029471298679709435, 0.009788122028112411, 0.08570638298988342]),
@@ -441,15 +441,13 @@ mod tests {
             ),
         ];
         for (t, (u, v), want) in &cases {
-            let got = t.eval(Vec2::new(*u, *v));
-            assert!(
-                close(got, Vec3::from(*want), 1e-5),
-                "{t:?} at ({u}, {v}): {got} vs {want:?}"
-            );
+            let got = t.eval(Vec2::new(*u, *v)).as_dvec3();
+            let err = (got - glam::DVec3::from(*want)).abs().max_element();
+            assert!(err <= 1e-5, "{t:?} at ({u}, {v}): {got} vs {want:?}");
         }
         let b = Bitmap::new(img.clone());
-        assert!((b.eval_1(Vec2::new(0.4, 0.6)) - 0.16830042004585266).abs() < 1e-5);
-        assert!((img.mean - 0.11820501834154129).abs() < 1e-5);
+        assert!((f64::from(b.eval_1(Vec2::new(0.4, 0.6))) - 0.16830042004585266).abs() < 1e-5);
+        assert!((f64::from(img.mean) - 0.11820501834154129).abs() < 1e-5);
     }
 
     /// Bilinear and nearest lookups on a raw 2x2 image against hand-computed values (exact
