@@ -602,4 +602,28 @@ mod tests {
         let e = BitmapImage::from_texels("n.exr", 1, 1, 1, vec![f32::NAN]).unwrap_err();
         assert!(e.contains("n.exr") && e.contains("not finite"), "{e}");
     }
+
+    /// An EXR is linear whatever `raw` says, values above 1 kept: texel (1, 0) read back by a
+    /// nearest lookup (1e-6).
+    #[test]
+    fn exr_images_are_linear() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("l.exr");
+        exr::prelude::write_rgb_file(&p, 2, 1, |x, _| {
+            if x == 0 {
+                (0.0f32, 0.0f32, 0.0f32)
+            } else {
+                (0.5, 2.0, 0.25)
+            }
+        })
+        .unwrap();
+        for raw in [false, true] {
+            let img = BitmapImage::load(&p, raw).unwrap();
+            assert_eq!((img.width, img.height, img.channels), (2, 1, 3));
+            let mut b = Bitmap::new(Arc::new(img));
+            b.filter = Filter::Nearest;
+            let got = b.eval(Vec2::new(0.75, 0.5));
+            assert!(close(got, Vec3::new(0.5, 2.0, 0.25), 1e-6), "{got}");
+        }
+    }
 }
