@@ -6,7 +6,8 @@
 //! constant stored in its [`Bsdf`] or a texture bound to it by a [`TextureBinding`] in
 //! [`Material::textures`] (see [`Material::bind_texture`]); the engine evaluates the bindings at
 //! each hit ([`Material::at`]) into a BSDF with constants. Shared textures are one
-//! [`TextureRef`] (`Arc`). New kinds (bitmaps, mesh attributes) are new [`Texture`] variants;
+//! [`TextureRef`] (`Arc`); a bitmap's decoded image is shared through [`BitmapCache`]. New kinds
+//! (mesh attributes) are new [`Texture`] variants;
 //! new parameters (roughness) are new [`Slot`]s handled by [`Bsdf::set_param`].
 
 use std::sync::Arc;
@@ -73,7 +74,7 @@ impl Texture {
     }
 
     /// The scalar at `uv` (Mitsuba's `eval_1`, used for scalar parameters such as a mask's
-    /// opacity): a constant's channel mean. Mitsuba 3.9.1's checkerboard picks `color0` where
+    /// opacity): a constant's channel mean, a bitmap's grey value or luminance. Mitsuba 3.9.1's checkerboard picks `color0` where
     /// the two parities DIFFER in `eval_1` (the opposite of its `eval`); this follows it.
     pub fn eval_1(&self, uv: Vec2) -> f32 {
         match self {
