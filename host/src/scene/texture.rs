@@ -6,7 +6,8 @@
 //! constant stored in its [`Bsdf`] or a texture bound to it by a [`TextureBinding`] in
 //! [`Material::textures`] (see [`Material::bind_texture`]); the engine evaluates the bindings at
 //! each hit ([`Material::at`]) into a BSDF with constants. Shared textures are one
-//! [`TextureRef`] (`Arc`). New kinds (bitmaps, mesh attributes) are new [`Texture`] variants;
+//! [`TextureRef`] (`Arc`); a bitmap's decoded image is shared through [`BitmapCache`]. New kinds
+//! (mesh attributes) are new [`Texture`] variants;
 //! new parameters (roughness) are new [`Slot`]s handled by [`Bsdf::set_param`].
 
 use std::sync::Arc;
@@ -15,6 +16,10 @@ use glam::{Affine2, Vec2, Vec3};
 
 use super::bsdf::Bsdf;
 use super::Material;
+
+pub mod bitmap;
+
+pub use bitmap::{Bitmap, BitmapCache, BitmapImage, Filter, Wrap};
 
 /// A shared texture: one allocation however many materials use it.
 pub type TextureRef = Arc<Texture>;
@@ -35,6 +40,8 @@ pub enum Texture {
         /// The 2D affine map applied to the surface's uv first (Mitsuba's `to_uv`).
         to_uv: Affine2,
     },
+    /// Mitsuba's `bitmap` (`src/textures/bitmap.cpp`): an image file, see [`bitmap`].
+    Bitmap(Bitmap),
 }
 
 impl Texture {
@@ -62,11 +69,12 @@ impl Texture {
                     color1.eval(uv)
                 }
             }
+            Texture::Bitmap(b) => b.eval(uv),
         }
     }
 
     /// The scalar at `uv` (Mitsuba's `eval_1`, used for scalar parameters such as a mask's
-    /// opacity): a constant's channel mean. Mitsuba 3.9.1's checkerboard picks `color0` where
+    /// opacity): a constant's channel mean, a bitmap's grey value or luminance. Mitsuba 3.9.1's checkerboard picks `color0` where
     /// the two parities DIFFER in `eval_1` (the opposite of its `eval`); this follows it.
     pub fn eval_1(&self, uv: Vec2) -> f32 {
         match self {
@@ -82,6 +90,7 @@ impl Texture {
                     color0.eval_1(uv)
                 }
             }
+            Texture::Bitmap(b) => b.eval_1(uv),
         }
     }
 
@@ -91,6 +100,7 @@ impl Texture {
         match self {
             Texture::Constant(c) => (c.x + c.y + c.z) / 3.0,
             Texture::Checkerboard { color0, color1, .. } => 0.5 * (color0.mean() + color1.mean()),
+            Texture::Bitmap(b) => b.image.mean,
         }
     }
 
@@ -107,6 +117,10 @@ impl Texture {
                 .then(|| "`to_uv` must be finite".to_string())
                 .or_else(|| color0.validate())
                 .or_else(|| color1.validate()),
+            // The texels were checked when the image was made.
+            Texture::Bitmap(b) => {
+                (!b.to_uv.is_finite()).then(|| "`to_uv` must be finite".to_string())
+            }
         }
     }
 }
